@@ -1,0 +1,1 @@
+"""Names, errors and small utilities shared by every part. Knows nothing of MuJoCo or models."""
