@@ -1,0 +1,73 @@
+"""`selvla train`: parse, build the config, call `selvla.train.trainer.train`."""
+
+import argparse
+import json
+from pathlib import Path
+
+from selvla.train.config import LABEL_PRESETS, TRAIN_PRESETS, TrainConfig, train_config
+from selvla.train.trainer import CONFIG_FILE, train
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="selvla train", description="Train a policy preset.")
+    p.add_argument("--preset", help=f"one of: {', '.join(TRAIN_PRESETS)}")
+    p.add_argument("--data", required=True, help="LeRobot dataset folder (selvla collect)")
+    p.add_argument("--out", required=True, help="run folder, e.g. runs/router_wrist_prompt")
+    p.add_argument("--labels", help=f"label preset: {', '.join(LABEL_PRESETS)}")
+    p.add_argument("--size", help="model size preset (tiny, cpu, ...)")
+    p.add_argument("--steps", type=int)
+    p.add_argument("--batch-size", type=int)
+    p.add_argument("--lr", type=float)
+    p.add_argument("--warmup-steps", type=int)
+    p.add_argument("--ema-decay", type=float, help="0 disables EMA")
+    p.add_argument("--checkpoint-every", type=int)
+    p.add_argument("--seed", type=int)
+    p.add_argument("--num-workers", type=int)
+    p.add_argument("--init-from", help="run folder of a trained base policy (stage two)")
+    p.add_argument("--lora", action="store_true", help="LoRA fine-tune (needs --init-from)")
+    p.add_argument("--lora-rank", type=int)
+    p.add_argument(
+        "--policy-overrides",
+        type=json.loads,
+        help='JSON, e.g. \'{"router_activation": "sigmoid"}\'',
+    )
+    p.add_argument("--resume", action="store_true", help="continue the run in --out exactly")
+    p.add_argument("--no-progress", action="store_true")
+    return p
+
+
+def main(argv: list[str]) -> int:
+    args = parser().parse_args(argv)
+    overrides = {
+        key: getattr(args, key)
+        for key in (
+            "labels",
+            "size",
+            "steps",
+            "batch_size",
+            "lr",
+            "warmup_steps",
+            "ema_decay",
+            "checkpoint_every",
+            "seed",
+            "num_workers",
+            "init_from",
+            "lora_rank",
+            "policy_overrides",
+        )
+        if getattr(args, key) is not None
+    }
+    if args.lora:
+        overrides["lora"] = True
+    saved = Path(args.out) / CONFIG_FILE
+    if args.preset is None and args.resume and saved.exists():
+        config = TrainConfig.from_dict(json.loads(saved.read_text())["train"])
+        config = config.replace(**{k: v for k, v in overrides.items() if k == "steps"})
+    elif args.preset is None:
+        raise SystemExit("selvla train: --preset is required (or --resume an existing --out)")
+    else:
+        config = train_config(args.preset, **overrides)
+    result = train(config, args.data, args.out, resume=args.resume, progress=not args.no_progress)
+    shown = ", ".join(f"{k}={v:.4g}" for k, v in result.metrics.items())
+    print(f"trained {result.steps} steps in {result.seconds:.0f} s → {result.run_dir}  ({shown})")
+    return 0

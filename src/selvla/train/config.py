@@ -1,0 +1,221 @@
+"""Training configuration: a frozen dataclass and the named presets of Table I.
+
+A training preset is a policy preset (the model engineer's `POLICY_PRESETS`) crossed with a label
+source (`LABEL_PRESETS`): which `annotation.cameras.<source>` feeds the routing loss and with
+which weight λ. Owns nothing about how the policy is built or how the data is stored.
+"""
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+from selvla.core.errors import InvalidValueError, check_name
+from selvla.model.config import POLICY_PRESETS, PolicyConfig, policy_config
+
+
+@dataclass(frozen=True)
+class LabelPreset:
+    """Where the router's supervision comes from.
+
+    Attributes:
+        source: label source in the dataset (`annotation.cameras.<source>`), None for no labels.
+        routing_loss_weight: λ of `L_total = L_action + λ L_routing` (paper III-B: 0.1).
+    """
+
+    source: str | None
+    routing_loss_weight: float
+
+
+LABEL_PRESETS: dict[str, LabelPreset] = {
+    "no_labels": LabelPreset(None, 0.0),
+    "oracle_labels": LabelPreset("oracle", 0.1),
+    "vlm_labels": LabelPreset("vlm", 0.1),
+    "noisy_labels": LabelPreset("noisy", 0.1),
+}
+"""The labeling study: λ = 0 (router learns from L_action only), the simulator's oracle rule,
+VLM labels (paper III-C) and oracle labels with injected noise."""
+
+ROUTED_POLICIES = ("router_wrist_prompt", "router_wrist_state", "router_external_prompt")
+"""Policy presets that have a router; only they read camera labels."""
+
+TABLE1_POLICIES = (
+    "rgb_only",
+    "static_multimodal",
+    "router_wrist_state",
+    "router_external_prompt",
+    "router_wrist_prompt",
+)
+"""The columns of the paper's Table I, left to right."""
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything one training run needs besides the dataset path and the run folder.
+
+    Attributes:
+        policy: policy preset name (`selvla.model.POLICY_PRESETS`).
+        labels: label preset name (`LABEL_PRESETS`); ignored (forced to no labels) for policies
+            without a router.
+        size: model size preset of the policy ("tiny" for tests, "cpu" default).
+        policy_overrides: extra `policy_config` fields, e.g. {"router_activation": "sigmoid"}.
+        views: camera views the policy reads, anchor first; None keeps the policy preset's.
+        horizon: action chunk length H the loader cuts and the policy predicts.
+        steps: optimizer steps in total.
+        batch_size: samples per step and process.
+        lr: peak learning rate of AdamW.
+        weight_decay: AdamW decoupled weight decay.
+        betas: AdamW betas.
+        warmup_steps: linear warm-up from 0 to `lr`; cosine decay to `lr * min_lr_ratio` after.
+        min_lr_ratio: floor of the cosine decay as a fraction of `lr`.
+        grad_clip: max global gradient norm; 0 disables clipping.
+        ema_decay: decay of the exponential moving average of weights; 0 disables EMA. The EMA
+            weights are the exported policy when enabled.
+        checkpoint_every: save a resumable checkpoint every this many steps (and at the end).
+        keep_checkpoints: how many most recent checkpoints to keep on disk.
+        log_every: write a metrics line to `log.jsonl` every this many steps.
+        seed: seeds model init, data order and the flow-matching noise.
+        num_workers: DataLoader worker processes (0 keeps resume exact and is fastest for the
+            in-memory frame cache).
+        init_from: run folder whose policy initialises this one (paper III-A stage two).
+        lora: wrap the backbone and action expert in LoRA adapters (requires `init_from`).
+        lora_rank: LoRA rank.
+    """
+
+    policy: str = "router_wrist_prompt"
+    labels: str = "oracle_labels"
+    size: str = "cpu"
+    policy_overrides: dict[str, Any] = field(default_factory=dict)
+    views: tuple[str, ...] | None = None
+    horizon: int = 16
+    steps: int = 3000
+    batch_size: int = 32
+    lr: float = 3e-4
+    weight_decay: float = 1e-4
+    betas: tuple[float, float] = (0.9, 0.95)
+    warmup_steps: int = 200
+    min_lr_ratio: float = 0.1
+    grad_clip: float = 1.0
+    ema_decay: float = 0.0
+    checkpoint_every: int = 500
+    keep_checkpoints: int = 2
+    log_every: int = 10
+    seed: int = 0
+    num_workers: int = 0
+    init_from: str | None = None
+    lora: bool = False
+    lora_rank: int = 16
+
+    def __post_init__(self) -> None:
+        check_name("policy preset", self.policy, POLICY_PRESETS)
+        check_name("label preset", self.labels, LABEL_PRESETS)
+        positive = {
+            "horizon": self.horizon,
+            "steps": self.steps,
+            "batch_size": self.batch_size,
+            "checkpoint_every": self.checkpoint_every,
+            "keep_checkpoints": self.keep_checkpoints,
+            "log_every": self.log_every,
+            "lora_rank": self.lora_rank,
+        }
+        for name, value in positive.items():
+            if not isinstance(value, int) or value < 1:
+                raise InvalidValueError(f"train config {name}={value!r}: expected an int >= 1")
+        if not self.lr > 0:
+            raise InvalidValueError(f"train config lr={self.lr!r}: expected > 0")
+        if self.warmup_steps < 0 or self.num_workers < 0:
+            raise InvalidValueError(
+                f"train config warmup_steps={self.warmup_steps}, num_workers={self.num_workers}: "
+                "expected >= 0"
+            )
+        if not 0.0 <= self.ema_decay < 1.0:
+            raise InvalidValueError(f"train config ema_decay={self.ema_decay!r}: expected [0, 1)")
+        if not 0.0 <= self.min_lr_ratio <= 1.0:
+            raise InvalidValueError(
+                f"train config min_lr_ratio={self.min_lr_ratio!r}: expected [0, 1]"
+            )
+        if self.grad_clip < 0 or self.weight_decay < 0:
+            raise InvalidValueError("train config grad_clip and weight_decay must be >= 0")
+        if self.lora and self.init_from is None:
+            raise InvalidValueError(
+                "train config lora=True needs init_from=RUN: LoRA fine-tunes a trained base policy"
+            )
+        self.policy_config()  # a bad view, size or override fails here, before any work
+
+    def policy_config(self) -> PolicyConfig:
+        """The resolved model config this run trains (views, size, horizon, λ)."""
+        extra: dict[str, Any] = {"views": tuple(self.views)} if self.views is not None else {}
+        return policy_config(
+            self.policy,
+            size=self.size,
+            horizon=self.horizon,
+            routing_loss_weight=self.routing_loss_weight,
+            **extra,
+            **self.policy_overrides,
+        )
+
+    @property
+    def has_router(self) -> bool:
+        router = self.policy_overrides.get("router", POLICY_PRESETS[self.policy].router)
+        return router != "none"
+
+    @property
+    def label_source(self) -> str | None:
+        """Dataset label source the loader must provide, None when the router is unsupervised."""
+        return LABEL_PRESETS[self.labels].source if self.has_router else None
+
+    @property
+    def routing_loss_weight(self) -> float:
+        return LABEL_PRESETS[self.labels].routing_loss_weight if self.has_router else 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        out = dataclasses.asdict(self)
+        out["views"] = list(self.views) if self.views is not None else None
+        out["betas"] = list(self.betas)
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "TrainConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise InvalidValueError(
+                f"train config: unknown fields {unknown}; valid: {sorted(known)}"
+            )
+        data = dict(data)
+        for key in ("views", "betas"):
+            if data.get(key) is not None:
+                data[key] = tuple(data[key])
+        return cls(**data)
+
+    def replace(self, **changes: Any) -> "TrainConfig":
+        known = {f.name for f in dataclasses.fields(self)}
+        for key in changes:
+            check_name("train config field", key, known)
+        return dataclasses.replace(self, **changes)
+
+
+def _preset(policy: str, labels: str = "oracle_labels") -> TrainConfig:
+    return TrainConfig(policy=policy, labels=labels if policy in ROUTED_POLICIES else "no_labels")
+
+
+TRAIN_PRESETS: dict[str, TrainConfig] = {
+    **{name: _preset(name) for name in TABLE1_POLICIES},
+    "channel_concat": _preset("channel_concat"),
+    **{
+        f"router_wrist_prompt_{labels}": _preset("router_wrist_prompt", labels)
+        for labels in LABEL_PRESETS
+    },
+    # The paper's router is a softmax, which cannot express multi-hot labels; DESIGN.md asks
+    # for the per-view sigmoid next to it, trained with the same focal loss.
+    "router_wrist_prompt_sigmoid": TrainConfig(
+        policy="router_wrist_prompt", policy_overrides={"router_activation": "sigmoid"}
+    ),
+}
+"""Table I columns (router presets on oracle labels, the simulator's stand-in for the paper's
+human/VLM labels), `channel_concat` and the labeling study on the paper's router."""
+
+
+def train_config(name: str, **overrides: Any) -> TrainConfig:
+    """The preset `name` with `overrides` applied; a typo is answered with the closest name."""
+    check_name("train preset", name, TRAIN_PRESETS)
+    return TRAIN_PRESETS[name].replace(**overrides) if overrides else TRAIN_PRESETS[name]

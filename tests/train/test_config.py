@@ -1,0 +1,61 @@
+import pytest
+
+from selvla.core.errors import InvalidValueError, UnknownNameError
+from selvla.train.config import LABEL_PRESETS, TABLE1_POLICIES, TRAIN_PRESETS, train_config
+from selvla.train.schedule import warmup_cosine
+
+
+def test_every_table1_column_and_label_source_is_a_preset():
+    for name in TABLE1_POLICIES:
+        assert name in TRAIN_PRESETS
+    for labels in LABEL_PRESETS:
+        assert f"router_wrist_prompt_{labels}" in TRAIN_PRESETS
+
+
+@pytest.mark.parametrize("name", list(TRAIN_PRESETS))
+def test_presets_resolve_to_a_policy_config(name):
+    config = train_config(name)
+    policy = config.policy_config()
+    assert policy.routing_loss_weight == config.routing_loss_weight
+    assert (config.label_source is None) == (not policy.has_router or config.labels == "no_labels")
+
+
+def test_no_labels_means_lambda_zero():
+    config = train_config("router_wrist_prompt", labels="no_labels")
+    assert config.routing_loss_weight == 0.0 and config.label_source is None
+
+
+def test_baselines_read_no_labels():
+    assert train_config("static_multimodal").label_source is None
+    assert train_config("rgb_only").policy_config().views == ("wrist", "external")
+
+
+def test_typos_get_the_closest_name():
+    with pytest.raises(UnknownNameError, match="did you mean 'router_wrist_prompt'"):
+        train_config("router_wrist_promt")
+    with pytest.raises(UnknownNameError, match="did you mean 'oracle_labels'"):
+        train_config("router_wrist_prompt", labels="oracle_label")
+    with pytest.raises(UnknownNameError, match="did you mean 'steps'"):
+        train_config("router_wrist_prompt", step=3)
+
+
+def test_bad_values_are_named():
+    with pytest.raises(InvalidValueError, match="steps=0"):
+        train_config("rgb_only", steps=0)
+    with pytest.raises(InvalidValueError, match="ema_decay"):
+        train_config("rgb_only", ema_decay=1.5)
+
+
+def test_round_trip_through_json():
+    from selvla.train.config import TrainConfig
+
+    config = train_config("router_wrist_prompt_sigmoid", steps=7)
+    assert TrainConfig.from_dict(config.to_dict()) == config
+
+
+def test_schedule_warms_up_then_decays_to_the_floor():
+    kw = dict(warmup_steps=10, total_steps=110, min_ratio=0.1)
+    assert warmup_cosine(0, **kw) == pytest.approx(0.1)
+    assert warmup_cosine(9, **kw) == pytest.approx(1.0)
+    assert warmup_cosine(60, **kw) == pytest.approx(0.55)
+    assert warmup_cosine(110, **kw) == pytest.approx(0.1)
