@@ -1,0 +1,81 @@
+"""CameraRouter (paper III-B): per-sample importance weights of the K-1 routed views.
+
+x = [AttnPool(prompt tokens) ; MeanPool(anchor tokens)] → MLP → softmax (paper) or per-view
+sigmoid (multi-label, so that [1, 0, 1] is expressible). The ablations swap the inputs: anchor
+tokens + robot state, or external-view tokens + prompt. Unavailable views get weight exactly 0
+and the softmax is renormalised over the available ones. Knows nothing of fusion or actions.
+"""
+
+import torch
+from torch import nn
+
+from selvla.model.config import PolicyConfig
+
+
+class AttentionPool(nn.Module):
+    """One learned query attending over a token sequence."""
+
+    def __init__(self, width: int, heads: int) -> None:
+        super().__init__()
+        self.query = nn.Parameter(torch.randn(1, 1, width) * 0.02)
+        self.attention = nn.MultiheadAttention(width, heads, batch_first=True)
+
+    def forward(self, tokens: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """tokens: [B, L, D], mask: [B, L] bool (True = valid, at least one per row) → [B, D]."""
+        query = self.query.expand(tokens.shape[0], -1, -1)
+        pooled, _ = self.attention(
+            query, tokens, tokens, key_padding_mask=~mask, need_weights=False
+        )
+        return pooled[:, 0]
+
+
+class CameraRouter(nn.Module):
+    """Importance weights W ∈ R^(K-1) of the routed views."""
+
+    def __init__(self, config: PolicyConfig) -> None:
+        super().__init__()
+        dims = config.dims
+        self.inputs = config.router
+        self.activation = config.router_activation
+        self.temperature = config.router_temperature
+        self.reads_view = "external" if self.inputs == "external_prompt" else config.anchor_view
+        """The view whose tokens are mean-pooled."""
+        if self.inputs == "wrist_state":
+            self.state_proj = nn.Linear(config.state_dim, dims.width)
+        else:
+            self.prompt_pool = AttentionPool(dims.width, max(1, dims.width // 64))
+        self.mlp = nn.Sequential(
+            nn.LayerNorm(2 * dims.width),
+            nn.Linear(2 * dims.width, dims.router_hidden),
+            nn.GELU(),
+            nn.Linear(dims.router_hidden, len(config.routed_views)),
+        )
+
+    def forward(
+        self,
+        view_tokens: torch.Tensor,
+        prompt_tokens: torch.Tensor,
+        prompt_mask: torch.Tensor,
+        state: torch.Tensor,
+        available: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Route one batch.
+
+        view_tokens: [B, N, D] tokens of `reads_view`; prompt_tokens: [B, L, D];
+        prompt_mask: [B, L] bool; state: [B, state_dim] normalised;
+        available: [B, K-1] bool per routed view.
+        Returns (weights [B, K-1] in [0, 1], logits [B, K-1] before the activation).
+        """
+        visual = view_tokens.mean(dim=1)
+        if self.inputs == "wrist_state":
+            context = self.state_proj(state)
+        else:
+            context = self.prompt_pool(prompt_tokens, prompt_mask)
+        logits = self.mlp(torch.cat([context, visual], dim=-1)) / self.temperature
+        if self.activation == "sigmoid":
+            weights = torch.sigmoid(logits)
+        else:
+            # Renormalise over available views; a row with none available gets all zeros.
+            masked = logits.masked_fill(~available, float("-inf"))
+            weights = torch.softmax(masked, dim=-1).nan_to_num(0.0)
+        return weights * available, logits

@@ -1,0 +1,242 @@
+"""Policy configuration: one frozen dataclass, model sizes and the named experiment presets.
+
+Owns every hyper-parameter of the model and its validation. Knows nothing of datasets, training
+loops or the simulator; the views it names come from `selvla.core.constants`.
+
+Presets (each ablation changes one thing relative to its neighbour):
+    rgb_only               wrist + external tokens along the sequence (pi0's default, no sensors)
+    static_multimodal      all four views along the sequence (4x the image tokens)
+    channel_concat         channel fusion of all views with every weight 1, no router
+    router_wrist_prompt    the paper: router on wrist tokens + prompt, gated channel fusion
+    router_wrist_state     router ablation: wrist tokens + robot state
+    router_external_prompt router ablation: external tokens + prompt
+"""
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+from selvla.core.constants import ACTION_DIM, ANCHOR_VIEW, ROUTED_VIEWS, STATE_DIM, VIEWS
+from selvla.core.errors import InvalidValueError, check_name
+
+FUSIONS = ("sequence", "channel")
+ROUTER_INPUTS = ("none", "wrist_prompt", "wrist_state", "external_prompt")
+ROUTER_ACTIVATIONS = ("softmax", "sigmoid")
+ENCODER_KINDS = ("conv", "vit")
+
+
+@dataclass(frozen=True)
+class ModelSize:
+    """Widths and depths of every module; `SIZES` holds the named ones.
+
+    Attributes:
+        image_size: square input side in pixels; images of another size are rejected.
+        encoder: "conv" (a strided conv stem, tokens = (image_size / 16)^2) or "vit" (patch ViT).
+        encoder_width / encoder_depth / encoder_heads / encoder_mlp / patch_size: ViT dims
+            (the conv stem uses only encoder_width as its last channel count).
+        width: D, the backbone width every image and prompt token is projected to.
+        depth: backbone layers; the action expert has as many (it reads one KV cache per layer).
+        heads / kv_heads / head_dim: attention shape shared by backbone and expert (pi0 style).
+        mlp: hidden width of the backbone's gated MLP.
+        expert_width / expert_mlp: the action expert's own width and MLP width.
+        router_hidden: hidden width of the router MLP.
+        prompt_tokens: prompts are padded or truncated to this many tokens.
+        vocab_size: hashed-word vocabulary buckets (unseen words land in some bucket).
+    """
+
+    image_size: int
+    encoder: str
+    encoder_width: int
+    encoder_depth: int
+    encoder_heads: int
+    encoder_mlp: int
+    patch_size: int
+    width: int
+    depth: int
+    heads: int
+    kv_heads: int
+    head_dim: int
+    mlp: int
+    expert_width: int
+    expert_mlp: int
+    router_hidden: int
+    prompt_tokens: int
+    vocab_size: int
+
+    def __post_init__(self) -> None:
+        check_name("encoder kind", self.encoder, ENCODER_KINDS)
+        for name in ("image_size", "encoder_width", "width", "depth", "heads", "kv_heads"):
+            if getattr(self, name) <= 0:
+                raise InvalidValueError(f"model size {name}={getattr(self, name)} must be > 0")
+        if self.heads % self.kv_heads:
+            raise InvalidValueError(f"heads={self.heads} must be a multiple of kv_heads")
+        step = 16 if self.encoder == "conv" else self.patch_size
+        if self.image_size % step:
+            raise InvalidValueError(
+                f"image_size={self.image_size} must be a multiple of {step} for a "
+                f"{self.encoder} encoder"
+            )
+        if self.prompt_tokens < 2 or self.vocab_size < 3:
+            raise InvalidValueError("prompt_tokens must be >= 2 and vocab_size >= 3")
+
+    @property
+    def tokens_per_view(self) -> int:
+        """N: image tokens one view contributes."""
+        step = 16 if self.encoder == "conv" else self.patch_size
+        return (self.image_size // step) ** 2
+
+
+SIZES = {
+    # Unit tests: a few thousand parameters per module, milliseconds per step.
+    "tiny": ModelSize(
+        image_size=32, encoder="conv", encoder_width=16, encoder_depth=0, encoder_heads=1,
+        encoder_mlp=0, patch_size=16, width=32, depth=2, heads=2, kv_heads=2, head_dim=16,
+        mlp=64, expert_width=16, expert_mlp=32, router_hidden=32, prompt_tokens=12,
+        vocab_size=512,
+    ),
+    # Default: trains on ~30k frames of 64 px images on 2 CPU cores in tens of minutes.
+    "cpu": ModelSize(
+        image_size=64, encoder="conv", encoder_width=96, encoder_depth=0, encoder_heads=1,
+        encoder_mlp=0, patch_size=16, width=128, depth=4, heads=4, kv_heads=4, head_dim=32,
+        mlp=256, expert_width=64, expert_mlp=128, router_hidden=128, prompt_tokens=24,
+        vocab_size=4096,
+    ),
+    # pi0 scale, for FLOP counts on the meta device only: SigLIP-So400m/14 at 224 px,
+    # Gemma-2B backbone (2048 wide, 18 layers, 8 heads of 256, one KV head, MLP 16384),
+    # Gemma-300M action expert (1024 wide, MLP 4096), 48 prompt tokens.
+    "pi0": ModelSize(
+        image_size=224, encoder="vit", encoder_width=1152, encoder_depth=27, encoder_heads=16,
+        encoder_mlp=4304, patch_size=14, width=2048, depth=18, heads=8, kv_heads=1,
+        head_dim=256, mlp=16384, expert_width=1024, expert_mlp=4096, router_hidden=1024,
+        prompt_tokens=48, vocab_size=257152,
+    ),
+}  # fmt: skip
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """Everything that defines a policy; saved as JSON inside every checkpoint.
+
+    Attributes:
+        name: the preset it came from (informational).
+        size: a key of `SIZES`.
+        views: the cameras the policy consumes, in order; must include `anchor_view`.
+        anchor_view: always on, never gated; the router reads it.
+        fusion: "sequence" (view tokens concatenated along the sequence) or "channel"
+            (anchor + gated views concatenated along channels, Linear(K*D -> D)).
+        router: router inputs, or "none" (channel fusion then uses weight 1 for every view).
+        router_activation: "softmax" over routed views (paper) or per-view "sigmoid".
+        router_temperature: logits are divided by it before the activation.
+        routing_loss_weight: lambda of L = L_action + lambda * L_routing; 0 = "no labels".
+        focal_alpha / focal_gamma: focal loss alpha and beta (paper: 0.25, 2).
+        skip_threshold: at inference, routed views whose weight is below it are not encoded and
+            get weight 0; 0 disables hard skipping (the paper's soft gating).
+        horizon: H, action steps per chunk (16 at 15 Hz ~ 1 s).
+        flow_steps: Euler steps at inference (pi0: 10).
+        time_beta: (a, b) of the Beta distribution flow-matching times are drawn from.
+        state_dim / action_dim: robot dimensions.
+    """
+
+    name: str = "router_wrist_prompt"
+    size: str = "cpu"
+    views: tuple[str, ...] = VIEWS
+    anchor_view: str = ANCHOR_VIEW
+    fusion: str = "channel"
+    router: str = "wrist_prompt"
+    router_activation: str = "softmax"
+    router_temperature: float = 1.0
+    routing_loss_weight: float = 0.1
+    focal_alpha: float = 0.25
+    focal_gamma: float = 2.0
+    skip_threshold: float = 0.0
+    horizon: int = 16
+    flow_steps: int = 10
+    time_beta: tuple[float, float] = (1.5, 1.0)
+    state_dim: int = STATE_DIM
+    action_dim: int = ACTION_DIM
+
+    def __post_init__(self) -> None:
+        check_name("model size", self.size, SIZES)
+        check_name("fusion", self.fusion, FUSIONS)
+        check_name("router input", self.router, ROUTER_INPUTS)
+        check_name("router activation", self.router_activation, ROUTER_ACTIVATIONS)
+        for view in self.views:
+            check_name("view", view, VIEWS)
+        if len(set(self.views)) != len(self.views):
+            raise InvalidValueError(f"views {self.views} contain a duplicate")
+        if self.anchor_view not in self.views:
+            raise InvalidValueError(f"anchor_view {self.anchor_view!r} is not in views")
+        if self.router != "none" and self.fusion != "channel":
+            raise InvalidValueError(f"router {self.router!r} needs fusion='channel'")
+        if self.router == "external_prompt" and "external" not in self.routed_views:
+            raise InvalidValueError("router 'external_prompt' needs 'external' among the views")
+        if self.fusion == "channel" and not self.routed_views:
+            raise InvalidValueError("channel fusion needs at least one view besides the anchor")
+        if self.router_temperature <= 0:
+            raise InvalidValueError(f"router_temperature={self.router_temperature} must be > 0")
+        if self.routing_loss_weight < 0:
+            raise InvalidValueError(f"routing_loss_weight={self.routing_loss_weight} must be >= 0")
+        if not 0 <= self.focal_alpha <= 1 or self.focal_gamma < 0:
+            raise InvalidValueError("focal_alpha must lie in [0, 1] and focal_gamma be >= 0")
+        if not 0 <= self.skip_threshold < 1:
+            raise InvalidValueError(f"skip_threshold={self.skip_threshold} must lie in [0, 1)")
+        if self.horizon < 1 or self.flow_steps < 1:
+            raise InvalidValueError("horizon and flow_steps must be >= 1")
+        if len(self.time_beta) != 2 or min(self.time_beta) <= 0:
+            raise InvalidValueError(f"time_beta={self.time_beta} must be two positive numbers")
+
+    @property
+    def dims(self) -> ModelSize:
+        return SIZES[self.size]
+
+    @property
+    def routed_views(self) -> tuple[str, ...]:
+        """The K-1 non-anchor views, in `views` order (the order of router weights)."""
+        return tuple(v for v in self.views if v != self.anchor_view)
+
+    @property
+    def has_router(self) -> bool:
+        return self.router != "none"
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "PolicyConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        for key in data:
+            check_name("policy config field", key, known)
+        data = dict(data)
+        for key in ("views", "time_beta"):
+            if key in data:
+                data[key] = tuple(data[key])
+        return cls(**data)
+
+
+_BASE = PolicyConfig()
+POLICY_PRESETS: dict[str, PolicyConfig] = {
+    "rgb_only": dataclasses.replace(
+        _BASE, name="rgb_only", views=(ANCHOR_VIEW, "external"), fusion="sequence", router="none"
+    ),
+    "static_multimodal": dataclasses.replace(
+        _BASE, name="static_multimodal", fusion="sequence", router="none"
+    ),
+    "channel_concat": dataclasses.replace(_BASE, name="channel_concat", router="none"),
+    "router_wrist_prompt": _BASE,
+    "router_wrist_state": dataclasses.replace(
+        _BASE, name="router_wrist_state", router="wrist_state"
+    ),
+    "router_external_prompt": dataclasses.replace(
+        _BASE, name="router_external_prompt", router="external_prompt"
+    ),
+}
+assert ROUTED_VIEWS == _BASE.routed_views  # the router's weight order is the labels' order
+
+
+def policy_config(name: str, **overrides: Any) -> PolicyConfig:
+    """The preset `name` with `overrides` applied; a typo in either gets the closest name."""
+    check_name("policy preset", name, POLICY_PRESETS)
+    known = {f.name for f in dataclasses.fields(PolicyConfig)}
+    for key in overrides:
+        check_name("policy config field", key, known)
+    return dataclasses.replace(POLICY_PRESETS[name], **overrides)

@@ -1,0 +1,80 @@
+"""Per-view image encoder: uint8 pixels → N tokens of width D with a learned view embedding.
+
+Owns the pixel conversion, the visual trunk (a strided conv stem for CPUs, or a SigLIP-like patch
+ViT at pi0 size), the projection to the backbone width and the view embeddings. The trunk's
+weights are shared by all views (as pi0 shares SigLIP); the view embedding tells them apart.
+Knows nothing of routing, prompts or actions.
+"""
+
+import torch
+from torch import nn
+
+from selvla.model.config import ModelSize
+from selvla.model.transformer import ViTBlock
+
+
+class ConvStem(nn.Module):
+    """64 px → 4x4 tokens: a 4x4/4 patchify conv, then two 3x3/2 convs.
+
+    Cheap on a CPU (about 6 MFLOP per 64 px image) yet sees every pixel.
+    """
+
+    def __init__(self, width: int) -> None:
+        super().__init__()
+        hidden = max(width // 2, 8)
+        self.layers = nn.Sequential(
+            nn.Conv2d(3, hidden // 2, kernel_size=4, stride=4),
+            nn.GELU(),
+            nn.Conv2d(hidden // 2, hidden, kernel_size=3, stride=2, padding=1),
+            nn.GELU(),
+            nn.Conv2d(hidden, width, kernel_size=3, stride=2, padding=1),
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """x: [B, 3, H, W] float → [B, (H/16)*(W/16), C]."""
+        return self.layers(x).flatten(2).transpose(1, 2)
+
+
+class PatchViT(nn.Module):
+    """SigLIP-like ViT: patch embedding, learned positions, pre-LN blocks, final LayerNorm."""
+
+    def __init__(self, dims: ModelSize) -> None:
+        super().__init__()
+        p, w = dims.patch_size, dims.encoder_width
+        self.patch = nn.Conv2d(3, w, kernel_size=p, stride=p)
+        self.position = nn.Parameter(torch.zeros(1, dims.tokens_per_view, w))
+        self.blocks = nn.ModuleList(
+            ViTBlock(w, dims.encoder_heads, dims.encoder_mlp) for _ in range(dims.encoder_depth)
+        )
+        self.norm = nn.LayerNorm(w)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """x: [B, 3, H, W] float → [B, (H/p)*(W/p), C]."""
+        x = self.patch(x).flatten(2).transpose(1, 2) + self.position
+        for block in self.blocks:
+            x = block(x)
+        return self.norm(x)
+
+
+class ImageEncoder(nn.Module):
+    """Shared visual trunk + projection to D + per-view embedding."""
+
+    def __init__(self, dims: ModelSize, views: tuple[str, ...]) -> None:
+        super().__init__()
+        self.trunk: nn.Module = (
+            ConvStem(dims.encoder_width) if dims.encoder == "conv" else PatchViT(dims)
+        )
+        self.project = nn.Linear(dims.encoder_width, dims.width)
+        self.norm = nn.LayerNorm(dims.width)
+        n = dims.tokens_per_view
+        # The conv stem has no positions of its own; the ViT adds its own inside the trunk.
+        self.position = nn.Parameter(torch.randn(1, n, dims.width) * 0.02)
+        self.view_embedding = nn.ParameterDict(
+            {view: nn.Parameter(torch.randn(dims.width) * 0.02) for view in views}
+        )
+
+    def forward(self, images: torch.Tensor, view: str) -> torch.Tensor:
+        """images: [B, H, W, 3] uint8 → tokens [B, N, D] float32."""
+        x = images.permute(0, 3, 1, 2).float() * (2.0 / 255.0) - 1.0
+        tokens = self.project(self.trunk(x)) + self.position
+        return self.norm(tokens) + self.view_embedding[view]

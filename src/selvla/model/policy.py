@@ -1,0 +1,302 @@
+"""The policy: encoders → (router + gated channel fusion | sequence concat) → backbone → expert.
+
+Owns the wiring of the components, the narrow interface (`compute_loss`, `predict_action_chunk`,
+`reset`) and checkpoints. State and actions are normalised here with the normaliser the policy
+carries in its checkpoint. Knows nothing of datasets on disk, training loops or the simulator.
+"""
+
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors.torch import load_file, save_file
+from torch import nn
+
+from selvla.core import atomic
+from selvla.core.constants import ACTION, OBS_STATE
+from selvla.core.errors import CheckpointError, InvalidValueError
+from selvla.data.normalizer import Normalizer
+from selvla.model.action_expert import ActionExpert
+from selvla.model.backbone import Backbone, KVCache
+from selvla.model.camera_router import CameraRouter
+from selvla.model.config import PolicyConfig
+from selvla.model.flow_matching import euler_sample, interpolate, sample_time
+from selvla.model.gated_fusion import GatedChannelFusion
+from selvla.model.image_encoder import ImageEncoder
+from selvla.model.losses import binary_focal_loss, flow_matching_loss, router_accuracy
+from selvla.model.observation import Observation, parse_observation
+from selvla.model.prompt_tokenizer import HashedWordTokenizer, PromptEmbedding
+
+FORMAT_VERSION = 1
+"""Bumped whenever a checkpoint written by older code would load into different behaviour."""
+
+CONFIG_FILE = "config.json"
+WEIGHTS_FILE = "model.safetensors"
+
+
+@dataclass
+class Prefix:
+    """What the backbone made of an observation.
+
+    Attributes:
+        cache: per-layer keys/values of the prefix.
+        mask: [B, N_prefix] bool, False = padding (prompt padding, missing views in sequences).
+        weights: [B, K-1] router weights after masking and skipping, or None without a router.
+        logits: [B, K-1] router logits, or None.
+        available: [B, K-1] bool, the routed views' sensor masks.
+    """
+
+    cache: KVCache
+    mask: torch.Tensor
+    weights: torch.Tensor | None
+    logits: torch.Tensor | None
+    available: torch.Tensor
+
+
+class Policy(nn.Module):
+    """A routed (or static-fusion baseline) flow-matching VLA policy."""
+
+    def __init__(self, config: PolicyConfig, normalizer: Normalizer) -> None:
+        super().__init__()
+        dims = config.dims
+        self.config = config
+        self.normalizer = normalizer
+        self.tokenizer = HashedWordTokenizer(dims.vocab_size, dims.prompt_tokens)
+        self.image_encoder = ImageEncoder(dims, config.views)
+        self.prompt_embedding = PromptEmbedding(dims.vocab_size, dims.prompt_tokens, dims.width)
+        self.state_proj = nn.Linear(config.state_dim, dims.width)
+        self.backbone = Backbone(dims)
+        self.action_expert = ActionExpert(dims, config.horizon, config.action_dim)
+        self.fusion = (
+            GatedChannelFusion(len(config.routed_views), dims.width)
+            if config.fusion == "channel"
+            else None
+        )
+        self.router = CameraRouter(config) if config.has_router else None
+        self.lora: dict[str, Any] | None = None
+        """Set by `apply_lora`; recorded in checkpoints so that loading re-applies it."""
+
+    @property
+    def device(self) -> torch.device:
+        return next(self.parameters()).device
+
+    @property
+    def num_prefix_tokens(self) -> int:
+        """Tokens the backbone attends over: image tokens + prompt tokens + 1 state token."""
+        dims = self.config.dims
+        views = len(self.config.views) if self.config.fusion == "sequence" else 1
+        return views * dims.tokens_per_view + dims.prompt_tokens + 1
+
+    def reset(self) -> None:
+        """Start of an episode. The policy keeps no state between chunks; kept for the interface."""
+
+    def trainable_parameters(self) -> list[nn.Parameter]:
+        return [p for p in self.parameters() if p.requires_grad]
+
+    # ---- prefix ----------------------------------------------------------------------------
+
+    def _encode(self, obs: Observation, view: str, rows: torch.Tensor) -> torch.Tensor:
+        """Tokens [B, N, D] of `view`, encoding only the samples where rows [B] is True.
+
+        The others are zeros, exactly what gating by a weight of 0 or a missing sensor yields,
+        so not encoding them changes no output.
+        """
+        images = obs.images[view]
+        if rows.device.type == "meta" or bool(rows.all()):
+            return self.image_encoder(images, view) * rows[:, None, None]
+        dims = self.config.dims
+        out = images.new_zeros((len(images), dims.tokens_per_view, dims.width), dtype=torch.float32)
+        if bool(rows.any()):
+            out[rows] = self.image_encoder(images[rows], view)
+        return out
+
+    def _route(
+        self, obs: Observation, anchor: torch.Tensor, prompt: tuple[torch.Tensor, torch.Tensor],
+        state: torch.Tensor, available: torch.Tensor, cached: dict[str, torch.Tensor],
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:  # fmt: skip
+        """Router weights [B, K-1] (all ones × availability without a router) and logits."""
+        if self.router is None:
+            return available.to(torch.float32), None
+        view = self.router.reads_view
+        if view not in cached:
+            cached[view] = self._encode(obs, view, obs.image_masks[view])
+        return self.router(cached[view], prompt[0], prompt[1], state, available)
+
+    def embed_prefix(
+        self, obs: Observation, skip_threshold: float = 0.0, hard: bool = True
+    ) -> Prefix:
+        """Encode the views, fuse them, embed prompt and state, and run the backbone.
+
+        skip_threshold: routed views with a weight below it get weight 0. With `hard`, views
+        whose weight is 0 (or whose sensor is missing) are not encoded at all; without it they
+        are encoded and multiplied by 0, the soft path that hard skipping must reproduce.
+        """
+        cfg = self.config
+        state = self.normalizer.normalize(OBS_STATE, obs.state)
+        ids, prompt_mask = (t.to(self.device) for t in self.tokenizer(obs.prompts))
+        prompt = self.prompt_embedding(ids)
+        routed = cfg.routed_views
+        available = torch.stack([obs.image_masks[v] for v in routed], dim=1)
+        weights = logits = None
+        if cfg.fusion == "sequence":
+            masks = [obs.image_masks[v] for v in cfg.views]
+            images = torch.cat(
+                [self._encode(obs, v, m if hard else m | True) * m[:, None, None]
+                 for v, m in zip(cfg.views, masks, strict=True)], dim=1
+            )  # fmt: skip
+            n = cfg.dims.tokens_per_view
+            image_mask = torch.cat([m[:, None].expand(-1, n) for m in masks], dim=1)
+        else:
+            assert self.fusion is not None
+            anchor_mask = obs.image_masks[cfg.anchor_view]
+            cached = {cfg.anchor_view: self._encode(obs, cfg.anchor_view, anchor_mask)}
+            weights, logits = self._route(obs, cached[cfg.anchor_view], (prompt, prompt_mask),
+                                          state, available, cached)  # fmt: skip
+            if skip_threshold > 0:
+                weights = torch.where(weights < skip_threshold, torch.zeros_like(weights), weights)
+            views = []
+            for i, view in enumerate(routed):
+                needed = (weights[:, i] > 0) & available[:, i] if hard else available[:, i] | True
+                tokens = cached.get(view)
+                if tokens is None:
+                    tokens = self._encode(obs, view, needed)
+                views.append(tokens * available[:, i, None, None])
+            images = self.fusion(cached[cfg.anchor_view], torch.stack(views, dim=1), weights)
+            image_mask = torch.ones(images.shape[:2], dtype=torch.bool, device=images.device)
+            if self.router is None:
+                weights = None  # fixed ones are not router output
+        state_token = self.state_proj(state)[:, None]
+        tokens = torch.cat([images, prompt, state_token], dim=1)
+        ones = torch.ones((len(state), 1), dtype=torch.bool, device=state.device)
+        mask = torch.cat([image_mask, prompt_mask, ones], dim=1)
+        return Prefix(self.backbone(tokens, mask), mask, weights, logits, available)
+
+    # ---- interface -------------------------------------------------------------------------
+
+    def compute_loss(self, batch: Mapping[str, Any]) -> tuple[torch.Tensor, dict[str, float]]:
+        """Training loss of one batch of the data contract.
+
+        batch: images [B, S, S, 3] uint8 per view, state [B, 7], action [B, H, 7],
+        action_is_pad [B, H], task list[str], and camera labels [B, K-1] when the router is
+        supervised (routing_loss_weight > 0). Returns (L_action + λ·L_routing, float metrics).
+        """
+        cfg = self.config
+        obs = parse_observation(batch, cfg, self.device, training=True)
+        if cfg.has_router and cfg.routing_loss_weight > 0 and obs.camera_labels is None:
+            raise InvalidValueError(
+                f"routing_loss_weight={cfg.routing_loss_weight} needs camera labels in the batch "
+                "(load the dataset with labels=...), or set routing_loss_weight=0 (no labels)"
+            )
+        assert obs.actions is not None
+        prefix = self.embed_prefix(obs, hard=False)
+        actions = self.normalizer.normalize(ACTION, obs.actions)
+        noise = torch.randn_like(actions)
+        t = sample_time(len(actions), cfg.time_beta, actions.device)
+        noisy, target = interpolate(actions, noise, t)
+        velocity = self.action_expert(noisy, t, prefix.cache, prefix.mask)
+        is_pad = obs.action_is_pad
+        if is_pad is None:
+            is_pad = torch.zeros(actions.shape[:2], dtype=torch.bool, device=actions.device)
+        loss_action = flow_matching_loss(velocity, target, is_pad)
+        loss = loss_action
+        metrics = {"loss_action": float(loss_action.detach())}
+        if prefix.weights is not None:
+            for view, w in zip(cfg.routed_views, prefix.weights.mean(0).tolist(), strict=True):
+                metrics[f"router_weight/{view}"] = w
+        if prefix.weights is not None and obs.camera_labels is not None:
+            kind = {"logits": prefix.logits} if cfg.router_activation == "sigmoid" else {
+                "probs": prefix.weights}  # fmt: skip
+            loss_routing = binary_focal_loss(
+                obs.camera_labels, cfg.focal_alpha, cfg.focal_gamma, valid=prefix.available, **kind
+            )
+            if cfg.routing_loss_weight > 0:
+                loss = loss + cfg.routing_loss_weight * loss_routing
+            metrics["loss_routing"] = float(loss_routing.detach())
+            metrics["router_accuracy"] = float(
+                router_accuracy(prefix.weights, obs.camera_labels, prefix.available)
+            )
+        metrics["loss"] = float(loss.detach())
+        return loss, metrics
+
+    @torch.no_grad()
+    def predict_action_chunk(
+        self, obs: Mapping[str, Any], noise: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Sample one action chunk with `flow_steps` Euler steps; the prefix is computed once.
+
+        obs: the batch dict without actions. noise: [B, H, A] or None (drawn from the global RNG).
+        Returns (actions [B, H, A] float32 in raw units, router weights [B, K-1] or None).
+        Routed views whose weight is under `config.skip_threshold` are not encoded.
+        """
+        cfg = self.config
+        parsed = parse_observation(obs, cfg, self.device)
+        prefix = self.embed_prefix(parsed, skip_threshold=cfg.skip_threshold)
+        shape = (parsed.batch_size, cfg.horizon, cfg.action_dim)
+        if noise is None:
+            noise = torch.randn(shape, device=self.device)
+        elif tuple(noise.shape) != shape:
+            raise InvalidValueError(
+                f"noise: expected float32{list(shape)}, got {list(noise.shape)}"
+            )
+
+        def velocity(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+            return self.action_expert(x, t, prefix.cache, prefix.mask)
+
+        actions = euler_sample(velocity, noise.to(self.device), cfg.flow_steps)
+        return self.normalizer.unnormalize(ACTION, actions).float(), prefix.weights
+
+    # ---- checkpoints -----------------------------------------------------------------------
+
+    def save_pretrained(self, directory: str | Path) -> Path:
+        """Write `model.safetensors` + `config.json` (format version, policy config, normaliser
+        config, LoRA settings) into `directory`, each file atomically."""
+        directory = Path(directory)
+        state = {k: v.detach().contiguous().cpu() for k, v in self.state_dict().items()}
+        with atomic.atomic_path(directory / WEIGHTS_FILE) as tmp:
+            save_file(state, str(tmp), metadata={"format_version": str(FORMAT_VERSION)})
+        atomic.write_json(
+            directory / CONFIG_FILE,
+            {
+                "format_version": FORMAT_VERSION,
+                "policy": self.config.to_dict(),
+                "normalizer": self.normalizer.config(),
+                "lora": self.lora,
+            },
+        )
+        return directory
+
+    @classmethod
+    def from_pretrained(cls, directory: str | Path, device: str | torch.device = "cpu") -> "Policy":
+        """Rebuild a policy saved by `save_pretrained`, LoRA adapters included."""
+        directory = Path(directory)
+        config_path, weights_path = directory / CONFIG_FILE, directory / WEIGHTS_FILE
+        for path in (config_path, weights_path):
+            if not path.is_file():
+                raise CheckpointError(f"checkpoint file {path} is missing")
+        try:
+            meta = json.loads(config_path.read_text())
+        except json.JSONDecodeError as error:
+            raise CheckpointError(f"{config_path} is not valid JSON: {error}") from error
+        version = meta.get("format_version")
+        if version != FORMAT_VERSION:
+            raise CheckpointError(
+                f"{config_path}: format_version {version!r}, this code reads {FORMAT_VERSION}"
+            )
+        policy = cls(
+            PolicyConfig.from_dict(meta["policy"]), Normalizer.from_config(meta["normalizer"])
+        )
+        if meta.get("lora"):
+            from selvla.model.lora import apply_lora  # lora imports policy; import lazily
+
+            apply_lora(policy, verbose=False, **meta["lora"])
+        state = load_file(str(weights_path))
+        missing, unexpected = policy.load_state_dict(state, strict=False)
+        if missing or unexpected:
+            raise CheckpointError(
+                f"{weights_path} does not match {config_path}: missing {sorted(missing)[:5]}, "
+                f"unexpected {sorted(unexpected)[:5]}"
+            )
+        return policy.to(device)
