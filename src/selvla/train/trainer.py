@@ -52,6 +52,21 @@ def check_dataset(config: TrainConfig, data_path: Path) -> dict[str, Any]:
     from selvla.data import DatasetReader
 
     reader = DatasetReader(data_path)
+    policy_config = config.policy_config()
+    for view in policy_config.views:
+        if view not in reader.views:
+            raise DatasetError(
+                f"dataset {data_path} lacks view {view!r} that policy {config.policy!r} reads; "
+                f"it has: {', '.join(reader.views)}"
+            )
+        shape = reader.features[image_key(view)]["shape"]
+        if tuple(shape[:2]) != (policy_config.dims.image_size,) * 2:
+            raise DatasetError(
+                f"dataset {data_path} has {view} images of {shape[0]}x{shape[1]} px, model size "
+                f"{config.size!r} expects {policy_config.dims.image_size}x"
+                f"{policy_config.dims.image_size}; collect with --image-size "
+                f"{policy_config.dims.image_size} or choose another --size"
+            )
     sources = list(reader.label_sources)
     if config.label_source is not None and config.label_source not in sources:
         raise DatasetError(
@@ -65,20 +80,16 @@ def check_dataset(config: TrainConfig, data_path: Path) -> dict[str, Any]:
         "path": str(data_path),
         "episodes": len(episodes),
         "label_sources": sources,
-        "seeds": sorted({int(s) for e in episodes if (s := _field(e, "seed")) is not None}),
+        "tasks": sorted({e.task_name for e in episodes}),
+        "seeds": sorted({int(e.seed) for e in episodes}),
     }
-
-
-def _field(record: Any, name: str) -> Any:
-    return record.get(name) if isinstance(record, dict) else getattr(record, name, None)
 
 
 def default_dataset(config: TrainConfig, data_path: Path) -> Any:
     from selvla.data import Dataset
 
-    return Dataset(
-        data_path, views=config.views, horizon=config.horizon, labels=config.label_source
-    )
+    views = config.policy_config().views
+    return Dataset(data_path, views=views, horizon=config.horizon, labels=config.label_source)
 
 
 def default_policy(config: TrainConfig, stats: dict[str, Any]) -> nn.Module:
@@ -91,18 +102,15 @@ def default_policy(config: TrainConfig, stats: dict[str, Any]) -> nn.Module:
 
 
 def load_base_policy(policy: nn.Module, base_run: Path) -> dict[str, int]:
-    """Copy every weight of `base_run`'s policy whose name and shape match (paper III-A: the
-    routed policy starts from the base VLA; its router and fusion start fresh)."""
-    from selvla.model import Policy
+    """Copy the weights `policy` shares with `base_run`'s policy (paper III-A: the routed
+    policy starts from the base VLA; router, gates and fusion start fresh)."""
+    from selvla.model import Policy, load_base_weights
 
     base_dir = base_run / POLICY_DIR
     if not base_dir.exists():
         raise CheckpointError(f"--init-from {base_run}: no exported policy at {base_dir}")
-    base = Policy.from_pretrained(base_dir)
-    own = policy.state_dict()
-    matching = {k: v for k, v in base.state_dict().items() if k in own and own[k].shape == v.shape}
-    policy.load_state_dict(matching, strict=False)
-    return {"loaded": len(matching), "fresh": len(own) - len(matching)}
+    report = load_base_weights(policy, Policy.from_pretrained(base_dir))  # type: ignore[arg-type]
+    return {key: len(names) for key, names in report.items()}
 
 
 class _LossModule(nn.Module):
