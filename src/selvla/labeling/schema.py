@@ -1,0 +1,172 @@
+"""The VLM's answer: its JSON schema (sent as `response_format`) and a strict parser.
+
+A chunk answer holds the four reasoning steps of the appendix prompt (movement, gripper, visual
+cues, sequence check), the phase (an enum of the workflow's phases), one boolean per routed camera
+and a one-line summary that becomes the next chunks' action history. The parser accepts what
+real servers return (code fences, a <think> block, prose around the object) and rejects anything
+it cannot read unambiguously, with a message that says why: never a silently wrong label.
+It knows workflows, not backends or datasets.
+"""
+
+import json
+import re
+from dataclasses import dataclass, field
+from typing import Any
+
+from selvla.core.errors import SelvlaError
+from selvla.labeling.workflow import Workflow
+
+REASONING_KEYS = ("movement", "gripper", "visual_cues", "sequence_check")
+"""The four reasoning steps, asked before the decision so the model reasons first."""
+
+MAX_ANSWER_CHARS = 20_000
+"""Longer answers are a model that ignored the schema and rambled; they are rejected."""
+
+MAX_SUMMARY_CHARS = 200
+MAX_REASONING_CHARS = 400
+
+_THINK = re.compile(r"<think>.*?</think>", re.DOTALL | re.IGNORECASE)
+_FENCE = re.compile(r"```(?:json|JSON)?\s*(.*?)```", re.DOTALL)
+
+
+class AnswerError(SelvlaError):
+    """A VLM answer that cannot be turned into a label; the message says what was wrong."""
+
+
+@dataclass(frozen=True)
+class ChunkAnswer:
+    """A validated answer for one chunk.
+
+    Attributes:
+        phase: a phase name of the workflow.
+        cameras: routed view → whether the VLM calls it active.
+        summary: one line, at most `MAX_SUMMARY_CHARS`, for the action history.
+        reasoning: the four reasoning steps (possibly empty strings).
+    """
+
+    phase: str
+    cameras: dict[str, bool]
+    summary: str
+    reasoning: dict[str, str] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            **self.reasoning,
+            "phase": self.phase,
+            "cameras": self.cameras,
+            "summary": self.summary,
+        }
+
+
+def answer_schema(workflow: Workflow) -> dict[str, Any]:
+    """JSON schema of an answer for `workflow`: phase as an enum, cameras as booleans."""
+    text = {"type": "string", "maxLength": MAX_REASONING_CHARS}
+    return {
+        "type": "object",
+        "properties": {
+            **{key: dict(text) for key in REASONING_KEYS},
+            "phase": {"type": "string", "enum": list(workflow.distinct_phases)},
+            "cameras": {
+                "type": "object",
+                "properties": {view: {"type": "boolean"} for view in workflow.views},
+                "required": list(workflow.views),
+                "additionalProperties": False,
+            },
+            "summary": {"type": "string", "maxLength": MAX_SUMMARY_CHARS},
+        },
+        "required": [*REASONING_KEYS, "phase", "cameras", "summary"],
+        "additionalProperties": False,
+    }
+
+
+def _extract_object(text: str) -> dict[str, Any]:
+    """The one JSON object in `text`, from a fence if there is one, else the first that parses."""
+    text = _THINK.sub("", text).strip()
+    fenced = _FENCE.findall(text)
+    candidates = [f.strip() for f in fenced] if fenced else [text]
+    decoder = json.JSONDecoder()
+    for candidate in candidates:
+        for match in re.finditer(r"\{", candidate):
+            try:
+                obj, _ = decoder.raw_decode(candidate, match.start())
+            except json.JSONDecodeError:
+                continue
+            if isinstance(obj, dict):
+                return obj
+    if not text:
+        raise AnswerError("empty answer")
+    opened, closed = text.count("{"), text.count("}")
+    if opened > closed:
+        raise AnswerError(
+            f"truncated JSON: {opened} '{{' but {closed} '}}' (answer cut off; raise max_tokens)"
+        )
+    excerpt = text[:80].replace("\n", " ")
+    raise AnswerError(f"no JSON object in the answer (starts {excerpt!r})")
+
+
+def _as_bool(view: str, value: Any) -> bool:
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, int) and value in (0, 1):
+        return bool(value)
+    if isinstance(value, str) and value.strip().lower() in ("true", "false"):
+        return value.strip().lower() == "true"
+    raise AnswerError(f"camera {view!r} must be true or false, got {value!r}")
+
+
+def _one_line(value: Any, limit: int) -> str:
+    line = " ".join(str(value).split())
+    return line if len(line) <= limit else line[: limit - 1] + "…"
+
+
+def parse_answer(text: str, workflow: Workflow, max_chars: int = MAX_ANSWER_CHARS) -> ChunkAnswer:
+    """Validate a raw VLM answer against `workflow`; raise `AnswerError` saying what is wrong.
+
+    Accepted leniently (the meaning is unambiguous): code fences, a <think> block, prose around
+    the object, phase case and spacing, cameras as 0/1 or "true"/"false" or as a list of active
+    view names, an over-long summary or reasoning (cut to one line). Rejected: an over-long
+    answer, no or truncated JSON, a phase outside the workflow, a missing or unknown camera.
+    """
+    if not isinstance(text, str):
+        raise AnswerError(f"answer must be text, got {type(text).__name__}")
+    if len(text) > max_chars:
+        raise AnswerError(f"answer is {len(text)} characters, over the limit of {max_chars}")
+    obj = _extract_object(text)
+    for key in ("phase", "cameras", "summary"):
+        if key not in obj:
+            raise AnswerError(f"answer lacks {key!r} (keys: {', '.join(map(str, obj)) or 'none'})")
+    phase_text = obj["phase"]
+    if not isinstance(phase_text, str):
+        raise AnswerError(f"phase must be a string, got {phase_text!r}")
+    phases = {p.lower(): p for p in workflow.distinct_phases}
+    phase = phases.get(phase_text.strip().lower().replace(" ", "_"))
+    if phase is None:
+        raise AnswerError(
+            f"phase {phase_text!r} is not in workflow {workflow.task!r} "
+            f"(valid: {', '.join(workflow.distinct_phases)})"
+        )
+    raw_cameras = obj["cameras"]
+    if isinstance(raw_cameras, list):
+        names = [str(v).strip().lower() for v in raw_cameras]
+        unknown = [n for n in names if n not in workflow.views]
+        if unknown:
+            raise AnswerError(f"unknown cameras {unknown} (valid: {', '.join(workflow.views)})")
+        cameras = {view: view in names for view in workflow.views}
+    elif isinstance(raw_cameras, dict):
+        keyed = {str(k).strip().lower(): v for k, v in raw_cameras.items()}
+        unknown = sorted(set(keyed) - set(workflow.views))
+        if unknown:
+            raise AnswerError(f"unknown cameras {unknown} (valid: {', '.join(workflow.views)})")
+        missing = [v for v in workflow.views if v not in keyed]
+        if missing:
+            raise AnswerError(f"cameras lacks {missing} (expected all of {list(workflow.views)})")
+        cameras = {view: _as_bool(view, keyed[view]) for view in workflow.views}
+    else:
+        raise AnswerError(f"cameras must be an object of booleans, got {raw_cameras!r}")
+    reasoning = {k: _one_line(obj[k], MAX_REASONING_CHARS) for k in REASONING_KEYS if k in obj}
+    return ChunkAnswer(
+        phase=phase,
+        cameras=cameras,
+        summary=_one_line(obj["summary"], MAX_SUMMARY_CHARS),
+        reasoning=reasoning,
+    )
