@@ -1,0 +1,157 @@
+"""Collecting expert demonstrations into a dataset: the plan, seeds, skipping failures, resume.
+
+Owns which seeds run and in what order: tasks one after another, seeds counting up from the
+plan's first seed per task, an episode whose expert fails any sub-task skipped (its seed is
+recorded as failed). The plan and the seeds tried live in the writer's progress file, so a rerun
+with the same plan continues where the last one stopped. The expert is injected, so this module
+knows only the `Episode` it returns, not the simulator.
+"""
+
+import json
+import os
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from selvla.core.episode import Episode
+from selvla.core.errors import DatasetError, InvalidValueError
+from selvla.data import layout
+from selvla.data.reader import DatasetReader
+from selvla.data.writer import DatasetWriter, WriterConfig
+
+Expert = Callable[..., Episode]
+"""`expert(task, seed, image_size=..., views=...) -> Episode`, e.g. `selvla.sim.run_expert`."""
+
+
+@dataclass(frozen=True)
+class CollectPlan:
+    """What to collect.
+
+    Attributes:
+        tasks: task names, collected in this order.
+        episodes_per_task: successful episodes wanted per task.
+        first_seed: seeds per task count up from here.
+        max_failures: give up on a task after this many failed seeds in a row.
+    """
+
+    tasks: tuple[str, ...]
+    episodes_per_task: int
+    first_seed: int = 0
+    max_failures: int = 20
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "tasks", tuple(self.tasks))
+        if not self.tasks or len(set(self.tasks)) != len(self.tasks):
+            raise InvalidValueError(f"tasks must be distinct and non-empty, got {self.tasks}")
+        if self.episodes_per_task < 1:
+            raise InvalidValueError(f"episodes per task must be ≥ 1, got {self.episodes_per_task}")
+        if self.max_failures < 1:
+            raise InvalidValueError(f"max_failures must be ≥ 1, got {self.max_failures}")
+
+
+@dataclass
+class CollectReport:
+    """What a collection did; `seconds` counts only this run's work."""
+
+    root: str
+    episodes: int
+    frames: int
+    resumed_from: int
+    failed_seeds: dict[str, list[int]] = field(default_factory=dict)
+    seconds: float = 0.0
+    already_complete: bool = False
+
+
+def collect(
+    out: str | os.PathLike[str],
+    plan: CollectPlan,
+    expert: Expert,
+    config: WriterConfig,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> CollectReport:
+    """Run `expert` per the plan and write a finished dataset at `out`; resume when possible."""
+    root = Path(out)
+    plan_json = {"plan": asdict(plan), "config": config.to_json()}
+    done = _finished_collection(root)
+    if done is not None and not overwrite:
+        if done == _comparable(plan_json):
+            reader = DatasetReader(root, cache_dir=None)
+            return CollectReport(
+                str(root), len(reader.episodes), reader.num_frames, len(reader.episodes),
+                already_complete=True,
+            )  # fmt: skip
+        raise DatasetError(
+            f"{root}: a finished dataset with another plan is there; pass --overwrite to "
+            "replace it or choose another --out"
+        )
+    start = time.perf_counter()
+    with DatasetWriter(root, config, overwrite=overwrite) as writer:
+        state = writer.state
+        if state and state.get("plan") != plan_json["plan"]:
+            raise DatasetError(
+                f"{writer.progress_path}: an unfinished collection with plan {state.get('plan')} "
+                "is here; rerun with that plan to resume, or pass --overwrite"
+            )
+        tasks_state: dict[str, Any] = state.get("tasks") or {
+            task: {"collected": 0, "next_seed": plan.first_seed, "failed": []}
+            for task in plan.tasks
+        }
+        resumed_from = len(writer.episodes)
+        total = plan.episodes_per_task * len(plan.tasks)
+        bar = tqdm(
+            total=total, initial=resumed_from, desc="collect", unit="ep", disable=not progress
+        )
+        for task in plan.tasks:
+            record = tasks_state[task]
+            streak = 0
+            while record["collected"] < plan.episodes_per_task:
+                seed = record["next_seed"]
+                episode = expert(task, seed, image_size=config.image_size[0], views=config.views)
+                record["next_seed"] = seed + 1
+                if episode.success and all(episode.success.values()):
+                    writer.state = {"plan": plan_json["plan"], "tasks": tasks_state}
+                    record["collected"] += 1
+                    writer.add_episode(episode)  # commits the episode and the seeds state
+                    bar.update(1)
+                    streak = 0
+                else:
+                    record["failed"].append(seed)
+                    writer.save_state({"plan": plan_json["plan"], "tasks": tasks_state})
+                    streak += 1
+                    if streak >= plan.max_failures:
+                        raise DatasetError(
+                            f"{task}: the expert failed {streak} seeds in a row (last {seed}); "
+                            "committed episodes are kept, rerun to resume"
+                        )
+                bar.set_postfix(task=task, seed=seed)
+        bar.close()
+        writer.finalize(collection=plan_json)
+        frames = sum(r.length for r in writer.episodes)
+        return CollectReport(
+            str(root),
+            len(writer.episodes),
+            frames,
+            resumed_from,
+            {t: list(s["failed"]) for t, s in tasks_state.items()},
+            time.perf_counter() - start,
+        )
+
+
+def _finished_collection(root: Path) -> dict[str, Any] | None:
+    """The recorded plan of a finished dataset at `root`, {} if it has none, None if unfinished."""
+    if not (root / layout.INFO_PATH).is_file() or (root / layout.PROGRESS_FILE).exists():
+        return None
+    path = root / "meta" / "selvla_collection.json"
+    if not path.is_file():
+        return {}
+    return _comparable(json.loads(path.read_text()))
+
+
+def _comparable(plan_json: dict[str, Any]) -> dict[str, Any]:
+    """JSON round trip, so tuples and lists compare equal."""
+    return json.loads(json.dumps(plan_json))

@@ -1,0 +1,45 @@
+"""`selvla collect`: record scripted-expert demonstrations as a LeRobotDataset v3.0."""
+
+import argparse
+
+from selvla.core.constants import VIEWS
+from selvla.core.errors import check_name
+from selvla.data.collect import CollectPlan, collect
+from selvla.data.layout import CODECS
+from selvla.data.writer import WriterConfig
+
+
+def main(argv: list[str]) -> int:
+    from selvla.sim import TASK_NAMES, run_expert
+
+    parser = argparse.ArgumentParser(prog="selvla collect", description=__doc__)
+    parser.add_argument("--task", required=True, help=f"one of {', '.join(TASK_NAMES)} or all")
+    parser.add_argument("--episodes", type=int, default=50, help="successful episodes per task")
+    parser.add_argument("--out", required=True, help="dataset folder")
+    parser.add_argument("--image-size", type=int, default=64, help="square image side in pixels")
+    parser.add_argument("--views", nargs="+", default=list(VIEWS), help="camera views to record")
+    parser.add_argument("--codec", default="h264", help=f"one of {', '.join(CODECS)}")
+    parser.add_argument("--seed", type=int, default=0, help="first expert seed of every task")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing dataset")
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    args = parser.parse_args(argv)
+
+    tasks = TASK_NAMES if args.task == "all" else (check_name("task", args.task, TASK_NAMES),)
+    views = tuple(check_name("view", v, VIEWS) for v in args.views)
+    plan = CollectPlan(tasks=tuple(tasks), episodes_per_task=args.episodes, first_seed=args.seed)
+    config = WriterConfig(
+        views=views, image_size=(args.image_size, args.image_size), codec=args.codec
+    )
+    report = collect(
+        args.out, plan, run_expert, config, overwrite=args.overwrite, progress=not args.no_progress
+    )
+    if report.already_complete:
+        print(f"{report.root}: already complete ({report.episodes} episodes); nothing to do")
+        return 0
+    failed = sum(len(s) for s in report.failed_seeds.values())
+    resumed = f", resumed after {report.resumed_from}" if report.resumed_from else ""
+    print(
+        f"{report.root}: {report.episodes} episodes, {report.frames} frames{resumed}; "
+        f"{failed} failed expert seeds skipped; {report.seconds:.1f} s"
+    )
+    return 0
