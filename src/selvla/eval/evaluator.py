@@ -1,0 +1,159 @@
+"""`Evaluator.run(policy) -> results`: every requested task, its files and the summary.
+
+Owns the evaluation folder layout:
+
+    OUT/results.json  OUT/results.md   sub-task success with Wilson 95% intervals
+    OUT/timeline_<task>.png            router weights vs oracle labels, first episodes
+    OUT/video_<task>_<seed>.mp4        first trials with the router weights drawn on them
+    OUT/timelines_<task>.npz           the logged arrays behind the plot
+
+Knows the sim only through `selvla.sim` (`make_env`, `get_task_spec`) and the policy only
+through its narrow interface.
+"""
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from selvla.core import atomic
+from selvla.core.constants import PHASES
+from selvla.core.errors import InvalidValueError, check_name
+from selvla.eval.report import summarize, summarize_task, to_markdown
+from selvla.eval.rollout import EVAL_SEED_START, Episode, RolloutConfig, rollout_task
+from selvla.eval.timeline import plot_timelines
+from selvla.eval.video import annotate, write_video
+
+
+@dataclass
+class Evaluator:
+    """Closed-loop evaluation of one policy on `tasks`, writing into `out_dir`."""
+
+    tasks: tuple[str, ...]
+    rollout: RolloutConfig
+    out_dir: Path
+    progress: bool = True
+    make_env: Callable[..., gym.Env] | None = None
+    task_spec: Callable[[str], Any] | None = None
+
+    def __post_init__(self) -> None:
+        if self.make_env is None or self.task_spec is None:
+            from selvla.sim import TASK_NAMES, get_task_spec, make_env
+
+            self.make_env = self.make_env or make_env
+            self.task_spec = self.task_spec or get_task_spec
+            self.tasks = tuple(check_name("task", t, TASK_NAMES) for t in self.tasks)
+        self.out_dir = Path(self.out_dir)
+
+    def run(self, policy: Any, meta: dict[str, Any] | None = None) -> dict[str, Any]:
+        assert self.make_env is not None and self.task_spec is not None
+        per_task: dict[str, dict[str, Any]] = {}
+        for task in self.tasks:
+            spec = self.task_spec(task)
+            episodes, seconds = rollout_task(
+                policy,
+                task,
+                self.rollout,
+                make_env=self.make_env,
+                max_steps=int(spec.max_steps),
+                prompt=str(spec.prompt),
+                progress=self.progress,
+            )
+            summary = summarize_task(task, tuple(spec.subtasks), episodes)
+            summary["seconds"] = seconds
+            summary["prompt"] = str(spec.prompt)
+            summary["files"] = self._write_task_files(task, episodes)
+            per_task[task] = summary
+        results = summarize(per_task)
+        results["rollout"] = {
+            **{k: v for k, v in vars(self.rollout).items() if k != "views"},
+            "views": list(self.rollout.views),
+        }
+        results["meta"] = meta or {}
+        results["time"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+        atomic.write_json(self.out_dir / "results.json", results)
+        atomic.write_text(self.out_dir / "results.md", to_markdown(results))
+        return results
+
+    def _write_task_files(self, task: str, episodes: list[Episode]) -> list[str]:
+        files: list[str] = []
+        logged = [e for e in episodes[: self.rollout.timeline_trials] if len(e.oracle)]
+        if logged:
+            arrays = [
+                {"weights": e.weights, "oracle": e.oracle, "phase": e.phase, "seed": e.seed}
+                for e in logged
+            ]
+            path = plot_timelines(
+                arrays, self.out_dir / f"timeline_{task}.png", title=f"{task}: router vs oracle"
+            )
+            files.append(path.name)
+            npz = self.out_dir / f"timelines_{task}.npz"
+            with atomic.atomic_path(npz) as tmp, open(tmp, "wb") as f:
+                np.savez_compressed(
+                    f,
+                    **{
+                        f"{key}_{a['seed']}": a[key]
+                        for a in arrays
+                        for key in ("weights", "oracle", "phase")
+                    },
+                )
+            files.append(npz.name)
+        for episode in episodes[: self.rollout.record_trials]:
+            if not episode.frames:
+                continue
+            frames = []
+            for t, views in enumerate(episode.frames):
+                done = [k for k, v in episode.subtask_success.items() if v]
+                text = f"{task} seed {episode.seed} t={t} {PHASES[int(episode.phase[t])]}" + (
+                    f" | done: {', '.join(done)}" if t == len(episode.frames) - 1 else ""
+                )
+                weights = episode.weights[t] if np.isfinite(episode.weights[t]).all() else None
+                frames.append(annotate(views, weights, episode.oracle[t], text))
+            path = write_video(self.out_dir / f"video_{task}_{episode.seed}.mp4", frames)
+            files.append(path.name)
+        return files
+
+
+def evaluate_run(
+    run_dir: str | Path,
+    tasks: tuple[str, ...] | str = "all",
+    *,
+    out_dir: str | Path | None = None,
+    progress: bool = True,
+    device: str = "cpu",
+    **rollout: Any,
+) -> dict[str, Any]:
+    """Evaluate the exported policy of a training run folder.
+
+    Reads the run's resolved config for the image size and the training seeds, refuses
+    evaluation seeds that overlap them, and writes into `out_dir` (default `RUN/eval`).
+    `rollout` holds `RolloutConfig` fields (trials, num_envs, execute_steps, ...).
+    """
+    from selvla.model import Policy
+    from selvla.sim import TASK_NAMES
+    from selvla.train.trainer import POLICY_DIR, read_run
+
+    run = Path(run_dir)
+    record = read_run(run)
+    names = TASK_NAMES if tasks == "all" else ((tasks,) if isinstance(tasks, str) else tasks)
+    names = tuple(check_name("task", t, TASK_NAMES) for t in names)
+    policy = Policy.from_pretrained(run / POLICY_DIR, device=device).eval()
+    config = RolloutConfig(
+        image_size=int(record.get("image_size") or policy.config.dims.image_size),
+        views=tuple(policy.config.views),
+        **rollout,
+    )
+    eval_seeds = set(range(config.seed_start, config.seed_start + config.trials))
+    overlap = sorted(eval_seeds & set(record.get("data", {}).get("seeds", [])))
+    if overlap:
+        raise InvalidValueError(
+            f"evaluation seeds {overlap[:5]} were training seeds of {run}; evaluate on unseen "
+            f"layouts (--seed-start {EVAL_SEED_START} or above)"
+        )
+    evaluator = Evaluator(names, config, Path(out_dir) if out_dir else run / "eval", progress)
+    meta = {"run": str(run), "train": record["train"], "policy_config": policy.config.to_dict()}
+    return evaluator.run(policy, meta=meta)

@@ -1,0 +1,107 @@
+"""Evaluation results: from episodes to the per-sub-task table, as JSON and Markdown.
+
+Owns the summary (rates with Wilson intervals, per-task and overall averages, the long-horizon
+chain k → P(sub-tasks 1..k all succeed), router agreement with the oracle) and its rendering.
+Knows nothing of envs or policies.
+"""
+
+from typing import Any
+
+import numpy as np
+
+from selvla.eval.rollout import Episode
+from selvla.eval.wilson import rate_with_interval
+
+
+def router_agreement(episodes: list[Episode]) -> dict[str, float] | None:
+    """How the logged router weights match the oracle labels, over every logged step.
+
+    top1_in_oracle: the view with the largest weight is one the oracle marks active (steps
+    where the oracle marks none are skipped). mae: mean |w − label| over views and steps.
+    """
+    weights = [e.weights for e in episodes if len(e.weights) and np.isfinite(e.weights).all()]
+    if not weights:
+        return None
+    w = np.concatenate(weights)
+    o = np.concatenate(
+        [e.oracle for e in episodes if len(e.weights) and np.isfinite(e.weights).all()]
+    )
+    active = o.sum(axis=1) > 0
+    top1 = o[np.arange(len(o)), w.argmax(axis=1)] > 0.5
+    return {
+        "top1_in_oracle": float(top1[active].mean()) if active.any() else float("nan"),
+        "mae": float(np.abs(w - o).mean()),
+        "steps": len(w),
+    }
+
+
+def summarize_task(task: str, subtasks: tuple[str, ...], episodes: list[Episode]) -> dict[str, Any]:
+    n = len(episodes)
+    rates = {
+        name: rate_with_interval(sum(e.subtask_success.get(name, False) for e in episodes), n)
+        for name in subtasks
+    }
+    chain = [
+        rate_with_interval(
+            sum(all(e.subtask_success.get(s, False) for s in subtasks[: k + 1]) for e in episodes),
+            n,
+        )
+        for k in range(len(subtasks))
+    ]
+    complete = sum(all(e.subtask_success.get(s, False) for s in subtasks) for e in episodes)
+    return {
+        "trials": n,
+        "seeds": [e.seed for e in episodes],
+        "subtasks": rates,
+        "average": float(np.mean([r["rate"] for r in rates.values()])) if rates else 0.0,
+        "task_success": rate_with_interval(complete, n),
+        "chain": chain,
+        "mean_steps": float(np.mean([e.steps for e in episodes])) if episodes else 0.0,
+        "router": router_agreement(episodes),
+        "episodes": [
+            {"seed": e.seed, "steps": e.steps, "subtask_success": e.subtask_success}
+            for e in episodes
+        ],
+    }
+
+
+def summarize(per_task: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    averages = [t["average"] for t in per_task.values()]
+    return {
+        "tasks": per_task,
+        "overall": {
+            "average": float(np.mean(averages)) if averages else 0.0,
+            "std_over_tasks": float(np.std(averages, ddof=1)) if len(averages) > 1 else 0.0,
+        },
+    }
+
+
+def _pct(rate: dict[str, Any]) -> str:
+    low, high = rate["ci95"]
+    return (
+        f"{100 * rate['rate']:.0f}% ({rate['successes']}/{rate['trials']}) "
+        f"[{100 * low:.0f}, {100 * high:.0f}]"
+    )
+
+
+def to_markdown(results: dict[str, Any], title: str = "Closed-loop evaluation") -> str:
+    """Sub-task success with Wilson 95% intervals, per task, plus averages."""
+    lines = [f"## {title}", "", "| task | sub-task | success (k/n) [95% CI] |", "|---|---|---|"]
+    for task, summary in results["tasks"].items():
+        for name, rate in summary["subtasks"].items():
+            lines.append(f"| {task} | {name} | {_pct(rate)} |")
+        lines.append(f"| {task} | **all sub-tasks** | {_pct(summary['task_success'])} |")
+        lines.append(f"| {task} | *average of sub-tasks* | {100 * summary['average']:.1f}% |")
+    overall = results["overall"]
+    lines += [
+        "",
+        f"Overall average sub-task success: **{100 * overall['average']:.1f}%** "
+        f"(± {100 * overall['std_over_tasks']:.1f} over tasks).",
+    ]
+    routed = {t: s["router"] for t, s in results["tasks"].items() if s.get("router")}
+    if routed:
+        lines += ["", "| task | router top-1 in oracle | router MAE vs oracle | logged steps |"]
+        lines.append("|---|---|---|---|")
+        for task, r in routed.items():
+            lines.append(f"| {task} | {r['top1_in_oracle']:.2f} | {r['mae']:.2f} | {r['steps']} |")
+    return "\n".join(lines) + "\n"

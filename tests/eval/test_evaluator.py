@@ -1,0 +1,101 @@
+import json
+
+import numpy as np
+import pytest
+from eval_fakes import SPEC, FakeEnv, FakePolicy
+
+from selvla.core.errors import InvalidValueError
+from selvla.eval.evaluator import Evaluator
+from selvla.eval.report import summarize_task
+from selvla.eval.rollout import Episode, RolloutConfig
+from selvla.eval.wilson import wilson_interval
+
+
+def _evaluator(tmp_path, **kw):
+    config = RolloutConfig(
+        **{
+            "trials": 3,
+            "image_size": 16,
+            "views": ("wrist", "thermal"),
+            "execute_steps": 2,
+            "record_trials": 1,
+            "timeline_trials": 2,
+            **kw,
+        }
+    )
+    return Evaluator(
+        ("fake",), config, tmp_path, progress=False, make_env=FakeEnv, task_spec=lambda t: SPEC
+    )
+
+
+def test_eval_on_short_episodes_writes_its_files(tmp_path):
+    policy = FakePolicy()
+    results = _evaluator(tmp_path).run(policy)
+    task = results["tasks"]["fake"]
+    assert task["trials"] == 3 and task["seeds"] == [100000, 100001, 100002]
+    assert all(e["steps"] == 6 for e in task["episodes"])
+    # 6 steps / 2 executed per chunk = 3 chunks per episode, one env → 9 policy calls
+    assert policy.calls == 9
+    assert task["subtasks"]["second"]["successes"] == 0
+    expected_first = sum(np.random.default_rng(s).integers(0, 255) > 127 for s in task["seeds"])
+    assert task["subtasks"]["first"]["successes"] == expected_first
+    for name in ("results.json", "results.md", "timeline_fake.png", "timelines_fake.npz"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    assert (tmp_path / f"video_fake_{task['seeds'][0]}.mp4").stat().st_size > 0
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert saved["tasks"]["fake"]["router"]["steps"] == 12  # 2 timeline trials x 6 steps
+    # logged after each step t = 1..6, thermal while t < 3: argmax (thermal) right 2 of 6
+    assert saved["tasks"]["fake"]["router"]["top1_in_oracle"] == pytest.approx(1 / 3)
+    assert "| fake | first |" in (tmp_path / "results.md").read_text()
+
+
+def test_parallel_slots_reset_with_their_own_seeds(tmp_path):
+    import gymnasium as gym
+
+    from selvla.eval import rollout
+
+    # Two in-process envs, five trials: slots are refilled as episodes end.
+    original = rollout.make_vector_env
+
+    def sync(task, config, num_envs, make_env):
+        import functools
+
+        factory = functools.partial(make_env, task, image_size=16, views=config.views)
+        return gym.vector.SyncVectorEnv(
+            [factory] * num_envs, autoreset_mode=gym.vector.AutoresetMode.DISABLED
+        )
+
+    rollout.make_vector_env = sync
+    try:
+        results = _evaluator(tmp_path, trials=5, num_envs=2).run(FakePolicy())
+    finally:
+        rollout.make_vector_env = original
+    task = results["tasks"]["fake"]
+    assert task["seeds"] == list(range(100000, 100005))
+    expected = [np.random.default_rng(s).integers(0, 255) > 127 for s in task["seeds"]]
+    assert [e["subtask_success"]["first"] for e in task["episodes"]] == expected
+
+
+def test_wilson_interval_matches_known_values():
+    assert wilson_interval(0, 10) == pytest.approx((0.0, 0.2775), abs=1e-4)
+    assert wilson_interval(5, 10) == pytest.approx((0.2366, 0.7634), abs=1e-4)
+    assert wilson_interval(10, 10) == pytest.approx((0.7225, 1.0), abs=1e-4)
+    with pytest.raises(InvalidValueError):
+        wilson_interval(3, 2)
+
+
+def test_chain_is_the_long_horizon_curve():
+    def ep(a, b):
+        empty = np.zeros((0, 3), np.float32)
+        return Episode(0, {"a": a, "b": b}, 1, empty, empty, np.zeros(0, np.int64))
+
+    summary = summarize_task("t", ("a", "b"), [ep(True, True), ep(True, False), ep(False, True)])
+    assert [c["successes"] for c in summary["chain"]] == [2, 1]
+    assert summary["subtasks"]["b"]["successes"] == 2
+    assert summary["task_success"]["successes"] == 1
+    assert summary["average"] == pytest.approx(2 / 3)
+
+
+def test_bad_rollout_values_are_named():
+    with pytest.raises(InvalidValueError, match="trials=0"):
+        RolloutConfig(trials=0)
