@@ -71,10 +71,10 @@ def render_history(history: list[HistoryEntry], fps: float = FPS) -> str:
     for entry in history[-HISTORY_CHUNKS:]:
         phase = _title(entry.phase) if entry.phase else "unknown (no valid answer)"
         lines.append(
-            f"\n- clip {entry.chunk_index} ({entry.start / fps:.1f}-{entry.end / fps:.1f} s), "
+            f"- clip {entry.chunk_index} ({entry.start / fps:.1f}-{entry.end / fps:.1f} s), "
             f"phase {phase}: {entry.summary}"
         )
-    return "".join(lines)
+    return "\n".join(lines)
 
 
 class PromptBuilder:
