@@ -1,0 +1,280 @@
+"""The Gymnasium environment of the work cell, one class for every task.
+
+Owns the control loop (15 Hz control, 510 Hz physics), action validation, the observation
+(LeRobot style: `{"pixels": {view: uint8[H, W, 3]}, "agent_pos": float32[7]}`) and the `info`
+dict (prompt, phase, oracle labels, sub-task success). One `mujoco.Renderer` is switched between
+RGB, segmentation (thermal) and depth (tactile) so a step with four views stays cheap.
+
+Knows nothing of datasets or policies. The scripted expert lives inside as the phase tracker
+(`expert_action()` asks it for the expert's action).
+"""
+
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+from selvla.core.constants import ACTION_DIM, FPS, PHASES, STATE_DIM, VIEWS
+from selvla.core.errors import InvalidValueError, check_name
+from selvla.sim import robot, workcell
+from selvla.sim.expert import ScriptedExpert
+from selvla.sim.tactile import TactileConfig, TactileSensor
+from selvla.sim.tasks import make_task
+from selvla.sim.thermal import ThermalConfig, ThermalSensor
+
+MIN_IMAGE_SIZE, MAX_IMAGE_SIZE = 16, 224
+SETTLE_SECONDS = 0.1
+"""Physics time after placing the objects, so that they rest before the first frame."""
+
+RGB_VIEWS = ("wrist", "external")
+
+
+def check_views(views: Any) -> tuple[str, ...]:
+    """Validate a sequence of view names: known, no repeats. Returns them as a tuple."""
+    if isinstance(views, str):
+        raise InvalidValueError(f"views must be a sequence of names, got the string {views!r}")
+    views = tuple(views)
+    for view in views:
+        check_name("view", view, VIEWS)
+    if len(set(views)) != len(views):
+        raise InvalidValueError(f"views must not repeat, got {views}")
+    return views
+
+
+def check_image_size(image_size: Any) -> int:
+    if isinstance(image_size, bool) or not isinstance(image_size, int | np.integer):
+        raise InvalidValueError(f"image_size must be an int, got {image_size!r}")
+    if not MIN_IMAGE_SIZE <= image_size <= MAX_IMAGE_SIZE:
+        raise InvalidValueError(
+            f"image_size must lie in [{MIN_IMAGE_SIZE}, {MAX_IMAGE_SIZE}], got {image_size}"
+        )
+    return int(image_size)
+
+
+_ACTION_NAMES = (*robot.ARM_JOINTS, "gripper")
+_ACTION_LOW = np.array([*robot.ARM_RANGES[:, 0], 0.0])
+_ACTION_HIGH = np.array([*robot.ARM_RANGES[:, 1], 1.0])
+
+
+def check_action(action: Any) -> np.ndarray:
+    """float64[7] from an action, or `InvalidValueError` naming the problem."""
+    try:
+        array = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise InvalidValueError(f"action must be numeric, got {type(action).__name__}") from error
+    if array.shape != (ACTION_DIM,):
+        raise InvalidValueError(
+            f"action must have shape ({ACTION_DIM},) = 6 target joint angles + gripper command, "
+            f"got shape {array.shape}"
+        )
+    for i, value in enumerate(array):
+        if np.isnan(value):
+            raise InvalidValueError(f"action[{i}] ({_ACTION_NAMES[i]}) is NaN")
+        if np.isinf(value):
+            raise InvalidValueError(f"action[{i}] ({_ACTION_NAMES[i]}) is {value}")
+    slack = 1e-6
+    for i, value in enumerate(array):
+        if not _ACTION_LOW[i] - slack <= value <= _ACTION_HIGH[i] + slack:
+            unit = "" if i == 6 else " rad"
+            raise InvalidValueError(
+                f"action[{i}] ({_ACTION_NAMES[i]}) = {value:.4g} is out of range "
+                f"[{_ACTION_LOW[i]:.4g}, {_ACTION_HIGH[i]:.4g}]{unit}"
+            )
+    return np.clip(array, _ACTION_LOW, _ACTION_HIGH)
+
+
+class WorkCellEnv(gym.Env):
+    """One task of the work cell.
+
+    Args:
+        task: a name of `TASK_NAMES`.
+        image_size: square image resolution of every view, in [16, 224].
+        views: which views to render (any subset of `VIEWS`; empty renders nothing).
+        render_mode: None or "rgb_array" (the views side by side).
+        max_steps: truncation horizon; defaults to the task's `max_steps`.
+        thermal, tactile: sensor models.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": FPS}
+
+    def __init__(
+        self,
+        task: str = "battery_sorting",
+        image_size: int = 64,
+        views: tuple[str, ...] = VIEWS,
+        render_mode: str | None = None,
+        max_steps: int | None = None,
+        thermal: ThermalConfig | None = None,
+        tactile: TactileConfig | None = None,
+    ) -> None:
+        self.task = make_task(task)
+        self.task_spec = self.task.spec
+        self.image_size = check_image_size(image_size)
+        self.views = check_views(views)
+        if render_mode is not None:
+            check_name("render_mode", render_mode, self.metadata["render_modes"])
+        self.render_mode = render_mode
+        self.max_steps = self.task_spec.max_steps if max_steps is None else int(max_steps)
+        if self.max_steps <= 0:
+            raise InvalidValueError(f"max_steps must be > 0, got {max_steps}")
+        self.model = workcell.build_model(self.task.objects_xml(), self.task_spec.name)
+        self.data = mujoco.MjData(self.model)
+        self.task.bind(self.model)
+        self.expert = ScriptedExpert(self.task)
+        self.thermal = ThermalSensor(thermal or ThermalConfig())
+        self.tactile = TactileSensor(tactile or TactileConfig())
+        self._renderer: mujoco.Renderer | None = None
+        self._arm_qpos = np.array([self.model.joint(j).qposadr[0] for j in robot.ARM_JOINTS])
+        self._finger_qpos = np.array([self.model.joint(j).qposadr[0] for j in robot.FINGER_JOINTS])
+        size = self.image_size
+        pixels = {
+            view: gym.spaces.Box(0, 255, (size, size, 3), dtype=np.uint8) for view in self.views
+        }
+        self.observation_space = gym.spaces.Dict(
+            {
+                "pixels": gym.spaces.Dict(pixels),
+                "agent_pos": gym.spaces.Box(-np.inf, np.inf, (STATE_DIM,), dtype=np.float32),
+            }
+        )
+        self.action_space = gym.spaces.Box(
+            _ACTION_LOW.astype(np.float32), _ACTION_HIGH.astype(np.float32), dtype=np.float32
+        )
+        self._gripper_command = 0.0
+        self._steps = 0
+        self._noise_rng = np.random.default_rng(0)
+        self._last_pixels: dict[str, np.ndarray] = {}
+
+    # --- gymnasium API -------------------------------------------------------------------------
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, Any], dict[str, Any]]:
+        super().reset(seed=seed)
+        # Layout and sensor noise draw from separate streams, so rendering fewer views never
+        # changes the layout of a seed.
+        layout_seed, noise_seed = self.np_random.integers(0, 2**63 - 1, size=2)
+        layout_rng = np.random.default_rng(int(layout_seed))
+        self._noise_rng = np.random.default_rng(int(noise_seed))
+        model, data = self.model, self.data
+        mujoco.mj_resetData(model, data)
+        home = robot.HOME_QPOS + layout_rng.uniform(-0.03, 0.03, size=6)
+        data.qpos[self._arm_qpos] = home
+        data.qpos[self._finger_qpos] = robot.FINGER_OPEN
+        data.ctrl[:6] = home
+        data.ctrl[6:8] = robot.gripper_target(0.0)
+        self.task.initialize_episode(model, data, layout_rng)
+        self._temperature = self.task.geom_temperature(model)
+        mujoco.mj_forward(model, data)
+        for _ in range(round(SETTLE_SECONDS / model.opt.timestep)):
+            mujoco.mj_step(model, data)
+        self.expert.reset(model, data)
+        self._gripper_command = 0.0
+        self._steps = 0
+        return self._observation(), self._info(self.task.subtask_success(model, data))
+
+    def step(self, action: Any) -> tuple[dict[str, Any], float, bool, bool, dict[str, Any]]:
+        action = check_action(action)
+        model, data = self.model, self.data
+        data.ctrl[:6] = action[:6]
+        data.ctrl[6:8] = robot.gripper_target(action[6])
+        self._gripper_command = float(action[6])
+        for _ in range(workcell.SUBSTEPS):
+            mujoco.mj_step(model, data)
+        diverged = not np.isfinite(data.qpos).all() or bool(
+            data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number
+        )
+        self.task.after_step(model, data)
+        self.expert.observe(model, data)
+        self._steps += 1
+        success = self.task.subtask_success(model, data)
+        terminated = all(success.values())
+        truncated = self._steps >= self.max_steps or diverged
+        reward = float(np.mean(list(success.values())))
+        info = self._info(success)
+        if diverged:
+            info["physics_diverged"] = True
+        return self._observation(), reward, terminated, truncated, info
+
+    def render(self) -> np.ndarray | None:
+        """The views side by side, uint8[H, V·H, 3] (None without a render mode)."""
+        if self.render_mode is None:
+            return None
+        pixels = self._last_pixels or self._render_views(VIEWS)
+        return np.concatenate([pixels[view] for view in pixels], axis=1)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # --- the expert ----------------------------------------------------------------------------
+    def expert_action(self) -> np.ndarray:
+        """float32[7]: what the scripted expert does now (it reads privileged state)."""
+        return self.expert.action()
+
+    @property
+    def hidden_value(self) -> int:
+        """The episode's hidden variable (privileged; for probes and tests, not policies)."""
+        return self.task.hidden_value
+
+    # --- observation and info ------------------------------------------------------------------
+    def _observation(self) -> dict[str, Any]:
+        state = np.empty(STATE_DIM, dtype=np.float32)
+        state[:6] = self.data.qpos[self._arm_qpos]
+        # The command, not the measured opening: a measurement would leak the wire diameter.
+        state[6] = self._gripper_command
+        self._last_pixels = self._render_views(self.views)
+        return {"pixels": dict(self._last_pixels), "agent_pos": state}
+
+    def _info(self, success: dict[str, bool]) -> dict[str, Any]:
+        phase = self.expert.phase
+        return {
+            "task": self.task_spec.prompt,
+            "phase": phase,
+            "phase_index": PHASES.index(phase),
+            "stage_index": self.expert.index,
+            "oracle_cameras": self.task_spec.oracle_labels(phase),
+            "subtask_success": dict(success),
+            "is_success": all(success.values()),
+        }
+
+    def _render_views(self, views: tuple[str, ...]) -> dict[str, np.ndarray]:
+        if not views:
+            return {}
+        if self._renderer is None:
+            # Created lazily, in the process that renders (AsyncVectorEnv workers fork first).
+            self._renderer = mujoco.Renderer(self.model, self.image_size, self.image_size)
+            self._rgb_option = mujoco.MjvOption()
+            self._rgb_option.geomgroup[robot.TACTILE_PAD_GROUP] = 1
+            self._pad_option = mujoco.MjvOption()
+            self._pad_option.geomgroup[robot.TACTILE_PAD_GROUP] = 0
+        renderer, data = self._renderer, self.data
+        out: dict[str, np.ndarray] = {}
+        for view in views:
+            if view in RGB_VIEWS:
+                renderer.update_scene(data, camera=view, scene_option=self._rgb_option)
+                out[view] = renderer.render()
+            elif view == "thermal":
+                renderer.enable_segmentation_rendering()
+                renderer.update_scene(
+                    data, camera=workcell.THERMAL_CAMERA, scene_option=self._rgb_option
+                )
+                segmentation = renderer.render()
+                renderer.disable_segmentation_rendering()
+                out[view] = self.thermal.image(segmentation, self._temperature, self._noise_rng)
+            else:
+                renderer.enable_depth_rendering()
+                renderer.update_scene(
+                    data, camera=robot.TACTILE_CAMERA, scene_option=self._pad_option
+                )
+                depth = renderer.render()
+                renderer.disable_depth_rendering()
+                out[view] = self.tactile.image(depth, self._noise_rng)
+        return out
+
+
+def make_env(
+    task: str, image_size: int = 64, views: tuple[str, ...] = VIEWS, **kwargs: Any
+) -> WorkCellEnv:
+    """A work-cell env for `task` (see `WorkCellEnv` for the keyword arguments)."""
+    return WorkCellEnv(task, image_size=image_size, views=views, **kwargs)

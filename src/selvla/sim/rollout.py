@@ -1,0 +1,65 @@
+"""`run_expert`: one scripted demonstration recorded frame by frame as an `Episode`.
+
+Owns the recording loop (frame t = the observation the expert acted on, its action, phase and
+oracle labels). Knows nothing of how datasets are stored.
+"""
+
+import numpy as np
+
+from selvla.core.constants import VIEWS
+from selvla.core.episode import Episode
+from selvla.sim.env import WorkCellEnv
+
+
+def run_expert(
+    task: str,
+    seed: int,
+    image_size: int = 64,
+    views: tuple[str, ...] = VIEWS,
+    env: WorkCellEnv | None = None,
+) -> Episode:
+    """Roll out the scripted expert on `task` from `seed` until success or truncation.
+
+    Args:
+        task: a task name.
+        seed: layout seed; the same seed gives the same episode.
+        image_size: square resolution of every view.
+        views: views to record (empty: no images, fast).
+        env: an env to reuse (its task, size and views win); built and closed here if None.
+    Returns:
+        Episode with T frames: images view → uint8[T, H, W, 3], state/action float32[T, 7],
+        phase int64[T], camera_labels {"oracle": float32[T, 3]}, success per sub-task.
+    """
+    own = env is None
+    env = WorkCellEnv(task, image_size=image_size, views=views) if env is None else env
+    try:
+        observation, info = env.reset(seed=int(seed))
+        images: dict[str, list[np.ndarray]] = {view: [] for view in env.views}
+        state, action, phase, oracle = [], [], [], []
+        while True:
+            command = env.expert_action()
+            for view in env.views:
+                images[view].append(observation["pixels"][view])
+            state.append(observation["agent_pos"])
+            action.append(command)
+            phase.append(info["phase_index"])
+            oracle.append(info["oracle_cameras"])
+            observation, _, terminated, truncated, info = env.step(command)
+            if terminated or truncated:
+                break
+        episode = Episode(
+            task=env.task_spec.name,
+            prompt=env.task_spec.prompt,
+            seed=int(seed),
+            images={view: np.stack(frames) for view, frames in images.items()},
+            state=np.stack(state).astype(np.float32),
+            action=np.stack(action).astype(np.float32),
+            phase=np.array(phase, dtype=np.int64),
+            camera_labels={"oracle": np.stack(oracle).astype(np.float32)},
+            success={name: bool(ok) for name, ok in info["subtask_success"].items()},
+        )
+        episode.validate()
+        return episode
+    finally:
+        if own:
+            env.close()

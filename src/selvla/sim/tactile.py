@@ -1,0 +1,100 @@
+"""The DIGIT-like tactile sensor on the left finger: gel indentation from a depth render, shaded.
+
+An orthographic depth camera sits inside the left finger, behind its rigid pad (whose geoms the
+render hides), and looks across the jaw. Whatever lies within `gel_mm` of the pad surface presses
+into a virtual elastomer; the indentation field is shaded by three coloured lights over a static
+background, like a GelSight/DIGIT image. A grasped wire leaves a band as wide as its diameter,
+so 0.4 mm of diameter changes the imprint by several pixels at 64×64.
+
+Knows nothing of tasks; it only needs the depth image and the camera geometry from `robot`.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from selvla.core.errors import InvalidValueError
+from selvla.sim import robot
+
+
+@dataclass(frozen=True)
+class TactileConfig:
+    """The tactile sensor's model.
+
+    Attributes:
+        gel_mm: elastomer thickness in mm; objects closer than this to the pad indent it.
+        relief: how strongly surface slopes are shaded (unitless gain on the normal).
+        noise: standard deviation of per-pixel noise in 8-bit levels.
+    """
+
+    gel_mm: float = 1.6
+    relief: float = 0.9
+    noise: float = 1.5
+
+    def __post_init__(self) -> None:
+        if self.gel_mm <= 0:
+            raise InvalidValueError(f"tactile gel_mm must be > 0, got {self.gel_mm}")
+        if self.relief < 0 or self.noise < 0:
+            raise InvalidValueError(
+                f"tactile relief and noise must be >= 0, got {self.relief}, {self.noise}"
+            )
+
+
+# Light directions (in the image plane, plus a z component) and colours, as on a DIGIT.
+_LIGHTS = np.array([[1.0, 0.0, 0.6], [-0.5, 0.87, 0.6], [-0.5, -0.87, 0.6]])
+_LIGHTS /= np.linalg.norm(_LIGHTS, axis=1, keepdims=True)
+_LIGHT_RGB = np.array([[230.0, 40.0, 40.0], [40.0, 220.0, 60.0], [40.0, 60.0, 235.0]])
+
+
+def background(height: int, width: int) -> np.ndarray:
+    """float32[H, W, 3] static image of the untouched gel (a soft vignette of the three LEDs)."""
+    y, x = np.mgrid[0:height, 0:width].astype(np.float32)
+    u = (x + 0.5) / width - 0.5
+    v = (y + 0.5) / height - 0.5
+    radius = np.sqrt(u**2 + v**2)
+    base = np.array([118.0, 128.0, 150.0], dtype=np.float32)
+    image = base * (1.0 - 0.35 * radius[..., None])
+    image[..., 0] += 22.0 * u
+    image[..., 2] += 18.0 * v
+    return image.astype(np.float32)
+
+
+class TactileSensor:
+    """Turns a depth render of the pad camera into a shaded tactile image."""
+
+    def __init__(self, config: TactileConfig = TactileConfig()) -> None:
+        self.config = config
+        self._background: dict[tuple[int, int], np.ndarray] = {}
+
+    def indentation(self, depth: np.ndarray) -> np.ndarray:
+        """float32[H, W] gel indentation in [0, 1] (1 = pressed through the whole gel) from an
+        orthographic depth render float32[H, W] in m."""
+        gel = self.config.gel_mm * 1e-3
+        gap = depth - robot.TACTILE_BACKOFF
+        return np.clip((gel - gap) / gel, 0.0, 1.0).astype(np.float32)
+
+    def image(self, depth: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Tactile image uint8[H, W, 3] from a depth render float32[H, W] (m)."""
+        height, width = depth.shape
+        if (height, width) not in self._background:
+            self._background[height, width] = background(height, width)
+        press = self.indentation(depth)
+        # Slopes in mm of indentation per mm of pad, so the shading does not depend on the
+        # resolution.
+        pixel_mm = robot.TACTILE_FIELD * 1e3 / height
+        height_mm = press * self.config.gel_mm
+        gy, gx = np.gradient(height_mm, pixel_mm)
+        normal = np.stack([-gx, -gy, np.ones_like(gx)], axis=-1) * [
+            self.config.relief,
+            self.config.relief,
+            1.0,
+        ]
+        normal /= np.linalg.norm(normal, axis=-1, keepdims=True)
+        flat = _LIGHTS[:, 2]  # shading of an untouched (flat) gel, subtracted below
+        shade = normal @ _LIGHTS.T - flat  # [H, W, 3 lights]
+        image = self._background[height, width] + shade @ _LIGHT_RGB
+        # Pressed gel is thinner and lets more LED light through.
+        image += 45.0 * press[..., None]
+        if self.config.noise > 0:
+            image += rng.normal(0.0, self.config.noise, image.shape)
+        return np.clip(image, 0, 255).round().astype(np.uint8)

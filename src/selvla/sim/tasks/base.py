@@ -1,0 +1,204 @@
+"""What every task module provides: its spec (prompt, phases, oracle rule) and its behaviour.
+
+Owns the `TaskSpec` data, the `Stage` a scripted expert executes, the `Task` base class and small
+MuJoCo helpers that tasks share (placing free bodies, contact tests). A task module knows its
+objects, its randomised layout, its success predicates and its expert plan; it knows nothing of
+rendering, Gymnasium or datasets.
+"""
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from selvla.core.constants import PHASES, ROUTED_VIEWS
+from selvla.core.errors import InvalidValueError, check_name
+from selvla.sim.thermal import AMBIENT_C
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """The public description of a task.
+
+    Attributes:
+        name: task name, e.g. "battery_sorting".
+        prompt: the natural-language instruction given to the policy.
+        phases: the workflow in execution order; a phase recurs for each object handled
+            (battery and wire tasks handle two objects in turn). Names come from `PHASES`.
+        oracle: (phase, informative routed views) pairs: the oracle camera-label rule.
+        subtasks: names of the sub-tasks scored by success, in order.
+        max_steps: control steps (15 Hz) after which an episode is truncated.
+        probe_phase: the deciding phase: the hidden variable must be read from an auxiliary
+            sensor in it, and the expert's motion in it does not depend on the variable.
+        deciding_view: the auxiliary view that decides the hidden variable in `probe_phase`.
+        hidden: what the hidden variable is, in words.
+    """
+
+    name: str
+    prompt: str
+    phases: tuple[str, ...]
+    oracle: tuple[tuple[str, tuple[str, ...]], ...]
+    subtasks: tuple[str, ...]
+    max_steps: int
+    probe_phase: str
+    deciding_view: str
+    hidden: str
+
+    def __post_init__(self) -> None:
+        for phase in self.phases:
+            check_name("phase", phase, PHASES)
+        rule = dict(self.oracle)
+        missing = sorted(set(self.phases) - set(rule))
+        if missing:
+            raise InvalidValueError(f"task {self.name}: no oracle rule for phases {missing}")
+        for views in rule.values():
+            for view in views:
+                check_name("routed view", view, ROUTED_VIEWS)
+        check_name("probe phase", self.probe_phase, self.phases)
+        check_name("deciding view", self.deciding_view, ROUTED_VIEWS)
+        if self.max_steps <= 0:
+            raise InvalidValueError(f"task {self.name}: max_steps must be > 0")
+
+    def informative_views(self, phase: str) -> tuple[str, ...]:
+        """The routed views the oracle rule marks informative in `phase`."""
+        check_name(f"phase of task {self.name}", phase, dict(self.oracle))
+        return dict(self.oracle)[phase]
+
+    def oracle_labels(self, phase: str) -> np.ndarray:
+        """float32[len(ROUTED_VIEWS)] multi-hot labels of `phase`, ordered as ROUTED_VIEWS."""
+        views = self.informative_views(phase)
+        return np.array([view in views for view in ROUTED_VIEWS], dtype=np.float32)
+
+
+ToolGoal = Callable[[mujoco.MjModel, mujoco.MjData], tuple[np.ndarray, float]]
+"""(model, data) at the start of a stage → tool position float64[3] (m) and yaw (rad)."""
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One step of an expert plan.
+
+    Attributes:
+        phase: the phase name this stage is annotated with.
+        goal: where the tool goes, computed from the privileged state when the stage starts;
+            None keeps the previous goal (gripper-only stages).
+        gripper: gripper command during the stage, 0 = open, 1 = closed.
+        steps: minimum control steps the stage lasts (its exact length for gripper stages).
+        clearance: for moves, the tool first rises to at least this height (m) and travels at
+            it, so it never sweeps through a wall; None moves in a straight line.
+        until: for hold stages, the stage ends when this predicate holds (or at the timeout).
+    """
+
+    phase: str
+    goal: ToolGoal | None
+    gripper: float
+    steps: int = 1
+    clearance: float | None = None
+    until: Callable[[mujoco.MjModel, mujoco.MjData], bool] | None = None
+
+
+class Task:
+    """Base of a task: subclasses define the spec, the objects and the behaviour.
+
+    `hidden_value` is the episode's hidden variable, 0 or 1 (e.g. whether the first-picked
+    battery is hot); only the auxiliary sensor of `spec.deciding_view` shows it.
+    """
+
+    spec: TaskSpec
+
+    def __init__(self) -> None:
+        self.hidden_value = 0
+
+    def objects_xml(self) -> str:
+        """Worldbody XML of the task's objects."""
+        raise NotImplementedError
+
+    def bind(self, model: mujoco.MjModel) -> None:
+        """Look up ids in the compiled model (called once after compiling)."""
+        self.model = model
+
+    def initialize_episode(
+        self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator
+    ) -> None:
+        """Randomise the layout and the hidden variable; all randomness from `rng`."""
+        raise NotImplementedError
+
+    def geom_temperature(self, model: mujoco.MjModel) -> np.ndarray:
+        """float64[ngeom] °C of every geom for this episode (ambient unless heated)."""
+        return np.full(model.ngeom, AMBIENT_C)
+
+    def subtask_success(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, bool]:
+        """Sub-task name → achieved, from the current state."""
+        raise NotImplementedError
+
+    def after_step(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        """Update per-step bookkeeping (e.g. how long a button has been held)."""
+
+    def plan(self) -> list[Stage]:
+        """The expert's stages, in order; goals read the state lazily when a stage starts."""
+        raise NotImplementedError
+
+
+def set_free_pose(
+    model: mujoco.MjModel, data: mujoco.MjData, body: str, position: np.ndarray, yaw: float
+) -> None:
+    """Place a free-jointed body at `position` (m) with `yaw` (rad) about world z, at rest."""
+    joint = model.body(body).jntadr[0]
+    qadr, vadr = model.jnt_qposadr[joint], model.jnt_dofadr[joint]
+    data.qpos[qadr : qadr + 3] = position
+    data.qpos[qadr + 3 : qadr + 7] = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
+    data.qvel[vadr : vadr + 6] = 0.0
+
+
+def body_yaw(data: mujoco.MjData, body: str) -> float:
+    """Yaw (rad) of a body's x axis about world z."""
+    xmat = data.body(body).xmat.reshape(3, 3)
+    return float(np.arctan2(xmat[1, 0], xmat[0, 0]))
+
+
+def body_geoms(model: mujoco.MjModel, body: str) -> set[int]:
+    """Ids of the geoms attached to `body`."""
+    body_id = model.body(body).id
+    return {g for g in range(model.ngeom) if model.geom_bodyid[g] == body_id}
+
+
+def touching(data: mujoco.MjData, geoms_a: set[int], geoms_b: set[int]) -> bool:
+    """Whether any geom of `geoms_a` is in contact with any geom of `geoms_b`."""
+    for i in range(data.ncon):
+        pair = (int(data.contact.geom1[i]), int(data.contact.geom2[i]))
+        if (pair[0] in geoms_a and pair[1] in geoms_b) or (
+            pair[1] in geoms_a and pair[0] in geoms_b
+        ):
+            return True
+    return False
+
+
+def finger_geoms(model: mujoco.MjModel) -> set[int]:
+    """Ids of the finger geoms (what holds an object)."""
+    return body_geoms(model, "finger_left") | body_geoms(model, "finger_right")
+
+
+def in_box(point: np.ndarray, center: np.ndarray, half: np.ndarray) -> bool:
+    """Whether `point` lies inside the axis-aligned box `center ± half`."""
+    return bool(np.all(np.abs(np.asarray(point) - np.asarray(center)) <= np.asarray(half)))
+
+
+def open_box_xml(
+    name: str, center: tuple[float, float], half: float, wall: float, rgba: str
+) -> str:
+    """A square open bin: floor and four walls of height `wall` (m) around `center` (x, y)."""
+    t = 0.004
+    x, y = center
+    walls = [
+        (0.0, half + t, half + t, t),
+        (0.0, -half - t, half + t, t),
+        (half + t, 0.0, t, half + t),
+        (-half - t, 0.0, t, half + t),
+    ]
+    geoms = [f'<geom type="box" size="{half} {half} 0.002" pos="0 0 0.002" rgba="{rgba}"/>']
+    geoms += [
+        f'<geom type="box" size="{sx} {sy} {wall / 2}" pos="{dx} {dy} {wall / 2}" rgba="{rgba}"/>'
+        for dx, dy, sx, sy in walls
+    ]
+    return f'<body name="{name}" pos="{x} {y} 0">{"".join(geoms)}</body>'
