@@ -76,7 +76,7 @@ def collect(
 ) -> CollectReport:
     """Run `expert` per the plan and write a finished dataset at `out`; resume when possible."""
     root = Path(out)
-    plan_json = {"plan": asdict(plan), "config": config.to_json()}
+    plan_json = _comparable({"plan": asdict(plan), "config": config.to_json()})
     done = _finished_collection(root)
     if done is not None and not overwrite:
         if done == _comparable(plan_json):

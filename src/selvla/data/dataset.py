@@ -157,7 +157,7 @@ class Dataset(torch.utils.data.Dataset):
         return values
 
     def _mask_column(self, view: str, n: int) -> np.ndarray:
-        """Per-frame availability: a recorded `observation.image_mask.<view>` column, else all on."""
+        """Per-frame availability: a recorded image-mask column, else all True."""
         key = image_mask_key(view)
         if key in self.reader.data.column_names:
             return self.reader.column(key).astype(bool).reshape(n)

@@ -168,7 +168,7 @@ class DatasetReader:
         """All meta/episodes files as one table (optionally without the stats/ columns)."""
         paths = sorted((self.root / layout.EPISODES_DIR).glob("chunk-*/file-*.parquet"))
         if not paths:
-            raise DatasetError(f"{self.root / layout.EPISODES_DIR}: no episodes parquet file")
+            raise DatasetError(f"{layout.episodes_path(self.root)}: episodes file is missing")
         parts = []
         for path in paths:
             table = _read_parquet(path)

@@ -15,7 +15,7 @@ Stats = dict[str, np.ndarray]
 """One feature's statistics: stat name → array."""
 
 MAX_IMAGE_FRAMES = 100
-"""Image statistics read at most this many evenly spaced frames per episode (LeRobot samples too)."""
+"""Image stats read at most this many evenly spaced frames per episode (LeRobot samples too)."""
 
 
 def numeric_stats(values: np.ndarray) -> Stats:

@@ -18,14 +18,13 @@ from selvla.data.layout import VideoCodec
 def encode_frames(path: Path, frames: np.ndarray, fps: int, codec: VideoCodec) -> None:
     """Write frames uint8[T, H, W, 3] (RGB) as one MP4 stream at `fps`, atomically."""
     _, height, width, _ = frames.shape
-    with atomic_path(path) as tmp:
-        with av.open(str(tmp), "w", format="mp4") as container:
-            stream = container.add_stream(codec.encoder, rate=fps, options=dict(codec.options))
-            stream.width, stream.height, stream.pix_fmt = width, height, codec.pix_fmt
-            for frame in frames:
-                video_frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(frame), "rgb24")
-                container.mux(stream.encode(video_frame))
-            container.mux(stream.encode(None))
+    with atomic_path(path) as tmp, av.open(str(tmp), "w", format="mp4") as container:
+        stream = container.add_stream(codec.encoder, rate=fps, options=dict(codec.options))
+        stream.width, stream.height, stream.pix_fmt = width, height, codec.pix_fmt
+        for frame in frames:
+            video_frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(frame), "rgb24")
+            container.mux(stream.encode(video_frame))
+        container.mux(stream.encode(None))
 
 
 def concatenate(segments: list[Path], path: Path, fps: int) -> list[tuple[float, float]]:
