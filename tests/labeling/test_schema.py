@@ -83,7 +83,7 @@ def test_over_long_summary_is_cut_to_one_line(toy_workflow):
         ("I think it is grasping.", "no JSON object"),
         ('{"phase": "grasping", "cameras": {"external": tru', "truncated JSON"),
         (
-            '{"phase": "grasping", "cameras": {"external": true, "thermal": false, "tactile": true}}',
+            '{"phase": "grasping", "cameras": {"external": 1, "thermal": 0, "tactile": 1}}',
             "lacks 'summary'",
         ),
         (

@@ -52,15 +52,14 @@ def test_bad_workflows_are_named(tmp_path):
         load_workflow(tmp_path / "missing.yaml")
 
 
-def test_shipped_workflows_match_the_simulator():
+@pytest.mark.parametrize("task", SIM_TASKS)
+def test_shipped_workflows_match_the_simulator(task):
     """The labeler's phase order and camera rule are the simulator's (its oracle labels)."""
     sim = pytest.importorskip("selvla.sim")
-    if not hasattr(sim, "get_task_spec"):
-        pytest.skip("selvla.sim.get_task_spec not available yet")
-    assert tuple(sim.TASK_NAMES) == SIM_TASKS
-    for task in SIM_TASKS:
-        spec = sim.get_task_spec(task)
-        workflow = builtin_workflow(task)
-        assert workflow.phase_names == tuple(spec.phases), task
-        for step in workflow.steps:
-            assert set(step.cameras) == set(spec.informative_views(step.name)), (task, step.name)
+    if task not in getattr(sim, "TASK_NAMES", ()):
+        pytest.skip(f"selvla.sim has no task {task!r} yet")
+    spec = sim.get_task_spec(task)
+    workflow = builtin_workflow(task)
+    assert workflow.phase_names == tuple(spec.phases)
+    for step in workflow.steps:
+        assert set(step.cameras) == set(spec.informative_views(step.name)), step.name

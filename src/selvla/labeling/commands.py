@@ -25,6 +25,7 @@ from selvla.labeling.pipeline import (
     EpisodeLabels,
     LabelConfig,
     LabelingError,
+    check_failures,
     label_episodes,
     summarise,
 )
@@ -121,18 +122,16 @@ def label_dataset(
         "cache": str(cache.path),
         **summary,
     }
-    if summary["chunks"] and summary["failed"] > config.max_failed_fraction * summary["chunks"]:
+    try:
+        check_failures(
+            summary,
+            config.max_failed_fraction,
+            f"Report: {out / 'report.json'}; a rerun resumes from {cache.path}",
+        )
+    except LabelingError:
         report["written"] = False
         atomic.write_json(out / "report.json", report)
-        first = "; ".join(
-            f"episode {f['episode_index']} chunk {f['chunk_index']}: {f['error']}"
-            for f in summary["failures"][:3]
-        )
-        raise LabelingError(
-            f"{summary['failed']} of {summary['chunks']} chunks have no valid answer (allowed: "
-            f"{config.max_failed_fraction:.0%}); nothing written. First: {first}. "
-            f"Report: {out / 'report.json'}; a rerun resumes from {cache.path}"
-        )
+        raise
     from selvla.data import add_label_source
 
     labels = {r.index: r.labels for r in results}

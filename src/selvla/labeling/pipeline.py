@@ -329,3 +329,17 @@ def summarise(results: list[EpisodeLabels]) -> dict[str, Any]:
             for c, e in r.failures
         ],
     }
+
+
+def check_failures(summary: dict[str, Any], max_failed_fraction: float, where: str) -> None:
+    """Raise `LabelingError` when more chunks failed than allowed; the caller writes nothing."""
+    failed, chunks = summary["failed"], summary["chunks"]
+    if chunks and failed > max_failed_fraction * chunks:
+        first = "; ".join(
+            f"episode {f['episode_index']} chunk {f['chunk_index']}: {f['error']}"
+            for f in summary["failures"][:3]
+        )
+        raise LabelingError(
+            f"{failed} of {chunks} chunks have no valid answer (allowed: "
+            f"{max_failed_fraction:.0%}); nothing written. First: {first}. {where}"
+        )
