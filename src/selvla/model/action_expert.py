@@ -72,7 +72,10 @@ class ActionExpert(nn.Module):
     def forward(
         self, noisy: torch.Tensor, t: torch.Tensor, cache: KVCache, prefix_mask: torch.Tensor
     ) -> torch.Tensor:
-        """noisy x_t: [B, H, A]; t: [B]; cache from `Backbone`; prefix_mask: [B, N] → v [B, H, A]."""
+        """noisy x_t: [B, H, A]; t: [B]; cache: from `Backbone`; prefix_mask: [B, N].
+
+        Returns the velocity v [B, H, A].
+        """
         time = sinusoidal_time(t, self.width)[:, None].expand(-1, noisy.shape[1], -1)
         x = torch.cat([self.action_in(noisy), time], dim=-1)
         x = self.time_mlp_out(F.silu(self.time_mlp_in(x))) + self.position

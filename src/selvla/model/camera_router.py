@@ -10,23 +10,26 @@ import torch
 from torch import nn
 
 from selvla.model.config import PolicyConfig
+from selvla.model.transformer import attend, split_heads
 
 
 class AttentionPool(nn.Module):
-    """One learned query attending over a token sequence."""
+    """One learned query attending over a token sequence (multi-head)."""
 
     def __init__(self, width: int, heads: int) -> None:
         super().__init__()
+        self.heads = heads
         self.query = nn.Parameter(torch.randn(1, 1, width) * 0.02)
-        self.attention = nn.MultiheadAttention(width, heads, batch_first=True)
+        self.k_proj = nn.Linear(width, width)
+        self.v_proj = nn.Linear(width, width)
+        self.out_proj = nn.Linear(width, width)
 
     def forward(self, tokens: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """tokens: [B, L, D], mask: [B, L] bool (True = valid, at least one per row) → [B, D]."""
-        query = self.query.expand(tokens.shape[0], -1, -1)
-        pooled, _ = self.attention(
-            query, tokens, tokens, key_padding_mask=~mask, need_weights=False
-        )
-        return pooled[:, 0]
+        q = split_heads(self.query.expand(tokens.shape[0], -1, -1), self.heads)
+        k = split_heads(self.k_proj(tokens), self.heads)
+        v = split_heads(self.v_proj(tokens), self.heads)
+        return self.out_proj(attend(q, k, v, mask))[:, 0]
 
 
 class CameraRouter(nn.Module):

@@ -230,7 +230,7 @@ POLICY_PRESETS: dict[str, PolicyConfig] = {
         _BASE, name="router_external_prompt", router="external_prompt"
     ),
 }
-assert ROUTED_VIEWS == _BASE.routed_views  # the router's weight order is the labels' order
+assert _BASE.routed_views == ROUTED_VIEWS  # the router's weight order is the labels' order
 
 
 def policy_config(name: str, **overrides: Any) -> PolicyConfig:

@@ -77,7 +77,8 @@ def _check_shape(key: str, x: torch.Tensor, shape: Sequence[int | str], dtype: s
     )
     if not ok:
         raise InvalidValueError(
-            f"model input {key!r}: expected {dtype}[{', '.join(map(str, shape))}], got {_describe(x)}"
+            f"model input {key!r}: expected {dtype}[{', '.join(map(str, shape))}], "
+            f"got {_describe(x)}"
         )
 
 

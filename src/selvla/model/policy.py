@@ -98,32 +98,67 @@ class Policy(nn.Module):
 
     # ---- prefix ----------------------------------------------------------------------------
 
-    def _encode(self, obs: Observation, view: str, rows: torch.Tensor) -> torch.Tensor:
-        """Tokens [B, N, D] of `view`, encoding only the samples where rows [B] is True.
+    def _view_tokens(
+        self, obs: Observation, view: str, keep: torch.Tensor, hard: bool
+    ) -> torch.Tensor:
+        """Tokens [B, N, D] of `view`, zero for the samples where keep [B] is False.
 
-        The others are zeros, exactly what gating by a weight of 0 or a missing sensor yields,
-        so not encoding them changes no output.
+        With `hard` those samples are not encoded at all; otherwise every sample is encoded and
+        multiplied by 0 (the soft path). Both give the same tokens, since a view gated by 0 or
+        a missing sensor contributes exactly zero.
         """
         images = obs.images[view]
-        if rows.device.type == "meta" or bool(rows.all()):
-            return self.image_encoder(images, view) * rows[:, None, None]
+        # Meta tensors (FLOP counting) carry no values to decide on: encode every sample.
+        if not hard or keep.device.type == "meta" or bool(keep.all()):
+            return self.image_encoder(images, view) * keep[:, None, None]
         dims = self.config.dims
-        out = images.new_zeros((len(images), dims.tokens_per_view, dims.width), dtype=torch.float32)
-        if bool(rows.any()):
-            out[rows] = self.image_encoder(images[rows], view)
+        out = torch.zeros((len(images), dims.tokens_per_view, dims.width), device=images.device)
+        if bool(keep.any()):
+            out[keep] = self.image_encoder(images[keep], view)
         return out
 
-    def _route(
-        self, obs: Observation, anchor: torch.Tensor, prompt: tuple[torch.Tensor, torch.Tensor],
-        state: torch.Tensor, available: torch.Tensor, cached: dict[str, torch.Tensor],
-    ) -> tuple[torch.Tensor, torch.Tensor | None]:  # fmt: skip
-        """Router weights [B, K-1] (all ones × availability without a router) and logits."""
-        if self.router is None:
-            return available.to(torch.float32), None
-        view = self.router.reads_view
-        if view not in cached:
-            cached[view] = self._encode(obs, view, obs.image_masks[view])
-        return self.router(cached[view], prompt[0], prompt[1], state, available)
+    def _sequence_images(self, obs: Observation, hard: bool) -> tuple[torch.Tensor, torch.Tensor]:
+        """Baselines: view tokens along the sequence → ([B, V*N, D], mask [B, V*N])."""
+        n = self.config.dims.tokens_per_view
+        masks = [obs.image_masks[v] for v in self.config.views]
+        tokens = [
+            self._view_tokens(obs, v, m, hard)
+            for v, m in zip(self.config.views, masks, strict=True)
+        ]
+        # A missing view is zeroed and also hidden from attention, as openpi's image masks do.
+        return torch.cat(tokens, dim=1), torch.cat([m[:, None].expand(-1, n) for m in masks], dim=1)
+
+    def _channel_images(
+        self, obs: Observation, prompt: torch.Tensor, prompt_mask: torch.Tensor,
+        state: torch.Tensor, skip_threshold: float, hard: bool,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:  # fmt: skip
+        """Router + gated channel fusion → (fused [B, N, D], weights [B, K-1], logits or None)."""
+        cfg = self.config
+        assert self.fusion is not None
+        available = torch.stack([obs.image_masks[v] for v in cfg.routed_views], dim=1)
+        tokens = {
+            cfg.anchor_view: self._view_tokens(
+                obs, cfg.anchor_view, obs.image_masks[cfg.anchor_view], hard
+            )
+        }
+        if self.router is None:  # channel_concat: every available view at weight 1
+            weights, logits = available.to(torch.float32), None
+        else:
+            read = self.router.reads_view
+            if read not in tokens:
+                tokens[read] = self._view_tokens(obs, read, obs.image_masks[read], hard)
+            weights, logits = self.router(tokens[read], prompt, prompt_mask, state, available)
+            if skip_threshold > 0:
+                weights = torch.where(weights < skip_threshold, torch.zeros_like(weights), weights)
+        for i, view in enumerate(cfg.routed_views):
+            if view not in tokens:
+                tokens[view] = self._view_tokens(
+                    obs, view, (weights[:, i] > 0) & available[:, i], hard
+                )
+        routed = torch.stack(
+            [tokens[v] * available[:, i, None, None] for i, v in enumerate(cfg.routed_views)], dim=1
+        )
+        return self.fusion(tokens[cfg.anchor_view], routed, weights), weights, logits
 
     def embed_prefix(
         self, obs: Observation, skip_threshold: float = 0.0, hard: bool = True
@@ -138,40 +173,20 @@ class Policy(nn.Module):
         state = self.normalizer.normalize(OBS_STATE, obs.state)
         ids, prompt_mask = (t.to(self.device) for t in self.tokenizer(obs.prompts))
         prompt = self.prompt_embedding(ids)
-        routed = cfg.routed_views
-        available = torch.stack([obs.image_masks[v] for v in routed], dim=1)
+        available = torch.stack([obs.image_masks[v] for v in cfg.routed_views], dim=1)
         weights = logits = None
         if cfg.fusion == "sequence":
-            masks = [obs.image_masks[v] for v in cfg.views]
-            images = torch.cat(
-                [self._encode(obs, v, m if hard else m | True) * m[:, None, None]
-                 for v, m in zip(cfg.views, masks, strict=True)], dim=1
-            )  # fmt: skip
-            n = cfg.dims.tokens_per_view
-            image_mask = torch.cat([m[:, None].expand(-1, n) for m in masks], dim=1)
+            images, image_mask = self._sequence_images(obs, hard)
         else:
-            assert self.fusion is not None
-            anchor_mask = obs.image_masks[cfg.anchor_view]
-            cached = {cfg.anchor_view: self._encode(obs, cfg.anchor_view, anchor_mask)}
-            weights, logits = self._route(obs, cached[cfg.anchor_view], (prompt, prompt_mask),
-                                          state, available, cached)  # fmt: skip
-            if skip_threshold > 0:
-                weights = torch.where(weights < skip_threshold, torch.zeros_like(weights), weights)
-            views = []
-            for i, view in enumerate(routed):
-                needed = (weights[:, i] > 0) & available[:, i] if hard else available[:, i] | True
-                tokens = cached.get(view)
-                if tokens is None:
-                    tokens = self._encode(obs, view, needed)
-                views.append(tokens * available[:, i, None, None])
-            images = self.fusion(cached[cfg.anchor_view], torch.stack(views, dim=1), weights)
+            images, weights, logits = self._channel_images(
+                obs, prompt, prompt_mask, state, skip_threshold, hard
+            )
             image_mask = torch.ones(images.shape[:2], dtype=torch.bool, device=images.device)
             if self.router is None:
                 weights = None  # fixed ones are not router output
-        state_token = self.state_proj(state)[:, None]
-        tokens = torch.cat([images, prompt, state_token], dim=1)
-        ones = torch.ones((len(state), 1), dtype=torch.bool, device=state.device)
-        mask = torch.cat([image_mask, prompt_mask, ones], dim=1)
+        tokens = torch.cat([images, prompt, self.state_proj(state)[:, None]], dim=1)
+        state_mask = torch.ones((len(state), 1), dtype=torch.bool, device=state.device)
+        mask = torch.cat([image_mask, prompt_mask, state_mask], dim=1)
         return Prefix(self.backbone(tokens, mask), mask, weights, logits, available)
 
     # ---- interface -------------------------------------------------------------------------
@@ -223,17 +238,18 @@ class Policy(nn.Module):
 
     @torch.no_grad()
     def predict_action_chunk(
-        self, obs: Mapping[str, Any], noise: torch.Tensor | None = None
+        self, obs: Mapping[str, Any], noise: torch.Tensor | None = None, skip: bool = True
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Sample one action chunk with `flow_steps` Euler steps; the prefix is computed once.
 
         obs: the batch dict without actions. noise: [B, H, A] or None (drawn from the global RNG).
+        Routed views whose weight is under `config.skip_threshold` get weight 0 and, with `skip`,
+        are not encoded at all (without it: encoded and multiplied by 0, the reference path).
         Returns (actions [B, H, A] float32 in raw units, router weights [B, K-1] or None).
-        Routed views whose weight is under `config.skip_threshold` are not encoded.
         """
         cfg = self.config
         parsed = parse_observation(obs, cfg, self.device)
-        prefix = self.embed_prefix(parsed, skip_threshold=cfg.skip_threshold)
+        prefix = self.embed_prefix(parsed, skip_threshold=cfg.skip_threshold, hard=skip)
         shape = (parsed.batch_size, cfg.horizon, cfg.action_dim)
         if noise is None:
             noise = torch.randn(shape, device=self.device)
@@ -293,7 +309,12 @@ class Policy(nn.Module):
 
             apply_lora(policy, verbose=False, **meta["lora"])
         state = load_file(str(weights_path))
-        missing, unexpected = policy.load_state_dict(state, strict=False)
+        try:
+            missing, unexpected = policy.load_state_dict(state, strict=False)
+        except RuntimeError as error:  # a tensor of another shape
+            raise CheckpointError(
+                f"{weights_path} does not match {config_path}: {error}"
+            ) from error
         if missing or unexpected:
             raise CheckpointError(
                 f"{weights_path} does not match {config_path}: missing {sorted(missing)[:5]}, "
