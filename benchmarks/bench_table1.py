@@ -1,0 +1,242 @@
+"""`selvla bench table1`: the paper's Table I and long-horizon figure, in simulation.
+
+Collects demonstrations of every task, trains every Table I preset (and, with
+`--labeling-study`, the paper's router without labels and on noisy labels), evaluates each on
+unseen seeds, and writes `results/table1.json`, `results/table1.md` and
+`results/long_horizon.png`. One resumable command: every stage leaves a marker under
+`--root`, so rerunning it continues where it stopped. `--reduced` runs a small version for
+planning (clearly labelled as such in every output); its per-stage times are in the results.
+"""
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from selvla.core import atomic
+from selvla.core.bench import format_table, project_root, write_results
+from selvla.eval.pipeline import Pipeline, PipelineConfig
+from selvla.train.config import TABLE1_POLICIES
+
+FULL = {"episodes": 50, "trials": 50, "steps": 3000}
+REDUCED = {"episodes": 8, "trials": 5, "steps": 300}
+LABELING_STUDY = ("router_wrist_prompt_no_labels", "router_wrist_prompt_noisy_labels")
+HEADERS = {
+    "rgb_only": "w/o Multimodal",
+    "static_multimodal": "w/ Multimodal",
+    "router_wrist_state": "Router: Wrist + State",
+    "router_external_prompt": "Router: Ext. + Prompt",
+    "router_wrist_prompt": "Router: Wrist + Prompt",
+    "router_wrist_prompt_no_labels": "Wrist + Prompt, no labels",
+    "router_wrist_prompt_noisy_labels": "Wrist + Prompt, noisy labels",
+}
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="selvla bench table1", description=__doc__.split("\n\n")[0])
+    p.add_argument("--root", default="runs/table1", help="work folder (data, runs, markers)")
+    p.add_argument("--reduced", action="store_true", help=f"small planning run: {REDUCED}")
+    p.add_argument("--episodes", type=int, help=f"demos per task (full: {FULL['episodes']})")
+    p.add_argument("--trials", type=int, help=f"eval trials per task (full: {FULL['trials']})")
+    p.add_argument("--steps", type=int, help=f"training steps per preset (full: {FULL['steps']})")
+    p.add_argument("--batch-size", type=int, default=32)
+    p.add_argument("--size", default="cpu")
+    p.add_argument("--image-size", type=int, default=64)
+    p.add_argument("--presets", nargs="+", default=list(TABLE1_POLICIES))
+    p.add_argument("--tasks", nargs="+", default=None, help="default: every task")
+    p.add_argument("--labeling-study", action="store_true", help=f"also {LABELING_STUDY}")
+    p.add_argument("--num-envs", type=int, default=1)
+    p.add_argument("--no-progress", action="store_true")
+    return p
+
+
+def main(argv: list[str]) -> int:
+    args = parser().parse_args(argv)
+    from selvla.sim import TASK_NAMES
+
+    scale = REDUCED if args.reduced else FULL
+    episodes = args.episodes or scale["episodes"]
+    trials = args.trials or scale["trials"]
+    steps = args.steps or scale["steps"]
+    reduced = (episodes, trials, steps) != (FULL["episodes"], FULL["trials"], FULL["steps"])
+    presets = tuple(args.presets) + (LABELING_STUDY if args.labeling_study else ())
+    tasks = tuple(args.tasks or TASK_NAMES)
+    config = PipelineConfig(
+        root=Path(args.root),
+        tasks=tasks,
+        episodes_per_task=episodes,
+        image_size=args.image_size,
+        presets=presets,
+        train_overrides={
+            "size": args.size,
+            "steps": steps,
+            "batch_size": args.batch_size,
+            "warmup_steps": min(200, steps // 10),
+            "checkpoint_every": max(1, min(500, steps // 4)),
+        },
+        trials=trials,
+        num_envs=args.num_envs,
+        record_trials=1,
+        progress=not args.no_progress,
+    )
+    pipeline = Pipeline(config)
+    started = time.perf_counter()
+    pipeline.collect()
+    if args.labeling_study:
+        pipeline.perturb_labels()
+    table: dict[str, dict[str, Any]] = {}
+    for preset in presets:
+        pipeline.train(preset)
+        table[preset] = {t: pipeline.evaluate(preset, t)["result"] for t in tasks}
+        write_outputs(table, pipeline, reduced, complete=False, args=args)
+    write_outputs(table, pipeline, reduced, complete=True, args=args)
+    print(f"table1 finished in {time.perf_counter() - started:.0f} s (this invocation)")
+    return 0
+
+
+def preset_summary(per_task: dict[str, Any]) -> dict[str, Any]:
+    averages = [s["average"] for s in per_task.values()]
+    return {
+        "tasks": per_task,
+        "average": float(np.mean(averages)),
+        "std_over_tasks": float(np.std(averages, ddof=1)) if len(averages) > 1 else 0.0,
+    }
+
+
+def write_outputs(
+    table: dict[str, dict[str, Any]],
+    pipeline: Pipeline,
+    reduced: bool,
+    complete: bool,
+    args: argparse.Namespace,
+) -> None:
+    config = pipeline.config
+    payload = {
+        "reduced": reduced,
+        "complete": complete,
+        "note": (
+            "REDUCED planning run: fewer demonstrations, trials and training steps than the "
+            "paper's protocol; not a reproduction of Table I."
+            if reduced
+            else "Full protocol: 50 demonstrations per task, >= 50 trials per task."
+        ),
+        "protocol": {
+            "episodes_per_task": config.episodes_per_task,
+            "trials_per_task": config.trials,
+            "train": config.train_overrides,
+            "image_size": config.image_size,
+            "execute_steps": config.execute_steps,
+            "training_seeds": "0.. per task (collection, failed expert seeds skipped)",
+            "eval_seeds": f"100000..{100000 + config.trials - 1} per task",
+        },
+        "presets": {p: preset_summary(t) for p, t in table.items()},
+        "stage_seconds": pipeline.times(),
+    }
+    write_results("table1", payload)
+    results = project_root() / "results"
+    atomic.write_text(results / "table1.md", to_markdown(payload))
+    plot_long_horizon(payload, results / "long_horizon.png")
+    rows = [
+        [HEADERS.get(p, p), *[f"{100 * s['tasks'][t]['average']:.0f}%" for t in s["tasks"]],
+         f"{100 * s['average']:.1f}%"]
+        for p, s in payload["presets"].items()
+    ]  # fmt: skip
+    tasks = list(next(iter(table.values())))
+    print(format_table(["preset", *tasks, "average"], rows), file=sys.stderr)
+
+
+def _cell(rate: dict[str, Any]) -> str:
+    low, high = rate["ci95"]
+    return (
+        f"{100 * rate['rate']:.0f}% ({rate['successes']}/{rate['trials']})"
+        f"<br>[{100 * low:.0f}, {100 * high:.0f}]"
+    )
+
+
+def to_markdown(payload: dict[str, Any]) -> str:
+    presets = payload["presets"]
+    names = list(presets)
+    tasks = list(next(iter(presets.values()))["tasks"])
+    lines = ["# Table I in simulation: sub-task success per policy input", ""]
+    if payload["reduced"]:
+        lines += [f"> **{payload['note']}**", ""]
+    if not payload["complete"]:
+        lines += ["> Partial: the study is still running; presets missing below are pending.", ""]
+    proto = payload["protocol"]
+    lines += [
+        f"{proto['episodes_per_task']} demonstrations per task, {proto['trials_per_task']} "
+        f"closed-loop trials per task on unseen seeds ({proto['eval_seeds']}), "
+        f"{proto['train']['steps']} training steps per preset at batch "
+        f"{proto['train']['batch_size']}, {proto['image_size']} px images. Cells: success "
+        "rate (k/n) and Wilson 95% interval.",
+        "",
+        "| task | sub-task | " + " | ".join(HEADERS.get(n, n) for n in names) + " |",
+        "|---|---|" + "---|" * len(names),
+    ]
+    for task in tasks:
+        subtasks = list(presets[names[0]]["tasks"][task]["subtasks"])
+        for sub in subtasks:
+            cells = [_cell(presets[n]["tasks"][task]["subtasks"][sub]) for n in names]
+            lines.append(f"| {task} | {sub} | " + " | ".join(cells) + " |")
+        cells = [f"**{100 * presets[n]['tasks'][task]['average']:.1f}%**" for n in names]
+        lines.append(f"| {task} | average | " + " | ".join(cells) + " |")
+    cells = [
+        f"**{100 * presets[n]['average']:.1f} ± {100 * presets[n]['std_over_tasks']:.1f}%**"
+        for n in names
+    ]
+    lines.append("| **Average SR** | | " + " | ".join(cells) + " |")
+    routed = [n for n in names if any(presets[n]["tasks"][t].get("router") for t in tasks)]
+    if routed:
+        lines += ["", "Router agreement with the oracle labels (top-1 view in the oracle set):", ""]
+        lines += ["| preset | " + " | ".join(tasks) + " |", "|---|" + "---|" * len(tasks)]
+        for n in routed:
+            vals = [presets[n]["tasks"][t].get("router") or {} for t in tasks]
+            lines.append(
+                f"| {HEADERS.get(n, n)} | "
+                + " | ".join(f"{v.get('top1_in_oracle', float('nan')):.2f}" for v in vals)
+                + " |"
+            )
+    times = payload["stage_seconds"]
+    lines += ["", "Measured stage times (s):", "", "| stage | seconds |", "|---|---|"]
+    lines += [f"| {k} | {v:.0f} |" for k, v in times.items()]
+    lines += ["", f"Total: {sum(times.values()):.0f} s.", ""]
+    return "\n".join(lines)
+
+
+def plot_long_horizon(payload: dict[str, Any], path: Path) -> Path:
+    """Success of sub-tasks 1..k (all of them) against k, one panel per task, one line per
+    preset, with Wilson intervals: the paper's long-horizon figure."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    presets = payload["presets"]
+    tasks = list(next(iter(presets.values()))["tasks"])
+    fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.4), squeeze=False)
+    for ax, task in zip(axes[0], tasks, strict=True):
+        for name, summary in presets.items():
+            chain = summary["tasks"][task]["chain"]
+            k = np.arange(1, len(chain) + 1)
+            rate = np.array([c["rate"] for c in chain])
+            low = rate - np.array([c["ci95"][0] for c in chain])
+            high = np.array([c["ci95"][1] for c in chain]) - rate
+            ax.errorbar(
+                k, rate, yerr=[low, high], marker="o", capsize=3, label=HEADERS.get(name, name)
+            )
+        ax.set_title(task)
+        ax.set_xlabel("sub-task k (all of 1..k succeeded)")
+        ax.set_xticks(k)
+        ax.set_ylim(-0.05, 1.05)
+    axes[0, 0].set_ylabel("success rate")
+    axes[0, -1].legend(fontsize=7)
+    if payload["reduced"]:
+        fig.suptitle("REDUCED planning run (not Table I's protocol)", color="tab:red")
+    fig.tight_layout()
+    with atomic.atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,123 @@
+"""`selvla demo --out demo_out`: the main job, end to end on a CPU in minutes.
+
+Collects expert demonstrations of every task (oracle camera labels come with them, from each
+task's per-phase rule), trains a CPU-sized routed policy (the paper's `router_wrist_prompt`),
+evaluates it closed-loop on unseen seeds, and writes `OUT/report.md` with the success table, a
+router-timeline plot and a video. Every stage is resumable: rerunning continues where an
+interrupted demo stopped. Thin: the work lives in `selvla.eval.pipeline`.
+"""
+
+import argparse
+import json
+import platform
+import shutil
+import time
+from pathlib import Path
+from typing import Any
+
+from selvla.core import atomic
+from selvla.eval.pipeline import Pipeline, PipelineConfig
+from selvla.eval.report import summarize, to_markdown
+
+DEFAULTS = {
+    "episodes": 12,
+    "steps": 2500,
+    "batch_size": 32,
+    "trials": 6,
+    "preset": "router_wrist_prompt",
+}
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="selvla demo", description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", default="demo_out")
+    p.add_argument("--tasks", nargs="+", default=None, help="default: every task")
+    p.add_argument("--episodes", type=int, default=DEFAULTS["episodes"], help="demos per task")
+    p.add_argument("--steps", type=int, default=DEFAULTS["steps"], help="training steps")
+    p.add_argument("--batch-size", type=int, default=DEFAULTS["batch_size"])
+    p.add_argument("--trials", type=int, default=DEFAULTS["trials"], help="eval trials per task")
+    p.add_argument("--preset", default=DEFAULTS["preset"])
+    p.add_argument("--size", default="cpu", help="model size preset")
+    p.add_argument("--image-size", type=int, default=64)
+    p.add_argument("--max-steps", type=int, help="eval episode cap (default: the task's)")
+    p.add_argument("--no-progress", action="store_true")
+    return p
+
+
+def main(argv: list[str]) -> int:
+    args = parser().parse_args(argv)
+    from selvla.sim import TASK_NAMES
+
+    started = time.perf_counter()
+    out = Path(args.out)
+    config = PipelineConfig(
+        root=out,
+        tasks=tuple(args.tasks or TASK_NAMES),
+        episodes_per_task=args.episodes,
+        image_size=args.image_size,
+        presets=(args.preset,),
+        train_overrides={
+            "size": args.size,
+            "steps": args.steps,
+            "batch_size": args.batch_size,
+            "warmup_steps": min(200, args.steps // 10),
+            "checkpoint_every": 500,
+        },
+        trials=args.trials,
+        record_trials=1,
+        max_steps=args.max_steps,
+        progress=not args.no_progress,
+    )
+    pipeline = Pipeline(config)
+    per_task = pipeline.run_all()[args.preset]
+    report = write_report(pipeline, args.preset, per_task, time.perf_counter() - started)
+    print(f"demo finished in {time.perf_counter() - started:.0f} s → {report}")
+    return 0
+
+
+def write_report(pipeline: Pipeline, preset: str, per_task: dict[str, Any], seconds: float) -> Path:
+    """`report.md` beside the pipeline folders, with the plot and video copied next to it."""
+    out = pipeline.root
+    results = summarize(per_task)
+    atomic.write_json(out / "results.json", results)
+    lines = [
+        "# SelVLA demo report",
+        "",
+        f"Policy preset `{preset}` trained on {pipeline.collect()['result']['episodes']} "
+        f"expert demonstrations ({', '.join(per_task)}), evaluated closed-loop on unseen seeds "
+        f"(≥ 100000). Machine: {platform.machine()}, {platform.system()}.",
+        "",
+        to_markdown(results, title="Sub-task success"),
+    ]
+    media = []
+    for task, summary in per_task.items():
+        folder = pipeline.eval_dir(preset, task)
+        for name in summary.get("files", []):
+            if name.endswith((".png", ".mp4")):
+                shutil.copy2(folder / name, out / name)
+                media.append(name)
+    pngs = [m for m in media if m.endswith(".png")]
+    videos = [m for m in media if m.endswith(".mp4")]
+    if pngs:
+        lines += ["## Router timelines (weights vs oracle labels)", ""]
+        lines += [f"![{name}]({name})" for name in pngs] + [""]
+    if videos:
+        lines += ["## Videos (router weights drawn under the views)", ""]
+        lines += [f"- [{name}]({name})" for name in videos] + [""]
+    train_record = json.loads((pipeline.run_dir(preset) / "config.json").read_text())
+    times = pipeline.times()
+    lines += [
+        "## Stages",
+        "",
+        "| stage | seconds |",
+        "|---|---|",
+        *[f"| {name} | {value:.0f} |" for name, value in times.items()],
+        f"| **total (this invocation)** | {seconds:.0f} |",
+        "",
+        f"Trainable parameters: {train_record['trainable_parameters']:,}. "
+        f"Training config: `{json.dumps(train_record['train'])}`",
+        "",
+    ]
+    path = out / "report.md"
+    atomic.write_text(path, "\n".join(lines))
+    return path

@@ -1,0 +1,192 @@
+"""The end-to-end pipeline as resumable, timed stages: collect → train (per preset) → evaluate
+(per preset and task). `selvla demo` and `selvla bench table1` are thin layers over it.
+
+Owns the work-folder layout and the stage markers:
+
+    ROOT/data/                         the collected dataset (its own resume: `collect`)
+    ROOT/runs/<preset>/                training run folders (their own resume: `--resume`)
+    ROOT/eval/<preset>/<task>/         evaluation outputs per preset and task
+    ROOT/stages/<stage>.json           written when a stage finishes: seconds + its result
+
+A stage whose marker exists is skipped on a rerun, so an interrupted study continues where it
+stopped; a stage interrupted midway resumes through its own mechanism. Knows the parts only
+through their library entry points.
+"""
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from selvla.core import atomic
+from selvla.core.errors import InvalidValueError
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """One pipeline run.
+
+    Attributes:
+        root: work folder.
+        tasks: sim task names.
+        episodes_per_task: expert demonstrations collected per task.
+        image_size: rendered image side (must match the model size's image_size).
+        presets: training presets (`selvla.train.TRAIN_PRESETS`), trained one after another.
+        train_overrides: `TrainConfig` fields applied to every preset (steps, size, ...).
+        trials: evaluation episodes per task.
+        num_envs: parallel eval envs.
+        execute_steps: actions executed per predicted chunk.
+        record_trials: trials per task recorded as video.
+        max_steps: evaluation episode cap; None = each task's own (tests shorten it).
+        progress: show progress bars.
+    """
+
+    root: Path
+    tasks: tuple[str, ...]
+    episodes_per_task: int
+    image_size: int
+    presets: tuple[str, ...]
+    train_overrides: dict[str, Any] = field(default_factory=dict)
+    trials: int = 50
+    num_envs: int = 1
+    execute_steps: int = 8
+    record_trials: int = 1
+    max_steps: int | None = None
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        from selvla.core.errors import check_name
+        from selvla.sim import TASK_NAMES
+        from selvla.train.config import train_config
+
+        for task in self.tasks:
+            check_name("task", task, TASK_NAMES)
+        for preset in self.presets:
+            config = train_config(preset, **self.train_overrides)
+            size = config.policy_config().dims.image_size
+            if size != self.image_size:
+                raise InvalidValueError(
+                    f"preset {preset!r} at size {config.size!r} reads {size} px images, the "
+                    f"pipeline renders {self.image_size} px"
+                )
+        if self.episodes_per_task < 1 or self.trials < 1:
+            raise InvalidValueError("episodes_per_task and trials must be >= 1")
+
+
+class Pipeline:
+    """Run stages of a `PipelineConfig`; each returns its result and records its time."""
+
+    def __init__(self, config: PipelineConfig) -> None:
+        self.config = config
+        self.root = Path(config.root)
+        self.data = self.root / "data"
+
+    def stage(self, name: str, work: Callable[[], Any]) -> dict[str, Any]:
+        """Run `work` unless stage `name` already finished; returns {"seconds", "result"}."""
+        marker = self.root / "stages" / f"{name}.json"
+        if marker.exists():
+            record = json.loads(marker.read_text())
+            record["skipped"] = True
+            return record
+        started = time.perf_counter()
+        result = work()
+        record = {"stage": name, "seconds": time.perf_counter() - started, "result": result}
+        atomic.write_json(marker, record)
+        return record
+
+    def times(self) -> dict[str, float]:
+        """Seconds of every finished stage, by name."""
+        return {
+            p.stem: json.loads(p.read_text())["seconds"]
+            for p in sorted((self.root / "stages").glob("*.json"))
+        }
+
+    def collect(self) -> dict[str, Any]:
+        def work() -> dict[str, Any]:
+            from selvla.data.collect import CollectPlan, collect
+            from selvla.data.writer import WriterConfig
+            from selvla.sim import run_expert
+
+            plan = CollectPlan(self.config.tasks, self.config.episodes_per_task)
+            size = self.config.image_size
+            report = collect(
+                self.data,
+                plan,
+                run_expert,
+                WriterConfig(image_size=(size, size)),
+                progress=self.config.progress,
+            )
+            return {"episodes": report.episodes, "frames": report.frames}
+
+        return self.stage("collect", work)
+
+    def perturb_labels(self, flip: float = 0.1, shift_s: float = 0.5) -> dict[str, Any]:
+        """Add the `noisy` label source (oracle labels with flipped bits and shifted phase
+        boundaries) for the labeling study, through the labeling part's `perturb` command."""
+
+        def work() -> dict[str, Any]:
+            from selvla.labeling.cli import main as label_main
+
+            argv = ["perturb", str(self.data), "--source", "oracle", "--out", "noisy"]
+            argv += ["--flip", str(flip), "--shift", str(shift_s), "--overwrite"]
+            if label_main(argv) != 0:
+                raise InvalidValueError("selvla label perturb failed; see its message above")
+            return {"flip": flip, "shift_s": shift_s}
+
+        return self.stage("label_noisy", work)
+
+    def run_dir(self, preset: str) -> Path:
+        return self.root / "runs" / preset
+
+    def train(self, preset: str) -> dict[str, Any]:
+        def work() -> dict[str, Any]:
+            from selvla.train.checkpoint import latest
+            from selvla.train.config import train_config
+            from selvla.train.trainer import train
+
+            run = self.run_dir(preset)
+            config = train_config(preset, **self.config.train_overrides)
+            result = train(
+                config,
+                self.data,
+                run,
+                resume=latest(run) is not None,
+                progress=self.config.progress,
+            )
+            return {"steps": result.steps, "metrics": result.metrics}
+
+        return self.stage(f"train_{preset}", work)
+
+    def evaluate(self, preset: str, task: str) -> dict[str, Any]:
+        def work() -> dict[str, Any]:
+            from selvla.eval.evaluator import evaluate_run
+
+            results = evaluate_run(
+                self.run_dir(preset),
+                (task,),
+                out_dir=self.eval_dir(preset, task),
+                progress=self.config.progress,
+                trials=self.config.trials,
+                num_envs=self.config.num_envs,
+                execute_steps=self.config.execute_steps,
+                record_trials=self.config.record_trials,
+                max_steps=self.config.max_steps,
+            )
+            summary = results["tasks"][task]
+            return {k: v for k, v in summary.items() if k != "episodes"}
+
+        return self.stage(f"eval_{preset}_{task}", work)
+
+    def eval_dir(self, preset: str, task: str) -> Path:
+        return self.root / "eval" / preset / task
+
+    def run_all(self) -> dict[str, dict[str, Any]]:
+        """Every stage in order; returns {preset: {task: summary}}."""
+        self.collect()
+        out: dict[str, dict[str, Any]] = {}
+        for preset in self.config.presets:
+            self.train(preset)
+            out[preset] = {t: self.evaluate(preset, t)["result"] for t in self.config.tasks}
+        return out

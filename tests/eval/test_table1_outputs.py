@@ -1,0 +1,51 @@
+"""The study's writers (`benchmarks/bench_table1.py`) on a synthetic result: the table and the
+long-horizon figure, without running the study."""
+
+import importlib.util
+from pathlib import Path
+
+from selvla.eval.wilson import rate_with_interval
+
+BENCH = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_table1.py"
+
+
+def _bench():
+    spec = importlib.util.spec_from_file_location("bench_table1", BENCH)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _task(k_first, k_second, n=10):
+    subtasks = {"first": rate_with_interval(k_first, n), "second": rate_with_interval(k_second, n)}
+    chain = [rate_with_interval(k_first, n), rate_with_interval(min(k_first, k_second), n)]
+    average = (k_first + k_second) / (2 * n)
+    return {"subtasks": subtasks, "chain": chain, "average": average, "router": None}
+
+
+def test_markdown_and_figure_from_a_synthetic_study(tmp_path):
+    bench = _bench()
+    payload = {
+        "reduced": True,
+        "complete": True,
+        "note": "REDUCED planning run",
+        "protocol": {
+            "episodes_per_task": 2,
+            "trials_per_task": 10,
+            "train": {"steps": 5, "batch_size": 4},
+            "image_size": 32,
+            "eval_seeds": "100000..100009 per task",
+        },
+        "presets": {
+            "rgb_only": bench.preset_summary({"a": _task(0, 0), "b": _task(2, 1)}),
+            "router_wrist_prompt": bench.preset_summary({"a": _task(9, 8), "b": _task(7, 7)}),
+        },
+        "stage_seconds": {"collect": 3.0, "train_rgb_only": 10.0},
+    }
+    text = bench.to_markdown(payload)
+    assert "REDUCED" in text
+    assert "| a | first | 0% (0/10)" in text
+    assert "Router: Wrist + Prompt" in text and "w/o Multimodal" in text
+    assert "**85.0%**" in text  # task a of the router: (9 + 8) / 20
+    path = bench.plot_long_horizon(payload, tmp_path / "long_horizon.png")
+    assert path.stat().st_size > 1000
