@@ -28,7 +28,13 @@ class Meta:
 class FakeSource:
     """Episodes of the toy workflow: per-frame phases stepping through it, random pixels."""
 
-    def __init__(self, workflow: Workflow, lengths: list[int], seed: int = 0) -> None:
+    def __init__(
+        self,
+        workflow: Workflow,
+        lengths: list[int],
+        seed: int = 0,
+        given_steps: list[np.ndarray] | None = None,
+    ) -> None:
         rng = np.random.default_rng(seed)
         self.episodes = [
             Meta(i, "Pick the warm cube.", workflow.task, n) for i, n in enumerate(lengths)
@@ -40,6 +46,8 @@ class FakeSource:
             n = meta.length
             cuts = np.sort(rng.choice(np.arange(1, n), len(workflow.steps) - 1, replace=False))
             steps = np.searchsorted(cuts, np.arange(n), side="right")
+            if given_steps is not None:
+                steps = np.asarray(given_steps[meta.index])
             self._steps[meta.index] = steps
             self._frames[meta.index] = {
                 v: rng.integers(0, 255, (n, 16, 16, 3), dtype=np.uint8)

@@ -40,6 +40,17 @@ class ChunkCache:
         self.skipped_lines = 0
         if self.path.exists():
             self._load()
+            self._end_last_line()
+
+    def _end_last_line(self) -> None:
+        """Terminate a half-written last line, so the next record starts on its own line."""
+        with open(self.path, "rb+") as f:
+            f.seek(0, os.SEEK_END)
+            if f.tell() == 0:
+                return
+            f.seek(-1, os.SEEK_END)
+            if f.read(1) != b"\n":
+                f.write(b"\n")
 
     def _load(self) -> None:
         with open(self.path, encoding="utf-8") as f:

@@ -103,6 +103,7 @@ class EpisodeLabels:
         index: episode index.
         labels: float32[T, V] per-frame camera labels (the workflow's rule on decoded phases).
         phases: int64[T] per-frame phase indices into core PHASES.
+        steps: int64[T] per-frame workflow step (tells recurring phases apart).
         counts: chunks, cached, asked, invalid (answers rejected, then re-asked), failed,
             phase_disagreements (answers the decoder overruled), filled (failed chunks filled by
             decoding), camera_disagreements (chunks whose answered cameras differ from the rule).
@@ -112,6 +113,7 @@ class EpisodeLabels:
     index: int
     labels: np.ndarray
     phases: np.ndarray
+    steps: np.ndarray
     counts: dict[str, int]
     failures: list[tuple[int, str]]
 
@@ -275,6 +277,7 @@ class ChunkLabeler:
             index=meta.index,
             labels=workflow.camera_labels(frame_steps),
             phases=phase_index[frame_steps],
+            steps=frame_steps,
             counts=counts,
             failures=failures,
         )

@@ -1,77 +1,78 @@
 # Workflow of the simulated wire-selection task (selvla.sim wire_selection): phases in strict
 # order and the informative cameras of each, the simulator's oracle rule.
 task: wire_selection
-description: 'Two wires of the same colour differ slightly in thickness; colour images cannot tell them
-  apart, the tactile imprint of a grasped wire can. Each wire goes into its bin: the thin wire to the
-  rear bin, the thick wire to the front bin.'
+description: 'Two wires of the same colour lie across a rack and differ by 0.4 mm in diameter; colour
+  images cannot tell them apart, the tactile imprint of a grasped wire can. The robot takes the left wire
+  first, then the right one; each goes into its bin: the thin wire to the rear bin, the thick wire to
+  the front bin.'
 phases:
 - name: approaching
-  behaviour: The robot moves above the first wire with the gripper open.
+  behaviour: The robot moves above the left wire with the gripper open.
   gripper: open
   movement: horizontal
   cameras: [external]
 - name: adjusting
-  behaviour: The robot lowers the open gripper onto the first wire and aligns with it.
+  behaviour: The robot lowers the open gripper onto the left wire and aligns with it.
   gripper: open
   movement: vertical
   cameras: [external]
 - name: grasping
-  behaviour: The arm stays still while the gripper closes on the first wire.
+  behaviour: The arm stays still while the gripper closes on the left wire.
   gripper: closing
   movement: none
   cameras: [tactile]
 - name: lifting
-  behaviour: The robot lifts the first wire straight up.
+  behaviour: The robot lifts the left wire straight up.
   gripper: closed
   movement: vertical
   cameras: [tactile]
 - name: transporting
-  behaviour: The robot carries the first wire to its bin (thin → rear, thick → front).
+  behaviour: The robot carries the left wire to its bin (thin → rear, thick → front).
   gripper: closed
   movement: horizontal
   cameras: [external]
 - name: placing
-  behaviour: The robot lowers the first wire onto its destination.
+  behaviour: The robot lowers the left wire onto its destination.
   gripper: closed
   movement: vertical
   cameras: [external]
 - name: releasing
-  behaviour: The arm stays still while the gripper opens and lets the first wire go.
+  behaviour: The arm stays still while the gripper opens and lets the left wire go.
   gripper: opening
   movement: none
   cameras: [external]
 - name: approaching
-  behaviour: The robot moves above the second wire with the gripper open.
+  behaviour: The robot moves above the right wire with the gripper open.
   gripper: open
   movement: horizontal
   cameras: [external]
 - name: adjusting
-  behaviour: The robot lowers the open gripper onto the second wire and aligns with it.
+  behaviour: The robot lowers the open gripper onto the right wire and aligns with it.
   gripper: open
   movement: vertical
   cameras: [external]
 - name: grasping
-  behaviour: The arm stays still while the gripper closes on the second wire.
+  behaviour: The arm stays still while the gripper closes on the right wire.
   gripper: closing
   movement: none
   cameras: [tactile]
 - name: lifting
-  behaviour: The robot lifts the second wire straight up.
+  behaviour: The robot lifts the right wire straight up.
   gripper: closed
   movement: vertical
   cameras: [tactile]
 - name: transporting
-  behaviour: The robot carries the second wire to its bin (thin → rear, thick → front).
+  behaviour: The robot carries the right wire to its bin (thin → rear, thick → front).
   gripper: closed
   movement: horizontal
   cameras: [external]
 - name: placing
-  behaviour: The robot lowers the second wire onto its destination.
+  behaviour: The robot lowers the right wire onto its destination.
   gripper: closed
   movement: vertical
   cameras: [external]
 - name: releasing
-  behaviour: The arm stays still while the gripper opens and lets the second wire go.
+  behaviour: The arm stays still while the gripper opens and lets the right wire go.
   gripper: opening
   movement: none
   cameras: [external]
