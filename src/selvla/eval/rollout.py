@@ -144,6 +144,7 @@ def rollout_task(
     seeds = [config.seed_start + i for i in range(config.trials)]
     num_envs = min(config.num_envs, config.trials)
     envs = make_vector_env(task, config, num_envs, make_env)
+    low, high = envs.single_action_space.low, envs.single_action_space.high
     cap = min(max_steps, config.max_steps or max_steps)
     results: dict[int, Episode] = {}
     slots = [_Slot(trial=i) for i in range(num_envs)]
@@ -175,6 +176,9 @@ def rollout_task(
                     for i, s in enumerate(slots)
                 ]
             )
+            # A sampled chunk may leave the joint or gripper range slightly; the env rejects
+            # out-of-range actions, a real robot driver would clamp them the same way.
+            step_actions = np.clip(step_actions, low, high).astype(np.float32)
             obs, _, terminated, truncated, info = envs.step(step_actions)
             reset_mask = np.zeros(num_envs, dtype=bool)
             reset_seeds: list[int | None] = [None] * num_envs
