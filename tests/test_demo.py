@@ -1,0 +1,38 @@
+"""`selvla demo` end to end at toy scale: one demonstration, two training steps, one short
+trial. Checks the wiring and the report, not the policy's quality (the demo itself does that)."""
+
+import pytest
+import torch
+
+from selvla.core.errors import InvalidValueError
+from selvla.demo import main
+
+torch.set_num_threads(1)
+
+TOY = ["--tasks", "battery_sorting", "--episodes", "1", "--steps", "2", "--batch-size", "4"]
+TOY += ["--trials", "1", "--size", "tiny", "--image-size", "32", "--max-steps", "6"]
+TOY += ["--no-progress"]
+
+
+def test_demo_writes_its_report_and_resumes(tmp_path):
+    out = tmp_path / "demo_out"
+    assert main(["--out", str(out), *TOY]) == 0
+    report = (out / "report.md").read_text()
+    assert "Sub-task success" in report and "normal_battery_on_conveyor" in report
+    assert (out / "timeline_battery_sorting.png").stat().st_size > 0
+    assert (out / "video_battery_sorting_100000.mp4").stat().st_size > 0
+    stages = sorted(p.stem for p in (out / "stages").glob("*.json"))
+    assert stages == [
+        "collect",
+        "eval_router_wrist_prompt_battery_sorting",
+        "train_router_wrist_prompt",
+    ]
+    before = {p: p.stat().st_mtime_ns for p in (out / "stages").glob("*.json")}
+    assert main(["--out", str(out), *TOY]) == 0  # every stage is done: nothing reruns
+    assert before == {p: p.stat().st_mtime_ns for p in (out / "stages").glob("*.json")}
+
+
+def test_image_size_that_the_model_cannot_read_is_refused_before_work(tmp_path):
+    with pytest.raises(InvalidValueError, match="reads 32 px images"):
+        main(["--out", str(tmp_path / "d"), *TOY[:-5], "--image-size", "64"])
+    assert not (tmp_path / "d").exists()
