@@ -1,0 +1,24 @@
+from selvla.cli import main
+
+
+def test_preset_typo_is_answered_with_the_closest_name(capsys, tmp_path):
+    argv = ["train", "--preset", "router_wrist_promt", "--data", "x", "--out", str(tmp_path / "r")]
+    assert main(argv) == 2
+    assert "did you mean 'router_wrist_prompt'" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
+
+
+def test_missing_dataset_is_one_clear_line(capsys, tmp_path):
+    argv = ["train", "--preset", "rgb_only", "--data", str(tmp_path / "none"), "--out", "r"]
+    assert main(argv) == 2
+    assert "does not exist" in capsys.readouterr().err
+
+
+def test_cli_trains_and_resumes(tiny_dataset, tmp_path, capsys):
+    out = str(tmp_path / "run")
+    common = ["--data", str(tiny_dataset), "--out", out, "--no-progress"]
+    small = ["--size", "tiny", "--batch-size", "4", "--warmup-steps", "0"]
+    assert main(["train", "--preset", "rgb_only", *small, "--steps", "1", *common]) == 0
+    # --resume without --preset continues the saved config; --steps extends the run
+    assert main(["train", "--resume", "--steps", "2", *common]) == 0
+    assert "trained 2 steps" in capsys.readouterr().out
