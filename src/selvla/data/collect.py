@@ -111,6 +111,7 @@ def collect(
             streak = 0
             while record["collected"] < plan.episodes_per_task:
                 seed = record["next_seed"]
+                bar.set_postfix(task=task, seed=seed)
                 episode = expert(task, seed, image_size=config.image_size[0], views=config.views)
                 record["next_seed"] = seed + 1
                 if episode.success and all(episode.success.values()):
@@ -128,7 +129,6 @@ def collect(
                             f"{task}: the expert failed {streak} seeds in a row (last {seed}); "
                             "committed episodes are kept, rerun to resume"
                         )
-                bar.set_postfix(task=task, seed=seed)
         bar.close()
         writer.finalize(collection=plan_json)
         frames = sum(r.length for r in writer.episodes)

@@ -6,11 +6,12 @@ from selvla.core.constants import VIEWS
 from selvla.core.errors import check_name
 from selvla.data.collect import CollectPlan, collect
 from selvla.data.layout import CODECS
+from selvla.data.sim_expert import SimExpert
 from selvla.data.writer import WriterConfig
 
 
 def main(argv: list[str]) -> int:
-    from selvla.sim import TASK_NAMES, run_expert
+    from selvla.sim import TASK_NAMES
 
     parser = argparse.ArgumentParser(prog="selvla collect", description=__doc__)
     parser.add_argument("--task", required=True, help=f"one of {', '.join(TASK_NAMES)} or all")
@@ -30,9 +31,13 @@ def main(argv: list[str]) -> int:
     config = WriterConfig(
         views=views, image_size=(args.image_size, args.image_size), codec=args.codec
     )
-    report = collect(
-        args.out, plan, run_expert, config, overwrite=args.overwrite, progress=not args.no_progress
-    )
+    expert = SimExpert()
+    try:
+        report = collect(
+            args.out, plan, expert, config, overwrite=args.overwrite, progress=not args.no_progress
+        )
+    finally:
+        expert.close()
     if report.already_complete:
         print(f"{report.root}: already complete ({report.episodes} episodes); nothing to do")
         return 0
