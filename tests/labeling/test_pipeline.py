@@ -101,6 +101,7 @@ def test_camera_answers_that_break_the_rule_are_counted(toy_workflow, make_sourc
     assert np.array_equal(result.labels, toy_workflow.camera_labels(STEPS_30))  # the rule wins
 
 
+@pytest.mark.filterwarnings("ignore:.*unreadable cache line")
 def test_resume_after_a_crash_asks_only_the_missing_chunks(toy_workflow, make_source, tmp_path):
     source = make_source(toy_workflow, [150, 150], given_steps=[STEPS_30, STEPS_30])
     cache = tmp_path / "c.jsonl"

@@ -1,9 +1,13 @@
 """Monotone decoding of chunk answers: the workflow's order is enforced over the whole episode.
 
 Chunk answers are noisy and local; the workflow is strict (no skipping, no reversing). A Viterbi
-pass over the C chunks of an episode finds the step sequence, advancing by at most one step per
-chunk and never going back, that agrees with the most answers. Chunks without a valid answer
-carry no evidence and are filled in by their neighbours. It knows workflows, not backends.
+pass finds the step sequence, advancing by at most one step at a time and never going back, that
+agrees with the most answers. It runs over frames, each frame carrying the answer of the chunk
+that owns it: a chunk-level pass could advance only one step per chunk and would fall behind
+whenever phases are shorter than a chunk (the simulator's grasping lasts 8 frames, a chunk 30),
+while at frame level a phase that no chunk named still gets its place, at the cost of a frame.
+Chunks without a valid answer carry no evidence and are filled in by their neighbours.
+It knows workflows, not backends.
 """
 
 from dataclasses import dataclass
@@ -19,12 +23,14 @@ class Decoded:
     """The decoded steps of one episode and what decoding had to change.
 
     Attributes:
-        steps: int64[C], the workflow step of every chunk.
-        disagreements: chunks whose valid answer names another phase than the decoded step.
+        steps: int64[T], the workflow step of every frame (of every chunk without `owner`).
+        chunk_steps: int64[C], the step most of each chunk's frames got.
+        disagreements: chunks whose valid answer names another phase than their decoded step.
         filled: chunks without a valid answer, labelled from their neighbours.
     """
 
     steps: np.ndarray
+    chunk_steps: np.ndarray
     disagreements: int
     filled: int
 
@@ -82,11 +88,34 @@ def monotone_viterbi(scores: np.ndarray, start_first: bool = True) -> np.ndarray
 
 
 def decode_phases(
-    phases: list[str | None], workflow: Workflow, start_first: bool = True
+    phases: list[str | None],
+    workflow: Workflow,
+    owner: np.ndarray | None = None,
+    start_first: bool = True,
 ) -> Decoded:
-    """Decode one episode's chunk answers (phase names, None = no valid answer) into steps."""
-    steps = monotone_viterbi(answer_scores(phases, workflow), start_first)
+    """Decode one episode's chunk answers (phase names, None = no valid answer) into steps.
+
+    Args:
+        phases: C answers, in chunk order.
+        workflow: the order to enforce.
+        owner: int64[T], the chunk that labels each frame (`chunking.frame_to_chunk`); None
+            decodes one step per chunk.
+        start_first: the episode starts in the workflow's first step.
+    """
+    owner = np.arange(len(phases)) if owner is None else np.asarray(owner, np.int64)
+    if owner.size and (owner.min() < 0 or owner.max() >= len(phases)):
+        raise InvalidValueError(f"owner must index the {len(phases)} chunks")
+    steps = monotone_viterbi(answer_scores(phases, workflow)[owner], start_first)
+    chunk_steps = np.full(len(phases), -1, np.int64)
+    for c in range(len(phases)):
+        mine = steps[owner == c]
+        if mine.size:
+            chunk_steps[c] = np.bincount(mine).argmax()
     names = workflow.phase_names
-    disagreements = sum(1 for c, p in enumerate(phases) if p is not None and names[steps[c]] != p)
+    disagreements = sum(
+        1
+        for c, p in enumerate(phases)
+        if p is not None and chunk_steps[c] >= 0 and names[chunk_steps[c]] != p
+    )
     filled = sum(1 for p in phases if p is None)
-    return Decoded(steps=steps, disagreements=disagreements, filled=filled)
+    return Decoded(steps, chunk_steps, disagreements, filled)

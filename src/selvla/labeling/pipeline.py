@@ -257,7 +257,8 @@ class ChunkLabeler:
             history.append(
                 HistoryEntry(chunk.chunk_index, chunk.start, chunk.end, phases[-1], summary)
             )
-        decoded = decode_phases(phases, workflow, self.config.start_first)
+        owner = assign_frames(meta.length, chunk_bounds(meta.length, self.config.chunking))
+        decoded = decode_phases(phases, workflow, owner, self.config.start_first)
         rule = workflow.camera_matrix()
         counts["phase_disagreements"] = decoded.disagreements
         counts["filled"] = decoded.filled
@@ -265,13 +266,13 @@ class ChunkLabeler:
             1
             for c, a in enumerate(answers)
             if a is not None
+            and decoded.chunk_steps[c] >= 0
             and any(
-                a.cameras[v] != bool(rule[decoded.steps[c], i])
+                a.cameras[v] != bool(rule[decoded.chunk_steps[c], i])
                 for i, v in enumerate(workflow.views)
             )
         )
-        owner = assign_frames(meta.length, chunk_bounds(meta.length, self.config.chunking))
-        frame_steps = decoded.steps[owner] if meta.length else np.zeros(0, np.int64)
+        frame_steps = decoded.steps
         phase_index = np.array([PHASES.index(n) for n in workflow.phase_names], np.int64)
         return EpisodeLabels(
             index=meta.index,
