@@ -9,7 +9,7 @@ Knows nothing of datasets or policies. The scripted expert lives inside as the p
 (`expert_action()` asks it for the expert's action).
 """
 
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import mujoco
@@ -96,7 +96,7 @@ class WorkCellEnv(gym.Env):
         thermal, tactile: sensor models.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": FPS}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": FPS}
 
     def __init__(
         self,

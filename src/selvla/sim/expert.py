@@ -51,7 +51,7 @@ class ScriptedExpert:
     def __init__(
         self,
         task: Task,
-        speed: float = 0.32,
+        speed: float = 0.22,
         yaw_speed: float = 2.5,
         tolerance: float = 0.008,
         timeout: int = 30,
@@ -88,7 +88,11 @@ class ScriptedExpert:
         if stage.goal is not None:
             position, yaw = stage.goal(model, data)
             self.goal_pos = np.asarray(position, dtype=np.float64)
-            self.goal_yaw = nearest_half_turn(yaw, self.start_yaw)
+            self.goal_yaw = (
+                self.start_yaw + stage.turn
+                if stage.turn
+                else nearest_half_turn(yaw, self.start_yaw)
+            )
         points = [self.start_pos]
         if stage.clearance is not None:
             height = max(stage.clearance, self.start_pos[2], self.goal_pos[2])

@@ -56,33 +56,33 @@ def robot_xml() -> str:
     <body name="base" pos="0 0 0" childclass="robot">
       <geom type="cylinder" size="0.07 0.04" pos="0 0 0.04" {_JOINT_MATERIAL}/>
       <body name="link1" pos="0 0 0.08" gravcomp="1">
-        <joint name="j1" axis="0 0 1" range="{r[0, 0]} {r[0, 1]}" damping="8" armature="0.1"/>
+        <joint name="j1" axis="0 0 1" range="{r[0, 0]} {r[0, 1]}" damping="25" armature="0.1"/>
         <geom type="cylinder" size="0.05 0.05" pos="0 0 0.05" {_ARM_MATERIAL} mass="2"/>
         <body name="link2" pos="0 0 0.1" gravcomp="1">
-          <joint name="j2" axis="0 1 0" range="{r[1, 0]} {r[1, 1]}" damping="8" armature="0.1"/>
+          <joint name="j2" axis="0 1 0" range="{r[1, 0]} {r[1, 1]}" damping="30" armature="0.1"/>
           <geom type="cylinder" size="0.045 0.04" quat="0.7071 0.7071 0 0" {_JOINT_MATERIAL}
                 mass="0.5"/>
           <geom type="capsule" fromto="0 0 0 0 0 0.38" size="0.035" {_ARM_MATERIAL} mass="1.5"/>
           <body name="link3" pos="0 0 0.38" gravcomp="1">
-            <joint name="j3" axis="0 1 0" range="{r[2, 0]} {r[2, 1]}" damping="6"
+            <joint name="j3" axis="0 1 0" range="{r[2, 0]} {r[2, 1]}" damping="22"
                    armature="0.08"/>
             <geom type="cylinder" size="0.038 0.035" quat="0.7071 0.7071 0 0" {_JOINT_MATERIAL}
                   mass="0.4"/>
             <geom type="capsule" fromto="0 0 0 0 0 0.32" size="0.03" {_ARM_MATERIAL}
                   mass="1"/>
             <body name="link4" pos="0 0 0.32" gravcomp="1">
-              <joint name="j4" axis="0 0 1" range="{r[3, 0]} {r[3, 1]}" damping="3"
+              <joint name="j4" axis="0 0 1" range="{r[3, 0]} {r[3, 1]}" damping="8"
                      armature="0.05"/>
               <geom type="cylinder" size="0.03 0.015" {_JOINT_MATERIAL} mass="0.3"/>
               <body name="link5" pos="0 0 0.03" gravcomp="1">
-                <joint name="j5" axis="0 1 0" range="{r[4, 0]} {r[4, 1]}" damping="3"
+                <joint name="j5" axis="0 1 0" range="{r[4, 0]} {r[4, 1]}" damping="8"
                        armature="0.05"/>
                 <geom type="cylinder" size="0.03 0.03" quat="0.7071 0.7071 0 0"
                       {_JOINT_MATERIAL} mass="0.3"/>
                 <geom type="capsule" fromto="0 0 0 0 0 0.05" size="0.027" {_ARM_MATERIAL}
                       mass="0.3"/>
                 <body name="link6" pos="0 0 0.06" gravcomp="1">
-                  <joint name="j6" axis="0 0 1" range="{r[5, 0]} {r[5, 1]}" damping="2"
+                  <joint name="j6" axis="0 0 1" range="{r[5, 0]} {r[5, 1]}" damping="4"
                          armature="0.03"/>
                   <geom type="cylinder" size="0.032 0.01" {_JOINT_MATERIAL} mass="0.2"/>
                   <geom name="palm" type="box" size="0.02 0.055 0.015" pos="0 0 0.025"
@@ -94,7 +94,7 @@ def robot_xml() -> str:
                   <site name="{TCP_SITE}" pos="0 0 0.1" size="0.004" rgba="1 0 0 0" group="4"/>
                   <body name="finger_left" pos="0 0 0.078" gravcomp="1">
                     <joint name="finger_left" type="slide" axis="0 1 0" range="0 {FINGER_OPEN}"
-                           damping="8" armature="0.02"/>
+                           damping="15" armature="0.02"/>
                     <geom name="pad_left" pos="0 0.004 0.022" {_FINGER} group="{TACTILE_PAD_GROUP}"
                           mass="0.05"/>
                     <geom type="box" size="0.011 0.006 0.02" pos="0 0.014 -0.01"
@@ -105,7 +105,7 @@ def robot_xml() -> str:
                   </body>
                   <body name="finger_right" pos="0 0 0.078" gravcomp="1">
                     <joint name="finger_right" type="slide" axis="0 -1 0"
-                           range="0 {FINGER_OPEN}" damping="8" armature="0.02"/>
+                           range="0 {FINGER_OPEN}" damping="15" armature="0.02"/>
                     <geom name="pad_right" pos="0 -0.004 0.022" {_FINGER} mass="0.05"/>
                     <geom type="box" size="0.011 0.006 0.02" pos="0 -0.014 -0.01"
                           rgba="0.3 0.3 0.33 1" mass="0.03" contype="0" conaffinity="0"/>
@@ -122,7 +122,8 @@ def robot_xml() -> str:
 
 def default_xml() -> str:
     """Defaults of the robot's geoms: they collide with the world but not with each other
-    (contype 2 & conaffinity 1 = 0), so the arm never jams on itself."""
+    (contype 2 & conaffinity 1 = 0), so the arm never jams on itself. A part with contype 4 and
+    conaffinity 2 touches the robot (2 & 2) and nothing else."""
     return '<default class="robot"><geom contype="2" conaffinity="1"/></default>'
 
 
@@ -134,7 +135,7 @@ def actuator_xml() -> str:
         for j, kp, (lo, hi) in zip(ARM_JOINTS, gains, ARM_RANGES, strict=True)
     )
     fingers = "\n".join(
-        f'<position name="a_{j}" joint="{j}" kp="1200" forcerange="-12 12" '
+        f'<position name="a_{j}" joint="{j}" kp="400" forcerange="-2 2" '
         f'ctrlrange="{FINGER_SQUEEZE} {FINGER_OPEN}"/>'
         for j in FINGER_JOINTS
     )

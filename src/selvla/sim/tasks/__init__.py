@@ -3,9 +3,13 @@
 from selvla.core.errors import check_name
 from selvla.sim.tasks.base import Task, TaskSpec
 from selvla.sim.tasks.battery_sorting import BatterySorting
+from selvla.sim.tasks.valve_operation import ValveOperation
+from selvla.sim.tasks.wire_selection import WireSelection
 
 TASKS: dict[str, type[Task]] = {
     "battery_sorting": BatterySorting,
+    "wire_selection": WireSelection,
+    "valve_operation": ValveOperation,
 }
 
 

@@ -88,6 +88,8 @@ class Stage:
         clearance: for moves, the tool first rises to at least this height (m) and travels at
             it, so it never sweeps through a wall; None moves in a straight line.
         until: for hold stages, the stage ends when this predicate holds (or at the timeout).
+        turn: if non-zero, the tool turns by exactly this yaw (rad) from its previous goal and
+            the goal's own yaw is ignored (a valve must turn one way, not the nearest way).
     """
 
     phase: str
@@ -96,6 +98,7 @@ class Stage:
     steps: int = 1
     clearance: float | None = None
     until: Callable[[mujoco.MjModel, mujoco.MjData], bool] | None = None
+    turn: float = 0.0
 
 
 class Task:

@@ -175,7 +175,7 @@ class BatterySorting(Task):
             stages += [
                 Stage("approaching", above, 0.0, clearance=0.12),
                 Stage("adjusting", grasp, 0.0),
-                Stage("grasping", None, 1.0, steps=8),
+                Stage("grasping", None, 1.0, steps=10),
                 Stage("lifting", above, 1.0),
                 Stage("transporting", destination, 1.0),
                 Stage("placing", drop, 1.0),

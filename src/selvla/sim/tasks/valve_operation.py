@@ -1,0 +1,191 @@
+"""Valve operation (paper Task 3, visual + thermal + tactile): rotate the valve on the hot side
+open and hold down the front button.
+
+Two hoses run into two identical valves; one hose, at random, is hot. The expert first moves to
+an inspection pose centred between the valves (the same whatever side is hot), so the thermal
+camera decides during `approaching`; only then does it go to the hot side, grip the lever
+(tactile) and turn it a quarter turn, and finally press and hold the button in front.
+"""
+
+import math
+
+import mujoco
+import numpy as np
+
+from selvla.sim.tasks.base import Stage, Task, TaskSpec, body_geoms
+
+VALVES = ("valve_left", "valve_right")
+HOT_HOSE_C, HOT_FITTING_C = 68.0, 48.0
+FITTING_TOP = 0.06
+LEVER_Z = 0.085
+OPEN_ANGLE = 0.5 * math.pi
+OPEN_ENOUGH, CLOSED_ENOUGH = 1.2, 0.3
+"""A valve counts as open past 1.2 rad (69°) and as closed below 0.3 rad (17°)."""
+
+BUTTON_TOP = 0.042
+BUTTON_TRAVEL = 0.01
+PRESSED_DEPTH = 0.006
+HOLD_STEPS = 20
+"""Control steps (1.3 s) the button must stay pressed to count as held."""
+
+SPEC = TaskSpec(
+    name="valve_operation",
+    prompt="Rotate the valve on the hot side and hold down the front button.",
+    phases=(
+        "approaching",
+        "adjusting",
+        "grasping",
+        "rotating",
+        "releasing",
+        "lifting",
+        "transporting",
+        "pressing",
+    ),
+    oracle=(
+        ("approaching", ("thermal",)),
+        ("adjusting", ("thermal",)),
+        ("grasping", ("tactile",)),
+        ("rotating", ("tactile",)),
+        ("releasing", ("tactile",)),
+        ("lifting", ("external",)),
+        ("transporting", ("external",)),
+        ("pressing", ("external", "tactile")),
+    ),
+    subtasks=("hot_valve_open", "other_valve_closed", "button_held"),
+    max_steps=250,
+    probe_phase="approaching",
+    deciding_view="thermal",
+    hidden="whether the left hose is the hot one",
+)
+
+
+# Moving parts mounted on static bodies collide with the robot only (see robot.default_xml):
+# MuJoCo does not filter contacts between a static body and its child, and a lever rubbing on
+# its own fitting would jam.
+_ROBOT_ONLY = 'contype="4" conaffinity="2"'
+
+
+def _valve_xml(name: str) -> str:
+    grey = 'rgba="0.55 0.57 0.6 1"'
+    return f"""
+    <body name="{name}" pos="0.47 0 0">
+      <geom name="{name}_fitting" type="cylinder" size="0.02 {FITTING_TOP / 2}"
+            pos="0 0 {FITTING_TOP / 2}" {grey}/>
+      <geom name="{name}_hose" type="capsule" fromto="0.025 0 0.012 0.26 0 0.012" size="0.011"
+            rgba="0.08 0.08 0.09 1"/>
+      <geom type="cylinder" size="0.013 0.008" pos="0.022 0 0.012" quat="0.7071 0 0.7071 0"
+            {grey}/>
+      <body name="{name}_lever" pos="0 0 {FITTING_TOP}">
+        <joint name="{name}_hinge" type="hinge" axis="0 0 1" range="-0.1 1.75" damping="0.05"
+               frictionloss="0.04" armature="0.002"/>
+        <geom type="cylinder" size="0.008 0.011" pos="0 0 0.011" {grey} mass="0.03"
+              {_ROBOT_ONLY}/>
+        <geom type="box" size="0.04 0.006 0.006" pos="0.012 0 {LEVER_Z - FITTING_TOP}"
+              rgba="0.8 0.1 0.1 1" mass="0.03" friction="1.5 0.02 0.0005" {_ROBOT_ONLY}/>
+      </body>
+    </body>"""
+
+
+def _button_xml() -> str:
+    return f"""
+    <body name="button" pos="0.3 0 0">
+      <geom type="box" size="0.028 0.028 0.015" pos="0 0 0.015" rgba="0.9 0.8 0.15 1"/>
+      <body name="button_cap" pos="0 0 {BUTTON_TOP - 0.006}">
+        <joint name="button_slide" type="slide" axis="0 0 1" range="-{BUTTON_TRAVEL} 0"
+               stiffness="300" springref="0.002" damping="3"/>
+        <geom type="cylinder" size="0.016 0.006" rgba="0.85 0.05 0.05 1" mass="0.02"
+              {_ROBOT_ONLY}/>
+      </body>
+    </body>"""
+
+
+class ValveOperation(Task):
+    spec = SPEC
+
+    def objects_xml(self) -> str:
+        return "".join(_valve_xml(name) for name in VALVES) + _button_xml()
+
+    def bind(self, model: mujoco.MjModel) -> None:
+        self._hinge = {name: model.joint(f"{name}_hinge").qposadr[0] for name in VALVES}
+        self._slide = model.joint("button_slide").qposadr[0]
+        self._hose = {name: model.geom(f"{name}_hose").id for name in VALVES}
+        self._fitting = {name: model.geom(f"{name}_fitting").id for name in VALVES}
+        self._lever_geoms = {name: body_geoms(model, f"{name}_lever") for name in VALVES}
+
+    def initialize_episode(
+        self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator
+    ) -> None:
+        x = rng.uniform(0.44, 0.50)
+        for name, side in zip(VALVES, (1.0, -1.0), strict=True):
+            y = side * rng.uniform(0.09, 0.12)
+            yaw = rng.uniform(-0.15, 0.15)
+            model.body(name).pos[:] = [x + rng.uniform(-0.01, 0.01), y, 0.0]
+            model.body(name).quat[:] = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+        model.body("button").pos[:] = [rng.uniform(0.27, 0.32), rng.uniform(-0.03, 0.03), 0.0]
+        self.hidden_value = int(rng.integers(2))
+        self.hot = VALVES[0] if self.hidden_value else VALVES[1]
+        self.other = VALVES[1] if self.hidden_value else VALVES[0]
+        self.held_steps = 0
+
+    def geom_temperature(self, model: mujoco.MjModel) -> np.ndarray:
+        temperature = super().geom_temperature(model)
+        temperature[self._hose[self.hot]] = HOT_HOSE_C
+        temperature[self._fitting[self.hot]] = HOT_FITTING_C
+        return temperature
+
+    def _pressed(self, data: mujoco.MjData) -> bool:
+        return bool(data.qpos[self._slide] <= -PRESSED_DEPTH)
+
+    def after_step(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        self.held_steps = self.held_steps + 1 if self._pressed(data) else 0
+
+    def subtask_success(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, bool]:
+        held = self.held_steps >= HOLD_STEPS
+        return {
+            "hot_valve_open": bool(data.qpos[self._hinge[self.hot]] >= OPEN_ENOUGH),
+            # Judged when the operation ends (button held): closed at reset is no achievement.
+            "other_valve_closed": held
+            and bool(data.qpos[self._hinge[self.other]] <= CLOSED_ENOUGH),
+            "button_held": held,
+        }
+
+    def _lever(self, data: mujoco.MjData, name: str) -> tuple[list[float], float]:
+        """Grasp point (hub axis, lever height) and the lever's yaw."""
+        body = data.body(f"{name}_lever")
+        xmat = body.xmat.reshape(3, 3)
+        return [*body.xpos[:2], LEVER_Z], float(math.atan2(xmat[1, 0], xmat[0, 0]))
+
+    def plan(self) -> list[Stage]:
+        def inspect(model, data):
+            centre = 0.5 * (data.body(VALVES[0]).xpos + data.body(VALVES[1]).xpos)
+            return [centre[0] - 0.03, centre[1], 0.22], 0.0
+
+        def lever(model, data):
+            return self._lever(data, self.hot)
+
+        def above_lever(model, data):
+            position, yaw = self._lever(data, self.hot)
+            return [*position[:2], 0.15], yaw
+
+        def above_button(model, data):
+            return [*data.body("button").xpos[:2], 0.12], 0.0
+
+        def press(model, data):
+            # The pads' lower edge sits 15 mm under the tcp; push the cap 9 mm down.
+            return [*data.body("button").xpos[:2], BUTTON_TOP - 0.009 + 0.015], 0.0
+
+        return [
+            Stage("approaching", inspect, 0.0, steps=24),
+            Stage("adjusting", lever, 0.0, clearance=0.15),
+            Stage("grasping", None, 1.0, steps=10),
+            Stage("rotating", lever, 1.0, steps=18, turn=OPEN_ANGLE),
+            Stage("releasing", None, 0.0, steps=6),
+            Stage("lifting", above_lever, 0.0),
+            Stage("transporting", above_button, 1.0),
+            Stage(
+                "pressing",
+                press,
+                1.0,
+                until=lambda model, data: self.held_steps >= HOLD_STEPS,
+            ),
+        ]

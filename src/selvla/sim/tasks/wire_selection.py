@@ -1,0 +1,174 @@
+"""Wire selection (paper Task 2, visual + tactile): each wire into its bin, thin → rear, thick →
+front.
+
+Two wires of the same colour lie across a rack; their diameters differ by 0.4 mm as in the paper
+(2.0 vs 2.4 mm). At 64×64 the external camera resolves ~4 mm per pixel and the wrist camera
+~1.5 mm, so RGB cannot tell them apart, while the tactile imprint (a band as wide as the
+diameter, ~0.19 mm per pixel) decides. The expert always takes the left wire first, then the
+right one; its grasp height comes from the rack, not from the wire, so nothing in its motion
+before the transport depends on which wire is thick.
+"""
+
+import mujoco
+import numpy as np
+
+from selvla.sim.tasks.base import (
+    Stage,
+    Task,
+    TaskSpec,
+    body_geoms,
+    body_yaw,
+    finger_geoms,
+    in_box,
+    open_box_xml,
+    set_free_pose,
+    touching,
+)
+
+WIRES = ("wire_left", "wire_right")
+RADIUS_THIN, RADIUS_THICK = 0.0010, 0.0012
+HALF_LENGTH = 0.06
+RAIL_TOP = 0.03
+RAIL_GAP = 0.04
+"""Rails at ±4 cm of the rack centre; the gripper takes the wire between them."""
+
+FRONT_BIN = np.array([0.26, -0.30])
+REAR_BIN = np.array([0.46, -0.30])
+BIN_HALF = 0.08
+BIN_WALL = 0.04
+
+SPEC = TaskSpec(
+    name="wire_selection",
+    prompt="Sort the wires by thickness: put the thin wire in the rear bin and the thick wire "
+    "in the front bin.",
+    phases=(
+        "approaching",
+        "adjusting",
+        "grasping",
+        "lifting",
+        "transporting",
+        "placing",
+        "releasing",
+    )
+    * 2,
+    oracle=(
+        ("approaching", ("external",)),
+        ("adjusting", ("external",)),
+        ("grasping", ("tactile",)),
+        ("lifting", ("tactile",)),
+        ("transporting", ("external",)),
+        ("placing", ("external",)),
+        ("releasing", ("external",)),
+    ),
+    subtasks=("left_wire_in_its_bin", "right_wire_in_its_bin"),
+    max_steps=300,
+    probe_phase="lifting",
+    deciding_view="tactile",
+    hidden="whether the left wire (picked first) is the thick one",
+)
+
+
+def _wire_xml(name: str, radius: float) -> str:
+    h = HALF_LENGTH
+    tip = 0.0008
+    return f"""
+    <body name="{name}" pos="0.4 0 0.05">
+      <freejoint/>
+      <geom type="capsule" fromto="{-h} 0 0 {h} 0 0" size="{radius}" rgba="0.85 0.35 0.08 1"
+            density="1500" friction="1.4 0.02 0.0005" condim="6"/>
+      <geom type="capsule" fromto="{h} 0 0 {h + 0.006} 0 0" size="{tip}" rgba="0.8 0.5 0.2 1"
+            contype="0" conaffinity="0" mass="0.0002"/>
+      <geom type="capsule" fromto="{-h} 0 0 {-h - 0.006} 0 0" size="{tip}"
+            rgba="0.8 0.5 0.2 1" contype="0" conaffinity="0" mass="0.0002"/>
+    </body>"""
+
+
+def _rack_xml() -> str:
+    rails = "".join(
+        f'<geom type="box" size="0.01 0.17 {RAIL_TOP / 2}" pos="{dx} 0 {RAIL_TOP / 2}" '
+        f'rgba="0.35 0.4 0.45 1" friction="1.2 0.02 0.0005"/>'
+        for dx in (-RAIL_GAP, RAIL_GAP)
+    )
+    return f'<body name="rack" pos="0.43 0 0">{rails}</body>'
+
+
+class WireSelection(Task):
+    spec = SPEC
+
+    def objects_xml(self) -> str:
+        # Which body is thick is decided per episode by swapping sizes, so both wire bodies
+        # exist with both radii: the left/right bodies carry the radius of their episode.
+        return (
+            _wire_xml(WIRES[0], RADIUS_THIN)
+            + _wire_xml(WIRES[1], RADIUS_THIN)
+            + _rack_xml()
+            + open_box_xml("front_bin", tuple(FRONT_BIN), BIN_HALF, BIN_WALL, "0.2 0.45 0.25 1")
+            + open_box_xml("rear_bin", tuple(REAR_BIN), BIN_HALF, BIN_WALL, "0.2 0.3 0.5 1")
+        )
+
+    def bind(self, model: mujoco.MjModel) -> None:
+        self._wire_geoms = {name: body_geoms(model, name) for name in WIRES}
+        # The collision capsule of each wire is its first geom.
+        self._capsule = {name: min(self._wire_geoms[name]) for name in WIRES}
+        self._fingers = finger_geoms(model)
+
+    def initialize_episode(
+        self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator
+    ) -> None:
+        rack_x = rng.uniform(0.40, 0.46)
+        model.body("rack").pos[:] = [rack_x, 0.0, 0.0]
+        self.hidden_value = int(rng.integers(2))
+        self.thick = WIRES[0] if self.hidden_value else WIRES[1]
+        for name, side in zip(WIRES, (1.0, -1.0), strict=True):
+            radius = RADIUS_THICK if name == self.thick else RADIUS_THIN
+            geom = self._capsule[name]
+            model.geom_size[geom, 0] = radius
+            model.geom_rbound[geom] = HALF_LENGTH + radius
+            model.geom_aabb[geom, 3:] = [radius, radius, HALF_LENGTH + radius]
+            x = rack_x + rng.uniform(-0.01, 0.01)
+            y = side * rng.uniform(0.05, 0.10)
+            position = np.array([x, y, RAIL_TOP + radius])
+            set_free_pose(model, data, name, position, rng.uniform(-0.15, 0.15))
+
+    def _bin_of(self, name: str) -> np.ndarray:
+        return FRONT_BIN if name == self.thick else REAR_BIN
+
+    def subtask_success(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, bool]:
+        done = {}
+        for name, subtask in zip(WIRES, self.spec.subtasks, strict=True):
+            inside = in_box(
+                data.body(name).xpos,
+                [*self._bin_of(name), BIN_WALL / 2],
+                [BIN_HALF, BIN_HALF, BIN_WALL / 2],
+            )
+            done[subtask] = inside and not touching(data, self._wire_geoms[name], self._fingers)
+        return done
+
+    def plan(self) -> list[Stage]:
+        stages: list[Stage] = []
+        # Mid-height of a wire of the mean radius: the grasp height must not encode the size.
+        grasp_z = RAIL_TOP + 0.5 * (RADIUS_THIN + RADIUS_THICK)
+        for name in WIRES:  # fixed spatial order: left, then right
+
+            def above(model, data, name=name, z=0.12):
+                return [*data.body(name).xpos[:2], z], body_yaw(data, name)
+
+            def grasp(model, data, name=name):
+                return [*data.body(name).xpos[:2], grasp_z], body_yaw(data, name)
+
+            def destination(model, data, name=name, z=0.12):
+                return [*self._bin_of(name), z], 0.0
+
+            def drop(model, data, name=name):
+                return [*self._bin_of(name), 0.035], 0.0
+
+            stages += [
+                Stage("approaching", above, 0.0, clearance=0.12),
+                Stage("adjusting", grasp, 0.0),
+                Stage("grasping", None, 1.0, steps=10),
+                Stage("lifting", above, 1.0),
+                Stage("transporting", destination, 1.0),
+                Stage("placing", drop, 1.0),
+                Stage("releasing", None, 0.0, steps=8),
+            ]
+        return stages
