@@ -15,7 +15,7 @@ from selvla.data import layout, video
 from selvla.data.reader import DatasetReader
 
 CAPTION = 12
-ROW = 10
+ROW = 12
 LEGEND = 84
 PALETTE = np.array(
     [
