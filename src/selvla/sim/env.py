@@ -125,6 +125,7 @@ class WorkCellEnv(gym.Env):
         self.thermal = ThermalSensor(thermal or ThermalConfig())
         self.tactile = TactileSensor(tactile or TactileConfig())
         self._renderer: mujoco.Renderer | None = None
+        self._pad_geom = self.model.geom("pad_left").id
         self._arm_qpos = np.array([self.model.joint(j).qposadr[0] for j in robot.ARM_JOINTS])
         self._finger_qpos = np.array([self.model.joint(j).qposadr[0] for j in robot.FINGER_JOINTS])
         size = self.image_size
@@ -238,6 +239,12 @@ class WorkCellEnv(gym.Env):
             "is_success": all(success.values()),
         }
 
+    def _gel_in_contact(self) -> bool:
+        """Whether any geom lies within the gel of the tactile pad (its margin contacts)."""
+        contact = self.data.contact
+        pad = self._pad_geom
+        return bool(np.any((contact.geom1 == pad) | (contact.geom2 == pad)))
+
     def _render_views(self, views: tuple[str, ...]) -> dict[str, np.ndarray]:
         if not views:
             return {}
@@ -262,6 +269,10 @@ class WorkCellEnv(gym.Env):
                 segmentation = renderer.render()
                 renderer.disable_segmentation_rendering()
                 out[view] = self.thermal.image(segmentation, self._temperature, self._noise_rng)
+            elif not self._gel_in_contact():
+                out[view] = self.tactile.untouched(
+                    self.image_size, self.image_size, self._noise_rng
+                )
             else:
                 renderer.enable_depth_rendering()
                 renderer.update_scene(

@@ -35,8 +35,16 @@ TACTILE_PAD_GROUP = 3
 TACTILE_BACKOFF = 0.005
 """Distance in m from the tactile camera to the rigid pad surface it looks through."""
 
+TACTILE_GEL = 0.0016
+"""Elastomer thickness in m. The left pad reports (inactive) contacts this far out, so the
+tactile sensor knows without rendering when nothing is near its gel."""
+
 TACTILE_FIELD = 0.012
 """Edge length in m of the square pad patch the tactile camera images (orthographic)."""
+
+MOTOR_C = 31.0
+"""Surface temperature of the arm's links in °C: warm motors make the arm visible to the
+thermal camera."""
 
 HOME_QPOS = np.array([0.0, 0.35, 1.75, 0.0, 1.05, 0.0])
 """A tool-down pose above the table, the posture the IK is pulled towards."""
@@ -96,7 +104,7 @@ def robot_xml() -> str:
                     <joint name="finger_left" type="slide" axis="0 1 0" range="0 {FINGER_OPEN}"
                            damping="15" armature="0.02"/>
                     <geom name="pad_left" pos="0 0.004 0.022" {_FINGER} group="{TACTILE_PAD_GROUP}"
-                          mass="0.05"/>
+                          mass="0.05" margin="{TACTILE_GEL}" gap="{TACTILE_GEL}"/>
                     <geom type="box" size="0.011 0.006 0.02" pos="0 0.014 -0.01"
                           rgba="0.3 0.3 0.33 1" group="{TACTILE_PAD_GROUP}" mass="0.03"
                           contype="0" conaffinity="0"/>
@@ -140,6 +148,21 @@ def actuator_xml() -> str:
         for j in FINGER_JOINTS
     )
     return f"<actuator>{arm}\n{fingers}</actuator>"
+
+
+def robot_geoms(model) -> list[int]:
+    """Ids of every geom of the robot (bodies under `base`)."""
+    base = model.body("base").id
+    bodies = {b for b in range(model.nbody) if _descends(model, b, base)}
+    return [g for g in range(model.ngeom) if model.geom_bodyid[g] in bodies]
+
+
+def _descends(model, body: int, ancestor: int) -> bool:
+    while body > 0:
+        if body == ancestor:
+            return True
+        body = model.body_parentid[body]
+    return False
 
 
 def gripper_target(command: float) -> float:

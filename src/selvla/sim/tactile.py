@@ -27,7 +27,7 @@ class TactileConfig:
         noise: standard deviation of per-pixel noise in 8-bit levels.
     """
 
-    gel_mm: float = 1.6
+    gel_mm: float = robot.TACTILE_GEL * 1e3
     relief: float = 0.9
     noise: float = 1.5
 
@@ -73,12 +73,18 @@ class TactileSensor:
         gap = depth - robot.TACTILE_BACKOFF
         return np.clip((gel - gap) / gel, 0.0, 1.0).astype(np.float32)
 
+    def untouched(self, height: int, width: int, rng: np.random.Generator) -> np.ndarray:
+        """The image when nothing is within the gel: background and noise, no render needed."""
+        return self._finish(np.zeros((height, width), dtype=np.float32), rng)
+
     def image(self, depth: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Tactile image uint8[H, W, 3] from a depth render float32[H, W] (m)."""
-        height, width = depth.shape
+        return self._finish(self.indentation(depth), rng)
+
+    def _finish(self, press: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        height, width = press.shape
         if (height, width) not in self._background:
             self._background[height, width] = background(height, width)
-        press = self.indentation(depth)
         # Slopes in mm of indentation per mm of pad, so the shading does not depend on the
         # resolution.
         pixel_mm = robot.TACTILE_FIELD * 1e3 / height

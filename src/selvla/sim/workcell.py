@@ -44,7 +44,7 @@ def build_model(objects_xml: str, name: str) -> mujoco.MjModel:
       <option timestep="{TIMESTEP:.8f}" integrator="implicitfast" cone="elliptic"
               impratio="10" noslip_iterations="0"/>
       <visual>
-        <quality shadowsize="0" offsamples="0"/>
+        <quality shadowsize="0" offsamples="0" numslices="12" numstacks="6" numquads="1"/>
         <map znear="0.001" zfar="8"/>
         <headlight ambient="0.45 0.45 0.45" diffuse="0.45 0.45 0.45" specular="0.05 0.05 0.05"/>
         <global offwidth="224" offheight="224"/>

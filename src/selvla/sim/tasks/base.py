@@ -14,6 +14,7 @@ import numpy as np
 
 from selvla.core.constants import PHASES, ROUTED_VIEWS
 from selvla.core.errors import InvalidValueError, check_name
+from selvla.sim import robot
 from selvla.sim.thermal import AMBIENT_C
 
 
@@ -128,8 +129,11 @@ class Task:
         raise NotImplementedError
 
     def geom_temperature(self, model: mujoco.MjModel) -> np.ndarray:
-        """float64[ngeom] °C of every geom for this episode (ambient unless heated)."""
-        return np.full(model.ngeom, AMBIENT_C)
+        """float64[ngeom] °C of every geom for this episode: ambient, the arm warm, plus what
+        the task heats."""
+        temperature = np.full(model.ngeom, AMBIENT_C)
+        temperature[robot.robot_geoms(model)] = robot.MOTOR_C
+        return temperature
 
     def subtask_success(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, bool]:
         """Sub-task name → achieved, from the current state."""
