@@ -151,6 +151,8 @@ def rollout_task(
     next_trial = num_envs
     prompts = [prompt] * num_envs
     policy.reset()
+    # The flow-matching noise comes from the global RNG: seed it so a rerun repeats the rollouts.
+    torch.manual_seed(config.seed_start)
     bar = tqdm(total=config.trials, desc=f"eval {task}", disable=not progress, leave=False)
     try:
         obs, info = envs.reset(seed=seeds[:num_envs])
