@@ -72,7 +72,7 @@ def test_lora_checkpoints_round_trip(normalizer, generator, tmp_path):
                 param.normal_(generator=generator)
     policy.save_pretrained(tmp_path)
     loaded = Policy.from_pretrained(tmp_path)
-    assert loaded.lora == {"rank": 2, "alpha": 2.0}
+    assert loaded.lora == {"rank": 2, "alpha": 2}
     batch = synthetic_batch(policy.config, 1, generator=generator)
     obs = {k: v for k, v in batch.items() if k not in (ACTION, CAMERA_LABELS)}
     noise = torch.randn(1, 4, 7, generator=generator)

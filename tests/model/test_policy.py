@@ -248,3 +248,12 @@ def test_a_wrong_action_horizon_names_the_action(normalizer, generator):
     batch[ACTION] = batch[ACTION][:, :3]
     with pytest.raises(InvalidValueError, match=r"'action'.*\[2, 6, 7\]"):
         policy.compute_loss(batch)
+
+
+def test_partial_skipping_works_under_bfloat16_autocast(normalizer, generator):
+    policy = make("channel_concat", normalizer).eval()
+    batch = obs_of(synthetic_batch(policy.config, 2, generator=generator))
+    batch[image_mask_key("thermal")] = torch.tensor([True, False])
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        actions, _ = policy.predict_action_chunk(batch)
+    assert actions.dtype == torch.float32 and torch.isfinite(actions).all()

@@ -27,7 +27,7 @@ def count_parameters(module: nn.Module, trainable_only: bool = False) -> int:
 
 
 def apply_lora(
-    policy: Policy, rank: int = 16, alpha: float | None = None, verbose: bool = True
+    policy: Policy, rank: int = 16, alpha: int | None = None, verbose: bool = True
 ) -> Policy:
     """Insert LoRA (rank `rank`, scale alpha / rank, alpha defaults to rank) in place.
 
@@ -39,7 +39,7 @@ def apply_lora(
         raise InvalidValueError(f"LoRA rank={rank} must be >= 1")
     if policy.lora is not None:
         raise InvalidValueError(f"policy already has LoRA adapters {policy.lora}")
-    alpha = float(rank if alpha is None else alpha)
+    alpha = rank if alpha is None else alpha
     for name in LORA_TARGETS:
         module = getattr(policy, name)
         targets = [n for n, m in module.named_modules() if isinstance(m, nn.Linear)]
@@ -68,7 +68,9 @@ def load_base_weights(policy: Policy, base: Policy) -> dict[str, list[str]]:
     if base.lora is not None or policy.lora is not None:
         raise CheckpointError("load base weights before apply_lora, from a policy without LoRA")
     ours, theirs = policy.state_dict(), base.state_dict()
-    loaded, new, missing = [], [], []
+    loaded: list[str] = []
+    new: list[str] = []
+    missing: list[str] = []
     for key, tensor in ours.items():
         if key not in theirs:
             (new if key.startswith(NEW_IN_ROUTED) else missing).append(key)

@@ -112,9 +112,13 @@ class Policy(nn.Module):
         if not hard or keep.device.type == "meta" or bool(keep.all()):
             return self.image_encoder(images, view) * keep[:, None, None]
         dims = self.config.dims
-        out = torch.zeros((len(images), dims.tokens_per_view, dims.width), device=images.device)
-        if bool(keep.any()):
-            out[keep] = self.image_encoder(images[keep], view)
+        if not bool(keep.any()):
+            return torch.zeros(
+                (len(images), dims.tokens_per_view, dims.width), device=images.device
+            )
+        encoded = self.image_encoder(images[keep], view)  # dtype follows autocast, if any
+        out = encoded.new_zeros((len(images), *encoded.shape[1:]))
+        out[keep] = encoded
         return out
 
     def _sequence_images(self, obs: Observation, hard: bool) -> tuple[torch.Tensor, torch.Tensor]:

@@ -1,0 +1,211 @@
+"""`selvla bench model`: latency, training-step time and FLOPs of every policy preset.
+
+Measured in one run on this machine, at the default "cpu" size:
+  - median ms of one `predict_action_chunk` (batch 1, 10 flow steps), split into encoders,
+    router + gating/fusion, backbone (prefix) and action expert;
+  - median ms of one training step (batch 64: forward, backward, AdamW);
+  - backbone tokens;
+  - the same chunk with the router steered to keep one routed view and `skip_threshold` on,
+    so two of the three routed views are really not encoded.
+FLOPs per chunk (FlopCounterMode, meta device) at the "cpu" size and at pi0 size (SigLIP-So400m
+at 224 px per view, Gemma-2B backbone, 300M expert, horizon 50). Skipped-view prefix FLOPs are
+all-view FLOPs minus the encoder calls not made (meta tensors carry no weights to skip on; the
+tests check at tiny size that skipping removes exactly those encoder FLOPs).
+Writes results/model_speed.json.
+"""
+
+import argparse
+import statistics
+import time
+from typing import Any
+
+import torch
+
+from selvla.core.bench import format_table, write_results
+from selvla.core.constants import ACTION, CAMERA_LABELS
+from selvla.model import POLICY_PRESETS, Policy, PolicyConfig, policy_config
+from selvla.model.profiling import (
+    COMPONENTS,
+    ComponentTimer,
+    count_chunk_flops,
+    meta_batch,
+    meta_policy,
+    synthetic_batch,
+    synthetic_normalizer,
+)
+
+ROUTED_KEEP = 1
+"""Routed views kept in the skip scenario ("two of the three routed views skipped")."""
+
+
+def observation(batch: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in batch.items() if k not in (ACTION, CAMERA_LABELS)}
+
+
+def steer_to_one_view(policy: Policy) -> None:
+    """Make the router put ~all weight on the thermal view, whatever it sees."""
+    assert policy.router is not None
+    with torch.no_grad():
+        policy.router.mlp[-1].weight.zero_()
+        policy.router.mlp[-1].bias.copy_(torch.tensor([-4.0, 4.0, -4.0]))
+
+
+def time_chunks(
+    runs: dict[str, tuple[Policy, dict[str, Any]]], repeats: int
+) -> dict[str, dict[str, float]]:
+    """Median ms of the whole chunk and of each component, per labelled (policy, obs).
+
+    The runs are interleaved call by call, so that load from other processes on a shared
+    machine falls on every run alike and ratios between them stay fair.
+    """
+    totals: dict[str, list[float]] = {label: [] for label in runs}
+    parts = {label: {c: [] for c in COMPONENTS} for label in runs}
+    timers = {label: ComponentTimer(policy.eval()) for label, (policy, _) in runs.items()}
+    for label, (policy, obs) in runs.items():
+        for _ in range(3):  # warm-up: allocator, kernels, tokenizer cache
+            policy.predict_action_chunk(obs)
+        timers[label].__enter__()
+    try:
+        for _ in range(repeats):
+            for label, (policy, obs) in runs.items():
+                start = time.perf_counter()
+                policy.predict_action_chunk(obs)
+                totals[label].append(time.perf_counter() - start)
+                for component, seconds in timers[label].lap().items():
+                    parts[label][component].append(seconds)
+    finally:
+        for timer in timers.values():
+            timer.__exit__()
+    out = {}
+    for label in runs:
+        row = {"chunk_ms": 1e3 * statistics.median(totals[label])}
+        row |= {f"{c}_ms": 1e3 * statistics.median(v) for c, v in parts[label].items()}
+        out[label] = row
+    return out
+
+
+def time_train_step(config: PolicyConfig, batch_size: int, steps: int) -> float:
+    """Median ms of forward + backward + AdamW step at `batch_size`."""
+    torch.manual_seed(0)
+    policy = Policy(config, synthetic_normalizer()).train()
+    optimizer = torch.optim.AdamW(policy.parameters(), lr=1e-4)
+    batch = synthetic_batch(config, batch_size, generator=torch.Generator().manual_seed(0))
+    times = []
+    for step in range(steps + 2):
+        start = time.perf_counter()
+        loss, _ = policy.compute_loss(batch)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        if step >= 2:  # the first steps allocate optimiser state
+            times.append(time.perf_counter() - start)
+    return 1e3 * statistics.median(times)
+
+
+def flops(config: PolicyConfig) -> dict[str, float]:
+    """GFLOPs per chunk per component on the meta device, with the skipped-view prefix."""
+    counted = count_chunk_flops(meta_policy(config), observation(meta_batch(config)))
+    out = {f"{k}_gflop": counted[k] / 1e9 for k in (*COMPONENTS, "prefix", "total")}
+    if config.has_router:
+        per_call = counted["encoders"] / counted["encoder_calls"]
+        skipped = len(config.routed_views) - ROUTED_KEEP
+        out["prefix_skip2_gflop"] = (counted["prefix"] - skipped * per_call) / 1e9
+    return out
+
+
+def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="selvla bench model", description=__doc__)
+    parser.add_argument("--presets", nargs="*", default=list(POLICY_PRESETS))
+    parser.add_argument("--repeats", type=int, default=30, help="chunks timed per preset")
+    parser.add_argument("--train-steps", type=int, default=8, help="training steps timed")
+    parser.add_argument("--train-batch", type=int, default=64)
+    parser.add_argument(
+        "--threads", type=int, default=1, help="torch CPU threads (1: robust on a shared machine)"
+    )
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+
+    results: dict[str, dict[str, Any]] = {}
+    runs: dict[str, tuple[Policy, dict[str, Any]]] = {}
+    for name in args.presets:
+        cpu = policy_config(name)
+        torch.manual_seed(0)
+        policy = Policy(cpu, synthetic_normalizer())
+        obs = observation(synthetic_batch(cpu, 1, generator=torch.Generator().manual_seed(1)))
+        runs[name] = (policy, obs)
+        if cpu.has_router:
+            skipping = Policy(policy_config(name, skip_threshold=0.1), synthetic_normalizer())
+            skipping.load_state_dict(policy.state_dict())
+            steer_to_one_view(skipping)
+            runs[f"{name}/skip2"] = (skipping, obs)
+        results[name] = {"backbone_tokens": policy.num_prefix_tokens}
+    chunks = time_chunks(runs, args.repeats)
+    print("timed chunks", flush=True)
+    for name in args.presets:
+        row = results[name]
+        row |= chunks[name]
+        if f"{name}/skip2" in chunks:
+            row |= {f"skip2_{k}": v for k, v in chunks[f"{name}/skip2"].items()}
+        cpu = policy_config(name)
+        row["train_step_ms"] = time_train_step(cpu, args.train_batch, args.train_steps)
+        row["cpu_flops"] = flops(cpu)
+        row["pi0_flops"] = flops(policy_config(name, size="pi0", horizon=50))
+        print(f"measured {name}", flush=True)
+
+    header = ["preset", "tokens", "chunk ms", "enc", "router+gate", "backbone", "expert",
+              "train ms (b64)", "cpu GFLOP", "pi0 prefix TFLOP", "pi0 expert TFLOP"]  # fmt: skip
+    rows = [
+        [name, r["backbone_tokens"], r["chunk_ms"], r["encoders_ms"], r["router_gating_ms"],
+         r["backbone_ms"], r["action_expert_ms"], r["train_step_ms"], r["cpu_flops"]["total_gflop"],
+         r["pi0_flops"]["prefix_gflop"] / 1e3, r["pi0_flops"]["action_expert_gflop"] / 1e3]
+        for name, r in results.items()
+    ]  # fmt: skip
+    print(format_table(header, rows))
+
+    summary = targets(results)
+    if summary:
+        print()
+        print(format_table(["target", "value", "limit", "met"], summary["rows"]))
+    payload = {
+        "settings": {
+            "threads": args.threads,
+            "repeats": args.repeats,
+            "train_steps": args.train_steps,
+            "train_batch": args.train_batch,
+            "chunk_batch": 1,
+            "flow_steps": 10,
+            "cpu_size": "cpu",
+            "pi0_size": "pi0 (horizon 50)",
+            "skip_routed_views_kept": ROUTED_KEEP,
+        },
+        "presets": results,
+        "targets": summary.get("checks", {}),
+    }
+    path = write_results("model_speed", payload)
+    print(f"wrote {path}")
+    return 0
+
+
+def targets(results: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The issue's targets, for the paper preset against static_multimodal."""
+    if not {"router_wrist_prompt", "static_multimodal"} <= set(results):
+        return {}
+    routed, static = results["router_wrist_prompt"], results["static_multimodal"]
+    pr, ps = routed["pi0_flops"], static["pi0_flops"]
+    checks = {
+        "pi0_prefix_ratio_all_views": (pr["prefix_gflop"] / ps["prefix_gflop"], 0.45, "<="),
+        "pi0_prefix_ratio_two_skipped": (pr["prefix_skip2_gflop"] / ps["prefix_gflop"], 0.35, "<="),
+        "cpu_encoder_time_ratio_two_skipped": (
+            routed["skip2_encoders_ms"] / routed["encoders_ms"], 2 / 4, "≈ (views encoded 2/4)"),
+        "cpu_routed_over_static_latency": (routed["chunk_ms"] / static["chunk_ms"], 1.0, "<="),
+        "cpu_routed_skip2_over_static_latency": (
+            routed["skip2_chunk_ms"] / static["chunk_ms"], 1.0, "<="),
+        "cpu_router_gating_share_of_chunk": (
+            routed["router_gating_ms"] / routed["chunk_ms"], 0.03, "<="),
+    }  # fmt: skip
+    out, rows = {}, []
+    for key, (value, limit, how) in checks.items():
+        met = abs(value - limit) <= 0.15 if how.startswith("≈") else value <= limit
+        out[key] = {"value": value, "limit": limit, "rule": how, "met": bool(met)}
+        rows.append([key, value, f"{how} {limit:.3g}", "yes" if met else "NO"])
+    return {"checks": out, "rows": rows}
