@@ -78,8 +78,9 @@ class DatasetReader:
             )
         self.features: dict[str, dict[str, Any]] = self.info["features"]
         self.fps = int(self.info["fps"])
-        self.cache_dir = self.root / layout.CACHE_DIR if cache_dir == "auto" else cache_dir
-        self.cache_dir = Path(self.cache_dir) if self.cache_dir is not None else None
+        if cache_dir == "auto":
+            cache_dir = self.root / layout.CACHE_DIR
+        self.cache_dir: Path | None = Path(cache_dir) if cache_dir is not None else None
         self._frames: dict[Path, np.ndarray] = {}
         self._view_rows: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         self._check_totals()

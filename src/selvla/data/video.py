@@ -6,6 +6,7 @@ metadata or torch: callers pass frames and paths and get frames back.
 
 from fractions import Fraction
 from pathlib import Path
+from typing import Any
 
 import av
 import numpy as np
@@ -19,7 +20,7 @@ def encode_frames(path: Path, frames: np.ndarray, fps: int, codec: VideoCodec) -
     """Write frames uint8[T, H, W, 3] (RGB) as one MP4 stream at `fps`, atomically."""
     _, height, width, _ = frames.shape
     with atomic_path(path) as tmp, av.open(str(tmp), "w", format="mp4") as container:
-        stream = container.add_stream(codec.encoder, rate=fps, options=dict(codec.options))
+        stream: Any = container.add_stream(codec.encoder, rate=fps, options=dict(codec.options))
         stream.width, stream.height, stream.pix_fmt = width, height, codec.pix_fmt
         for frame in frames:
             video_frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(frame), "rgb24")

@@ -112,7 +112,7 @@ class DatasetWriter:
         self.config = config
         self._codec = layout.check_codec(config.codec)
         self._prepare(overwrite)
-        self._lock_fd = self._lock()
+        self._lock_fd: int | None = self._lock()
         progress = self._read_progress()
         if progress is None:
             self.episodes: list[EpisodeRecord] = []
