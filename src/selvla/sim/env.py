@@ -84,6 +84,21 @@ def check_action(action: Any) -> np.ndarray:
     return np.clip(array, _ACTION_LOW, _ACTION_HIGH)
 
 
+def _hidden_option(options: dict[str, Any] | None) -> int | None:
+    """`reset(options={"hidden_value": 0 | 1})` forces the hidden variable (for probes/tests)."""
+    if not options:
+        return None
+    unknown = sorted(set(options) - {"hidden_value"})
+    if unknown:
+        raise InvalidValueError(f"unknown reset options {unknown}; valid: ['hidden_value']")
+    value = options.get("hidden_value")
+    if value is None:
+        return None
+    if value not in (0, 1):
+        raise InvalidValueError(f"reset option hidden_value must be 0 or 1, got {value!r}")
+    return int(value)
+
+
 class WorkCellEnv(gym.Env):
     """One task of the work cell.
 
@@ -163,7 +178,7 @@ class WorkCellEnv(gym.Env):
         data.qpos[self._finger_qpos] = robot.FINGER_OPEN
         data.ctrl[:6] = home
         data.ctrl[6:8] = robot.gripper_target(0.0)
-        self.task.initialize_episode(model, data, layout_rng)
+        self.task.initialize_episode(model, data, layout_rng, hidden=_hidden_option(options))
         self._temperature = self.task.geom_temperature(model)
         mujoco.mj_forward(model, data)
         for _ in range(round(SETTLE_SECONDS / model.opt.timestep)):

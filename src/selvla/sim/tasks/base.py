@@ -123,7 +123,11 @@ class Task:
         self.model = model
 
     def initialize_episode(
-        self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        rng: np.random.Generator,
+        hidden: int | None = None,
     ) -> None:
         """Randomise the layout and the hidden variable; all randomness from `rng`."""
         raise NotImplementedError
@@ -145,6 +149,13 @@ class Task:
     def plan(self) -> list[Stage]:
         """The expert's stages, in order; goals read the state lazily when a stage starts."""
         raise NotImplementedError
+
+
+def draw_hidden(rng: np.random.Generator, forced: int | None) -> int:
+    """The episode's hidden variable: drawn from `rng` (always, so that forcing it keeps the
+    rest of the random stream, hence the layout) unless `forced`."""
+    drawn = int(rng.integers(2))
+    return drawn if forced is None else int(forced)
 
 
 def set_free_pose(

@@ -15,6 +15,7 @@ from selvla.sim.tasks.base import (
     TaskSpec,
     body_geoms,
     body_yaw,
+    draw_hidden,
     finger_geoms,
     in_box,
     open_box_xml,
@@ -118,14 +119,18 @@ class BatterySorting(Task):
         self._fingers = finger_geoms(model)
 
     def initialize_episode(
-        self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        rng: np.random.Generator,
+        hidden: int | None = None,
     ) -> None:
         center_x = rng.uniform(0.40, 0.47)
         for name, side in zip(BATTERIES, (1.0, -1.0), strict=True):
             x = center_x + rng.uniform(-0.025, 0.025)
             y = side * rng.uniform(0.06, 0.11)
             set_free_pose(model, data, name, np.array([x, y, HALF[2]]), rng.uniform(-0.35, 0.35))
-        self.hidden_value = int(rng.integers(2))
+        self.hidden_value = draw_hidden(rng, hidden)
         self.hot = BATTERIES[0] if self.hidden_value else BATTERIES[1]
         self.normal = BATTERIES[1] if self.hidden_value else BATTERIES[0]
 

@@ -12,7 +12,7 @@ import math
 import mujoco
 import numpy as np
 
-from selvla.sim.tasks.base import Stage, Task, TaskSpec, body_geoms
+from selvla.sim.tasks.base import Stage, Task, TaskSpec, body_geoms, draw_hidden
 
 VALVES = ("valve_left", "valve_right")
 HOT_HOSE_C, HOT_FITTING_C = 68.0, 48.0
@@ -113,7 +113,11 @@ class ValveOperation(Task):
         self._lever_geoms = {name: body_geoms(model, f"{name}_lever") for name in VALVES}
 
     def initialize_episode(
-        self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        rng: np.random.Generator,
+        hidden: int | None = None,
     ) -> None:
         x = rng.uniform(0.44, 0.50)
         for name, side in zip(VALVES, (1.0, -1.0), strict=True):
@@ -122,7 +126,7 @@ class ValveOperation(Task):
             model.body(name).pos[:] = [x + rng.uniform(-0.01, 0.01), y, 0.0]
             model.body(name).quat[:] = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
         model.body("button").pos[:] = [rng.uniform(0.27, 0.32), rng.uniform(-0.03, 0.03), 0.0]
-        self.hidden_value = int(rng.integers(2))
+        self.hidden_value = draw_hidden(rng, hidden)
         self.hot = VALVES[0] if self.hidden_value else VALVES[1]
         self.other = VALVES[1] if self.hidden_value else VALVES[0]
         self.held_steps = 0

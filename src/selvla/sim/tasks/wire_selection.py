@@ -18,6 +18,7 @@ from selvla.sim.tasks.base import (
     TaskSpec,
     body_geoms,
     body_yaw,
+    draw_hidden,
     finger_geoms,
     in_box,
     open_box_xml,
@@ -113,11 +114,15 @@ class WireSelection(Task):
         self._fingers = finger_geoms(model)
 
     def initialize_episode(
-        self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        rng: np.random.Generator,
+        hidden: int | None = None,
     ) -> None:
         rack_x = rng.uniform(0.40, 0.46)
         model.body("rack").pos[:] = [rack_x, 0.0, 0.0]
-        self.hidden_value = int(rng.integers(2))
+        self.hidden_value = draw_hidden(rng, hidden)
         self.thick = WIRES[0] if self.hidden_value else WIRES[1]
         for name, side in zip(WIRES, (1.0, -1.0), strict=True):
             radius = RADIUS_THICK if name == self.thick else RADIUS_THIN

@@ -1,0 +1,60 @@
+"""Thermal and tactile sensor models on synthetic inputs."""
+
+import numpy as np
+import pytest
+
+from selvla.core.errors import InvalidValueError
+from selvla.sim import make_env, robot
+from selvla.sim.tactile import TactileConfig, TactileSensor
+from selvla.sim.thermal import AMBIENT_C, ThermalConfig, ThermalSensor, colormap_lut
+
+
+def test_thermal_maps_hot_geoms_to_brighter_colours():
+    sensor = ThermalSensor(ThermalConfig(noise_c=0.0))
+    segmentation = np.zeros((16, 16, 2), dtype=np.int32)
+    segmentation[..., 1] = 5  # mjOBJ_GEOM
+    segmentation[:, 8:, 0] = 1  # right half: geom 1
+    segmentation[0, 0] = (-1, -1)  # background pixel
+    image = sensor.image(segmentation, np.array([AMBIENT_C, 65.0]), np.random.default_rng(0))
+    assert image.shape == (16, 16, 3) and image.dtype == np.uint8
+    assert image[:, 12:].astype(int).sum() > image[:, :4].astype(int).sum() + 1000
+    lut = colormap_lut()
+    assert lut.shape == (256, 3) and lut[0].sum() < lut[-1].sum()
+
+
+def test_sensor_configs_reject_bad_values():
+    with pytest.raises(InvalidValueError, match="window"):
+        ThermalConfig(window_c=(50.0, 20.0))
+    with pytest.raises(InvalidValueError, match="gel_mm"):
+        TactileConfig(gel_mm=0.0)
+
+
+def _cylinder_depth(radius: float, size: int = 64) -> np.ndarray:
+    """Depth seen by the pad camera of a cylinder of `radius` pressed onto the pad."""
+    field = robot.TACTILE_FIELD
+    v = (np.arange(size) + 0.5) / size * field - field / 2
+    gap = np.where(np.abs(v) < radius, radius - np.sqrt(np.clip(radius**2 - v**2, 0, None)), 1.0)
+    return np.repeat((robot.TACTILE_BACKOFF + gap)[:, None], size, axis=1).astype(np.float32)
+
+
+def test_tactile_imprint_width_tracks_the_wire_diameter():
+    sensor = TactileSensor(TactileConfig(noise=0.0))
+    thin = sensor.indentation(_cylinder_depth(0.0010))
+    thick = sensor.indentation(_cylinder_depth(0.0012))
+    width = lambda press: int((press[:, 0] > 0).sum())  # noqa: E731
+    assert width(thick) >= width(thin) + 2  # 0.4 mm at 0.19 mm per pixel
+    rng = np.random.default_rng(0)
+    untouched = sensor.untouched(64, 64, rng)
+    pressed = sensor.image(_cylinder_depth(0.0012), rng)
+    assert np.abs(pressed.astype(int) - untouched.astype(int)).max() > 40
+
+
+def test_tactile_lights_up_only_when_grasping():
+    env = make_env("wire_selection", image_size=32, views=("tactile",))
+    observation, _ = env.reset(seed=0)
+    resting = observation["pixels"]["tactile"].astype(int)
+    while env.expert.phase != "lifting":
+        observation, *_ = env.step(env.expert_action())
+    held = observation["pixels"]["tactile"].astype(int)
+    assert np.abs(held - resting).max() > 40
+    env.close()
