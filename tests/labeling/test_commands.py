@@ -1,6 +1,7 @@
 """`selvla label` on a real (tiny) dataset on disk: run, compare, perturb, prompt, CLI errors."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -143,3 +144,24 @@ def test_cli_verbs_and_their_errors(dataset, capsys):
     printed = capsys.readouterr().out
     assert "Task: Put the normal battery" in printed and "frames 30 to 59" in printed
     assert selvla(["label", "run", str(dataset / "nowhere"), "--backend", "oracle"]) == 2
+
+
+def test_a_users_own_task_needs_its_workflow_file(tmp_path, capsys):
+    from selvla.data import DatasetWriter, WriterConfig
+    from selvla.labeling.workflow import load_workflow
+
+    toy = Path(__file__).parent / "golden" / "toy_workflow.yaml"
+    workflow = load_workflow(toy)
+    mine = episode(0, length=90)
+    steps = np.minimum(np.arange(90) // 18, len(workflow.steps) - 1)
+    mine.task = "toy_pick"
+    mine.phase = np.array([PHASES.index(workflow.phase_names[s]) for s in steps], np.int64)
+    mine.camera_labels = {"oracle": workflow.camera_labels(steps)}
+    with DatasetWriter(tmp_path / "mine", WriterConfig(image_size=(SIZE, SIZE))) as writer:
+        writer.add_episode(mine)
+        writer.finalize()
+    argv = ["label", "run", str(tmp_path / "mine"), "--backend", "oracle"]
+    assert selvla(argv) == 2
+    assert "task 'toy_pick' has no shipped workflow" in capsys.readouterr().err
+    assert selvla([*argv, "--workflow", str(toy)]) == 0
+    assert "vlm" in sources(tmp_path / "mine")

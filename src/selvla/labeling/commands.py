@@ -29,7 +29,7 @@ from selvla.labeling.pipeline import (
     label_episodes,
     summarise,
 )
-from selvla.labeling.workflow import Workflow, builtin_workflow, load_workflow
+from selvla.labeling.workflow import Workflow, builtin_names, builtin_workflow, load_workflow
 
 RUNS_DIR = "meta/selvla_labeling"
 
@@ -47,13 +47,19 @@ def open_reader(dataset: str | Path) -> Any:
 
 def resolve_workflows(reader: Any, paths: list[str] | None) -> dict[str, Workflow]:
     """Workflows for every task of the dataset: from `paths` if given, else the shipped ones."""
+    tasks = {e.task_name for e in reader.episodes}
     if paths:
         workflows = {wf.task: wf for wf in (load_workflow(p) for p in paths)}
     else:
-        workflows = {
-            name: builtin_workflow(name) for name in {e.task_name for e in reader.episodes}
-        }
-    tasks = {e.task_name for e in reader.episodes}
+        shipped = builtin_names()
+        for task in sorted(tasks):
+            if task not in shipped:
+                raise InvalidValueError(
+                    f"dataset task {task!r} has no shipped workflow (shipped: "
+                    f"{', '.join(shipped)}); pass --workflow FILE.yaml, written like "
+                    "selvla/labeling/workflows/battery_sorting.yaml"
+                )
+        workflows = {name: builtin_workflow(name) for name in tasks}
     if len(workflows) > 1:
         for task in sorted(tasks):
             check_name("workflow for dataset task", task, workflows)
@@ -143,7 +149,8 @@ def label_dataset(
         report["phase_frame_accuracy"] = hits / frames if frames else float("nan")
     for reference in ("oracle",):
         if reference in reader.label_sources and reference != source:
-            report[f"vs_{reference}"] = compare_labels(dataset_labels(reader, reference), labels)
+            reference_labels = dataset_labels(reader, reference)
+            report[f"vs_{reference}"] = compare_labels(reference_labels, labels, fps=reader.fps)
     report["written"] = True
     report["wall_s"] = round(time.perf_counter() - started, 3)
     atomic.write_json(out / "report.json", report)
@@ -210,7 +217,7 @@ def chunk_prompt(
     """`selvla label prompt`: the (system, user) text of one chunk, with an empty history."""
     from selvla.core.constants import OBS_STATE
     from selvla.labeling.chunking import build_chunk_inputs
-    from selvla.labeling.pipeline import GRIPPER_INDEX, workflow_for
+    from selvla.labeling.pipeline import workflow_for
     from selvla.labeling.prompt import PromptBuilder
 
     config = config or LabelConfig(template_dir=template_dir)
@@ -220,7 +227,7 @@ def chunk_prompt(
     frames = {v: reader.frames(episode, v) for v in config.chunking.views}
     state = reader.column(OBS_STATE, episode)
     chunks = build_chunk_inputs(
-        episode, meta.length, state[:, GRIPPER_INDEX], config.chunking, frames
+        episode, meta.length, state[:, config.gripper_index], config.chunking, frames
     )
     if not 0 <= chunk_index < len(chunks):
         raise InvalidValueError(

@@ -34,7 +34,7 @@ from selvla.labeling.schema import AnswerError, ChunkAnswer, answer_schema, pars
 from selvla.labeling.workflow import Workflow
 
 GRIPPER_INDEX = 6
-"""The gripper entry of `observation.state` (6 joints, then the gripper)."""
+"""The gripper entry of SelVLA's `observation.state` (6 joints, then the gripper)."""
 
 
 class LabelingError(SelvlaError):
@@ -70,6 +70,7 @@ class LabelConfig:
         start_first: every episode starts in the workflow's first phase.
         template_dir: a folder with system.txt / user.txt replacing the shipped prompts.
         fps: frame rate for the times in prompts and reports.
+        gripper_index: the gripper entry of `observation.state` (another robot's may differ).
     """
 
     chunking: ChunkConfig = field(default_factory=ChunkConfig)
@@ -78,8 +79,11 @@ class LabelConfig:
     start_first: bool = True
     template_dir: Path | None = None
     fps: float = FPS
+    gripper_index: int = GRIPPER_INDEX
 
     def __post_init__(self) -> None:
+        if self.gripper_index < 0:
+            raise InvalidValueError(f"gripper_index must be ≥ 0, got {self.gripper_index}")
         if self.invalid_retries < 0:
             raise InvalidValueError(f"invalid_retries must be ≥ 0, got {self.invalid_retries}")
         if not 0.0 <= self.max_failed_fraction <= 1.0:
@@ -231,11 +235,20 @@ class ChunkLabeler:
         """Label every chunk of one episode in order, decode, and derive per-frame labels."""
         workflow = workflow_for(meta.task_name, self.workflows)
         state = np.asarray(source.column(OBS_STATE, meta.index))
+        if state.ndim != 2 or state.shape[1] <= self.config.gripper_index:
+            raise InvalidValueError(
+                f"episode {meta.index}: {OBS_STATE} is {list(state.shape)}, no gripper entry "
+                f"{self.config.gripper_index}; set gripper_index"
+            )
         frames = None
         if self.backend.needs_images:
             frames = {v: source.frames(meta.index, v) for v in self.config.chunking.views}
         chunks = build_chunk_inputs(
-            meta.index, meta.length, state[:, GRIPPER_INDEX], self.config.chunking, frames
+            meta.index,
+            meta.length,
+            state[:, self.config.gripper_index],
+            self.config.chunking,
+            frames,
         )
         history: list[HistoryEntry] = []
         phases: list[str | None] = []
