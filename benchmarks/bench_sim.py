@@ -1,0 +1,217 @@
+"""`selvla bench sim`: env step speed, expert success and the modality probe of the work cell.
+
+Writes
+- `results/sim_speed.json`: {"64": ms, "96": ms, "224": ms}, the median wall-clock milliseconds of
+  one `env.step` with all four views rendered (expert actions, every task pooled). Target at
+  64×64: ≤ 15 ms (≥ 4× real time at 15 Hz).
+- `results/modality_probe.json`: {task: {view: accuracy}}. For each task's hidden variable, a small
+  CNN is trained per single view on the frames of the deciding phase of training seeds and scored
+  on the frames of held-out seeds. Target: the deciding auxiliary view ≥ 0.95, every RGB view
+  ≤ 0.65 (chance 0.5). If RGB can decide, the task is wrong: change the task, not the probe.
+- `results/sim_expert.json`: {task: {sub-task: success rate, "all": rate}} of the scripted expert
+  over `--expert-seeds` seeds (target ≥ 0.95 for every sub-task).
+"""
+
+import argparse
+import os
+import statistics
+import time
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np
+import torch
+from torch import nn
+from tqdm import tqdm
+
+from selvla.core.bench import format_table, write_results
+from selvla.core.constants import PHASES, VIEWS
+from selvla.sim import TASK_NAMES, get_task_spec, run_expert
+from selvla.sim.env import RGB_VIEWS, WorkCellEnv
+
+TEST_SEED_OFFSET = 10_000
+"""Held-out probe seeds start here, far from the training seeds."""
+
+
+# --- speed ---------------------------------------------------------------------------------------
+def step_times(task: str, size: int, seed: int) -> list[float]:
+    """Milliseconds of every env.step of one expert episode with all four views."""
+    env = WorkCellEnv(task, image_size=size, views=VIEWS)
+    env.reset(seed=seed)
+    times = []
+    for _ in range(env.max_steps):
+        action = env.expert_action()
+        start = time.perf_counter()
+        _, _, terminated, truncated, _ = env.step(action)
+        times.append((time.perf_counter() - start) * 1e3)
+        if terminated or truncated:
+            break
+    env.close()
+    return times
+
+
+def bench_speed(sizes: list[int]) -> dict:
+    rows, result, per_task = [], {}, {}
+    for size in sizes:
+        pooled = []
+        for task in TASK_NAMES:
+            times = step_times(task, size, seed=0)
+            pooled += times
+            per_task.setdefault(str(size), {})[task] = statistics.median(times)
+        result[str(size)] = statistics.median(pooled)
+        rows.append([f"{size}x{size}", result[str(size)], *per_task[str(size)].values()])
+    print(format_table(["size", "median ms/step", *TASK_NAMES], rows))
+    if "64" in result:
+        verdict = "meets" if result["64"] <= 15.0 else "MISSES"
+        print(f"64x64: {result['64']:.2f} ms/step {verdict} the 15 ms target")
+    return {**result, "_per_task": per_task}
+
+
+# --- expert success ------------------------------------------------------------------------------
+def bench_expert(seeds: int) -> dict:
+    result, rows = {}, []
+    for task in TASK_NAMES:
+        env = WorkCellEnv(task, views=())
+        spec = get_task_spec(task)
+        counts = dict.fromkeys(spec.subtasks, 0)
+        solved, lengths = 0, []
+        for seed in tqdm(range(seeds), desc=f"expert {task}", leave=False):
+            episode = run_expert(task, seed, views=(), env=env)
+            for name, ok in episode.success.items():
+                counts[name] += ok
+            solved += all(episode.success.values())
+            lengths.append(len(episode))
+        env.close()
+        result[task] = {name: n / seeds for name, n in counts.items()}
+        result[task]["all"] = solved / seeds
+        result[task]["episodes"] = seeds
+        result[task]["median_steps"] = float(statistics.median(lengths))
+        rows += [[task, name, n / seeds] for name, n in counts.items()]
+        rows.append([task, "all", solved / seeds])
+        rows.append([task, "median steps", float(statistics.median(lengths))])
+    print(format_table(["task", "sub-task", "success"], rows))
+    return result
+
+
+# --- modality probe ------------------------------------------------------------------------------
+def deciding_frames(task: str, seed: int, size: int, env: WorkCellEnv):
+    """Frames (view → uint8[n, H, W, 3]) of the first run of the deciding phase, and the label."""
+    episode = run_expert(task, seed, image_size=size, env=env)
+    phase = PHASES.index(get_task_spec(task).probe_phase)
+    hits = np.flatnonzero(episode.phase == phase)
+    # The first run only: later runs (the second object) come after a revealing transport.
+    breaks = np.flatnonzero(np.diff(hits) != 1)
+    run = hits[: breaks[0] + 1] if len(breaks) else hits
+    return {view: episode.images[view][run] for view in VIEWS}, env.hidden_value
+
+
+class ProbeNet(nn.Module):
+    """A small CNN: uint8[B, H, W, 3] → logits float32[B, 2]."""
+
+    def __init__(self, size: int) -> None:
+        super().__init__()
+        self.features = nn.Sequential(
+            nn.Conv2d(3, 16, 5, stride=2, padding=2),
+            nn.ReLU(),
+            nn.Conv2d(16, 32, 3, stride=2, padding=1),
+            nn.ReLU(),
+            nn.Conv2d(32, 32, 3, stride=2, padding=1),
+            nn.ReLU(),
+        )
+        self.head = nn.Linear(32 * (size // 8) ** 2, 2)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.head(self.features(x).flatten(1))
+
+
+def train_probe(
+    x_train: np.ndarray, y_train: np.ndarray, x_test: np.ndarray, y_test: np.ndarray, epochs: int
+) -> tuple[float, float]:
+    """Train on one view's frames; return (train accuracy, held-out accuracy)."""
+    torch.manual_seed(0)
+    to_tensor = lambda x: torch.from_numpy(x).permute(0, 3, 1, 2).float() / 255.0  # noqa: E731
+    xt, xv = to_tensor(x_train), to_tensor(x_test)
+    mean, std = xt.mean((0, 2, 3), keepdim=True), xt.std((0, 2, 3), keepdim=True) + 1e-3
+    xt, xv = (xt - mean) / std, (xv - mean) / std
+    yt, yv = torch.from_numpy(y_train), torch.from_numpy(y_test)
+    net = ProbeNet(x_train.shape[1])
+    optimiser = torch.optim.AdamW(net.parameters(), lr=1e-3, weight_decay=1e-3)
+    for _ in range(epochs):
+        order = torch.randperm(len(xt))
+        for batch in order.split(64):
+            loss = nn.functional.cross_entropy(net(xt[batch]), yt[batch])
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+    with torch.no_grad():
+        train_acc = (net(xt).argmax(1) == yt).float().mean().item()
+        test_acc = (net(xv).argmax(1) == yv).float().mean().item()
+    return train_acc, test_acc
+
+
+def bench_probe(train_seeds: int, test_seeds: int, size: int, epochs: int) -> dict:
+    result, rows, ok = {}, [], True
+    for task in TASK_NAMES:
+        spec = get_task_spec(task)
+        env = WorkCellEnv(task, image_size=size, views=VIEWS)
+        splits = {}
+        for split, seeds in (
+            ("train", range(train_seeds)),
+            ("test", range(TEST_SEED_OFFSET, TEST_SEED_OFFSET + test_seeds)),
+        ):
+            frames: dict[str, list[np.ndarray]] = {view: [] for view in VIEWS}
+            labels = []
+            for seed in tqdm(seeds, desc=f"probe {task} {split}", leave=False):
+                views, hidden = deciding_frames(task, seed, size, env)
+                for view in VIEWS:
+                    frames[view].append(views[view])
+                labels += [hidden] * len(views[VIEWS[0]])
+            splits[split] = ({v: np.concatenate(f) for v, f in frames.items()}, np.array(labels))
+        env.close()
+        (x_train, y_train), (x_test, y_test) = splits["train"], splits["test"]
+        result[task] = {}
+        for view in VIEWS:
+            train_acc, test_acc = train_probe(x_train[view], y_train, x_test[view], y_test, epochs)
+            result[task][view] = test_acc
+            target = (
+                "≥ 0.95" if view == spec.deciding_view else "≤ 0.65" if view in RGB_VIEWS else ""
+            )
+            met = (
+                (test_acc >= 0.95)
+                if view == spec.deciding_view
+                else (test_acc <= 0.65 if view in RGB_VIEWS else True)
+            )
+            ok &= met
+            rows.append(
+                [task, spec.probe_phase, view, train_acc, test_acc, target, "ok" if met else "FAIL"]
+            )
+        print(
+            f"{task}: {len(y_train)} train / {len(y_test)} held-out frames, "
+            f"held-out positives {y_test.mean():.2f}"
+        )
+    print(format_table(["task", "phase", "view", "train acc", "held-out acc", "target", ""], rows))
+    print("modality probe:", "all targets met" if ok else "SOME TARGETS MISSED")
+    return result
+
+
+def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="selvla bench sim", description=__doc__)
+    parser.add_argument("--parts", default="speed,probe,expert", help="comma-separated subset")
+    parser.add_argument("--sizes", type=int, nargs="+", default=[64, 96, 224])
+    parser.add_argument("--train-seeds", type=int, default=50)
+    parser.add_argument("--test-seeds", type=int, default=50)
+    parser.add_argument("--probe-size", type=int, default=64)
+    parser.add_argument("--epochs", type=int, default=30)
+    parser.add_argument("--expert-seeds", type=int, default=100)
+    parser.add_argument("--threads", type=int, default=2, help="torch threads for the probe")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    parts = args.parts.split(",")
+    if "speed" in parts:
+        print(f"wrote {write_results('sim_speed', bench_speed(args.sizes))}")
+    if "expert" in parts:
+        print(f"wrote {write_results('sim_expert', bench_expert(args.expert_seeds))}")
+    if "probe" in parts:
+        probe = bench_probe(args.train_seeds, args.test_seeds, args.probe_size, args.epochs)
+        print(f"wrote {write_results('modality_probe', probe)}")
+    return 0
