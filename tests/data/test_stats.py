@@ -65,3 +65,14 @@ def test_loader_exposes_stats_usable_by_the_normalizer(dataset_root):
     )
     sample = dataset[0]
     assert normalizer.normalize(ACTION, sample[ACTION]).shape == (4, 7)
+
+
+def test_image_stats_histogram_equals_sorting_quantiles():
+    rng = np.random.default_rng(3)
+    frames = rng.integers(0, 256, (7, 5, 6, 3), dtype=np.uint8)
+    frames[..., 1] = rng.integers(100, 120, (7, 5, 6))  # a narrow channel, many ties
+    got = stats.image_stats(frames)
+    exact = stats.numeric_stats(frames.reshape(-1, 3) / 255.0)
+    for name in ("min", "max", "mean", "std", "q01", "q10", "q50", "q90", "q99"):
+        np.testing.assert_allclose(got[name].ravel(), exact[name], rtol=1e-9, atol=1e-12)
+    assert got["count"].tolist() == [7]

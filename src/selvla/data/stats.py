@@ -14,9 +14,6 @@ from selvla.data.layout import QUANTILES, quantile_name
 Stats = dict[str, np.ndarray]
 """One feature's statistics: stat name → array."""
 
-MAX_IMAGE_FRAMES = 100
-"""Image stats read at most this many evenly spaced frames per episode (LeRobot samples too)."""
-
 
 def numeric_stats(values: np.ndarray) -> Stats:
     """values: [N] or [N, D] → stats of shape [D] ([1] for a scalar feature)."""
@@ -36,18 +33,42 @@ def numeric_stats(values: np.ndarray) -> Stats:
 
 
 def image_stats(frames: np.ndarray) -> Stats:
-    """frames: uint8[T, H, W, 3] → per-channel stats of shape [3, 1, 1] on pixels / 255.
+    """frames: uint8[T, H, W, C] → per-channel stats of shape [C, 1, 1] on pixels / 255.
 
-    Uses up to MAX_IMAGE_FRAMES evenly spaced frames; `count` is the number of frames used.
+    Computed from a 256-bin histogram per channel, which for uint8 pixels is exact (quantiles
+    equal numpy's linear interpolation) and far faster than sorting every pixel, so every frame
+    is used. `count` is the number of frames, as in LeRobot.
     """
-    step = max(1, len(frames) // MAX_IMAGE_FRAMES)
-    sample = frames[::step]
-    pixels = sample.reshape(-1, sample.shape[-1]).astype(np.float32) / 255.0
-    stats = numeric_stats(pixels)
-    return {
-        name: (value if name == "count" else value.reshape(-1, 1, 1))
-        for name, value in stats.items()
-    } | {"count": np.array([len(sample)])}
+    channels = frames.shape[-1]
+    pixels = frames.reshape(-1, channels)
+    levels = np.arange(256, dtype=np.float64)
+    per_channel: dict[str, list[float]] = {name: [] for name in ("min", "max", "mean", "std")}
+    per_channel |= {quantile_name(q): [] for q in QUANTILES}
+    for c in range(channels):
+        histogram = np.bincount(pixels[:, c], minlength=256).astype(np.float64)
+        n = histogram.sum()
+        present = np.flatnonzero(histogram)
+        mean = (histogram @ levels) / n
+        per_channel["min"].append(present[0])
+        per_channel["max"].append(present[-1])
+        per_channel["mean"].append(mean)
+        per_channel["std"].append(np.sqrt(max((histogram @ levels**2) / n - mean**2, 0.0)))
+        cumulative = np.cumsum(histogram)
+        for q in QUANTILES:
+            position = q * (n - 1)
+            low, high = np.floor(position), np.ceil(position)
+            # The k-th smallest pixel (0-based) is the first level whose cumulative count > k.
+            value_low = np.searchsorted(cumulative, low, side="right")
+            value_high = np.searchsorted(cumulative, high, side="right")
+            per_channel[quantile_name(q)].append(
+                value_low + (value_high - value_low) * (position - low)
+            )
+    stats = {
+        name: np.asarray(values, dtype=np.float64).reshape(channels, 1, 1) / 255.0
+        for name, values in per_channel.items()
+    }
+    stats["count"] = np.array([len(frames)])
+    return stats
 
 
 def aggregate(per_episode: list[Stats]) -> Stats:
