@@ -11,12 +11,15 @@ FLOPs per chunk (FlopCounterMode, meta device) at the "cpu" size and at pi0 size
 at 224 px per view, Gemma-2B backbone, 300M expert, horizon 50). Skipped-view prefix FLOPs are
 all-view FLOPs minus the encoder calls not made (meta tensors carry no weights to skip on; the
 tests check at tiny size that skipping removes exactly those encoder FLOPs).
+Times are medians of this thread's CPU time (`time.thread_time`, torch on one thread): other
+processes on a shared machine do not inflate it. Wall-clock medians are recorded beside them.
 Writes results/model_speed.json.
 """
 
 import argparse
 import statistics
 import time
+from collections.abc import Callable
 from typing import Any
 
 import torch
@@ -51,16 +54,17 @@ def steer_to_one_view(policy: Policy) -> None:
 
 
 def time_chunks(
-    runs: dict[str, tuple[Policy, dict[str, Any]]], repeats: int
+    runs: dict[str, tuple[Policy, dict[str, Any]]], repeats: int, clock: Callable[[], float]
 ) -> dict[str, dict[str, float]]:
-    """Median ms of the whole chunk and of each component, per labelled (policy, obs).
+    """Median ms of the whole chunk (by `clock` and wall) and of each component (by `clock`).
 
     The runs are interleaved call by call, so that load from other processes on a shared
     machine falls on every run alike and ratios between them stay fair.
     """
     totals: dict[str, list[float]] = {label: [] for label in runs}
+    walls: dict[str, list[float]] = {label: [] for label in runs}
     parts = {label: {c: [] for c in COMPONENTS} for label in runs}
-    timers = {label: ComponentTimer(policy.eval()) for label, (policy, _) in runs.items()}
+    timers = {label: ComponentTimer(policy.eval(), clock) for label, (policy, _) in runs.items()}
     for label, (policy, obs) in runs.items():
         for _ in range(3):  # warm-up: allocator, kernels, tokenizer cache
             policy.predict_action_chunk(obs)
@@ -68,9 +72,10 @@ def time_chunks(
     try:
         for _ in range(repeats):
             for label, (policy, obs) in runs.items():
-                start = time.perf_counter()
+                wall, start = time.perf_counter(), clock()
                 policy.predict_action_chunk(obs)
-                totals[label].append(time.perf_counter() - start)
+                totals[label].append(clock() - start)
+                walls[label].append(time.perf_counter() - wall)
                 for component, seconds in timers[label].lap().items():
                     parts[label][component].append(seconds)
     finally:
@@ -79,27 +84,34 @@ def time_chunks(
     out = {}
     for label in runs:
         row = {"chunk_ms": 1e3 * statistics.median(totals[label])}
+        row["chunk_wall_ms"] = 1e3 * statistics.median(walls[label])
         row |= {f"{c}_ms": 1e3 * statistics.median(v) for c, v in parts[label].items()}
         out[label] = row
     return out
 
 
-def time_train_step(config: PolicyConfig, batch_size: int, steps: int) -> float:
-    """Median ms of forward + backward + AdamW step at `batch_size`."""
+def time_train_step(
+    config: PolicyConfig, batch_size: int, steps: int, clock: Callable[[], float]
+) -> dict[str, float]:
+    """Median ms (by `clock` and wall) of forward + backward + AdamW step at `batch_size`."""
     torch.manual_seed(0)
     policy = Policy(config, synthetic_normalizer()).train()
     optimizer = torch.optim.AdamW(policy.parameters(), lr=1e-4)
     batch = synthetic_batch(config, batch_size, generator=torch.Generator().manual_seed(0))
-    times = []
+    times, walls = [], []
     for step in range(steps + 2):
-        start = time.perf_counter()
+        wall, start = time.perf_counter(), clock()
         loss, _ = policy.compute_loss(batch)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
         if step >= 2:  # the first steps allocate optimiser state
-            times.append(time.perf_counter() - start)
-    return 1e3 * statistics.median(times)
+            times.append(clock() - start)
+            walls.append(time.perf_counter() - wall)
+    return {
+        "train_step_ms": 1e3 * statistics.median(times),
+        "train_step_wall_ms": 1e3 * statistics.median(walls),
+    }
 
 
 def flops(config: PolicyConfig) -> dict[str, float]:
@@ -124,6 +136,9 @@ def main(argv: list[str]) -> int:
     )
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
+    # One torch thread runs in this thread: its CPU time is the compute, whatever else runs on
+    # the machine. With more threads only wall time covers the work.
+    clock = time.thread_time if args.threads == 1 else time.perf_counter
 
     results: dict[str, dict[str, Any]] = {}
     runs: dict[str, tuple[Policy, dict[str, Any]]] = {}
@@ -139,7 +154,7 @@ def main(argv: list[str]) -> int:
             steer_to_one_view(skipping)
             runs[f"{name}/skip2"] = (skipping, obs)
         results[name] = {"backbone_tokens": policy.num_prefix_tokens}
-    chunks = time_chunks(runs, args.repeats)
+    chunks = time_chunks(runs, args.repeats, clock)
     print("timed chunks", flush=True)
     for name in args.presets:
         row = results[name]
@@ -147,7 +162,7 @@ def main(argv: list[str]) -> int:
         if f"{name}/skip2" in chunks:
             row |= {f"skip2_{k}": v for k, v in chunks[f"{name}/skip2"].items()}
         cpu = policy_config(name)
-        row["train_step_ms"] = time_train_step(cpu, args.train_batch, args.train_steps)
+        row |= time_train_step(cpu, args.train_batch, args.train_steps, clock)
         row["cpu_flops"] = flops(cpu)
         row["pi0_flops"] = flops(policy_config(name, size="pi0", horizon=50))
         print(f"measured {name}", flush=True)
@@ -169,6 +184,7 @@ def main(argv: list[str]) -> int:
     payload = {
         "settings": {
             "threads": args.threads,
+            "clock": clock.__name__,
             "repeats": args.repeats,
             "train_steps": args.train_steps,
             "train_batch": args.train_batch,

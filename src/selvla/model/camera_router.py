@@ -10,26 +10,31 @@ import torch
 from torch import nn
 
 from selvla.model.config import PolicyConfig
-from selvla.model.transformer import attend, split_heads
 
 
 class AttentionPool(nn.Module):
-    """One learned query attending over a token sequence (multi-head)."""
+    """Multi-head attention pooling with one learned query per head.
+
+    With a learned query q, the score q·W_k x of a token x is a learned linear function of x,
+    so the query and key projection fold into one Linear(D → heads): the same function class
+    as attention with a learned query, in a few small ops (the router must stay cheap).
+    """
 
     def __init__(self, width: int, heads: int) -> None:
         super().__init__()
         self.heads = heads
-        self.query = nn.Parameter(torch.randn(1, 1, width) * 0.02)
-        self.k_proj = nn.Linear(width, width)
+        self.scores = nn.Linear(width, heads)
         self.v_proj = nn.Linear(width, width)
         self.out_proj = nn.Linear(width, width)
+        self.scale = (width // heads) ** -0.5
 
     def forward(self, tokens: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """tokens: [B, L, D], mask: [B, L] bool (True = valid, at least one per row) → [B, D]."""
-        q = split_heads(self.query.expand(tokens.shape[0], -1, -1), self.heads)
-        k = split_heads(self.k_proj(tokens), self.heads)
-        v = split_heads(self.v_proj(tokens), self.heads)
-        return self.out_proj(attend(q, k, v, mask))[:, 0]
+        scores = (self.scores(tokens) * self.scale).masked_fill(~mask[..., None], float("-inf"))
+        attention = scores.softmax(dim=1)  # [B, L, heads]
+        values = self.v_proj(tokens).unflatten(-1, (self.heads, -1))  # [B, L, heads, D/heads]
+        pooled = torch.einsum("blh,blhd->bhd", attention, values).flatten(1)
+        return self.out_proj(pooled)
 
 
 class CameraRouter(nn.Module):
@@ -74,11 +79,13 @@ class CameraRouter(nn.Module):
             context = self.state_proj(state)
         else:
             context = self.prompt_pool(prompt_tokens, prompt_mask)
-        logits = self.mlp(torch.cat([context, visual], dim=-1)) / self.temperature
+        logits = self.mlp(torch.cat([context, visual], dim=-1))
+        if self.temperature != 1.0:
+            logits = logits / self.temperature
         if self.activation == "sigmoid":
             weights = torch.sigmoid(logits)
         else:
-            # Renormalise over available views; a row with none available gets all zeros.
-            masked = logits.masked_fill(~available, float("-inf"))
-            weights = torch.softmax(masked, dim=-1).nan_to_num(0.0)
+            # Renormalise over available views. A large finite fill, not -inf: a row with no
+            # view available then gets uniform weights (no NaN), zeroed just below.
+            weights = torch.softmax(logits.masked_fill(~available, -1e9), dim=-1)
         return weights * available, logits

@@ -22,6 +22,7 @@ class GatedChannelFusion(nn.Module):
         self, anchor: torch.Tensor, routed: torch.Tensor, weights: torch.Tensor
     ) -> torch.Tensor:
         """anchor: [B, N, D]; routed: [B, K-1, N, D]; weights: [B, K-1] → fused [B, N, D]."""
-        gated = self.gamma[None, :, None, :] * (weights[:, :, None, None] * routed)
-        channels = torch.cat([anchor[:, None], gated], dim=1)  # [B, K, N, D]
-        return self.project(channels.permute(0, 2, 1, 3).flatten(2))
+        # γ ⊙ (w · F) = (w γ) ⊙ F: scale the small [B, K-1, 1, D] factor, then the tokens once.
+        gated = (weights[:, :, None, None] * self.gamma[None, :, None, :]) * routed
+        channels = torch.cat([anchor[:, :, None], gated.transpose(1, 2)], dim=2)  # [B, N, K, D]
+        return self.project(channels.flatten(2))

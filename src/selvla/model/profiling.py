@@ -8,6 +8,7 @@ large is allocated) or timed with forward hooks. Knows nothing of datasets or tr
 
 import time
 from collections import defaultdict
+from collections.abc import Callable
 from typing import Any
 
 import torch
@@ -132,15 +133,20 @@ def count_chunk_flops(policy: Policy, obs: dict[str, Any]) -> dict[str, int]:
 
 
 class ComponentTimer:
-    """Wall seconds spent in each component's forward calls (CPU execution is synchronous).
+    """Seconds spent in each component's forward calls (CPU execution is synchronous).
+
+    `clock` is `time.perf_counter` (wall) by default; `time.thread_time` counts only the CPU
+    time of this thread, which other processes on a shared machine do not inflate (exact for
+    single-threaded torch).
 
     with ComponentTimer(policy) as timer:
         policy.predict_action_chunk(obs)
         seconds = timer.lap()  # component → seconds since the previous lap
     """
 
-    def __init__(self, policy: Policy) -> None:
+    def __init__(self, policy: Policy, clock: Callable[[], float] = time.perf_counter) -> None:
         self._modules = _component_modules(policy)
+        self._clock = clock
         self._totals: dict[str, float] = defaultdict(float)
         self._starts: dict[int, float] = {}
         self._handles: list[Any] = []
@@ -162,10 +168,10 @@ class ComponentTimer:
         self._handles.clear()
 
     def _start(self, module: nn.Module, _args: Any) -> None:
-        self._starts[id(module)] = time.perf_counter()
+        self._starts[id(module)] = self._clock()
 
     def _stop(self, module: nn.Module, component: str) -> None:
-        self._totals[component] += time.perf_counter() - self._starts.pop(id(module))
+        self._totals[component] += self._clock() - self._starts.pop(id(module))
 
     def lap(self) -> dict[str, float]:
         """Seconds per component since the previous lap (every component present)."""
