@@ -161,3 +161,22 @@ def test_oracle_refuses_a_phase_outside_the_workflow(toy_workflow, make_source, 
     (result,) = label_episodes(source, make_labeler(toy_workflow, oracle, tmp_path / "c.jsonl"))
     assert result.counts["failed"] == 2
     assert "annotated phase 'rotating' is not in workflow 'toy_pick'" in result.failures[0][1]
+
+
+def test_a_crash_with_concurrency_drops_the_queued_episodes(toy_workflow, make_source, tmp_path):
+    import time
+
+    source = make_source(toy_workflow, [60] * 20, given_steps=[STEPS_30[:60]] * 20)
+
+    class Slow(ScriptedBackend):
+        max_concurrency = 2
+
+        def complete(self, request):
+            time.sleep(0.01)
+            return super().complete(request)
+
+    backend = Slow(source, toy_workflow, crash_at=(1, 0))
+    with pytest.raises(RuntimeError, match="power cut"):
+        label_episodes(source, make_labeler(toy_workflow, backend, tmp_path / "c.jsonl"))
+    time.sleep(0.1)  # the episode still in flight may finish its chunks, nothing more starts
+    assert len(backend.calls) <= 6

@@ -328,8 +328,16 @@ def label_episodes(
     workers = max(1, min(labeler.backend.max_concurrency, len(metas)))
     if workers == 1:
         return [run(m) for m in metas]
-    with ThreadPoolExecutor(max_workers=workers) as pool:
-        return list(pool.map(run, metas))
+    pool = ThreadPoolExecutor(max_workers=workers)
+    try:
+        futures = [pool.submit(run, m) for m in metas]
+        results = [f.result() for f in futures]
+    except BaseException:
+        # Ctrl-C or a failed episode: drop the queued episodes, lose only the chunks in flight.
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown()
+    return results
 
 
 def summarise(results: list[EpisodeLabels]) -> dict[str, Any]:
