@@ -59,8 +59,12 @@ class ChunkAnswer:
 
 
 def answer_schema(workflow: Workflow) -> dict[str, Any]:
-    """JSON schema of an answer for `workflow`: phase as an enum, cameras as booleans."""
-    text = {"type": "string", "maxLength": MAX_REASONING_CHARS}
+    """JSON schema of an answer for `workflow`: phase as an enum, cameras as booleans.
+
+    No string length limits: not every server's structured-output grammar supports them (the
+    parser cuts long strings instead), and enum, boolean and required keys are what matter.
+    """
+    text = {"type": "string"}
     return {
         "type": "object",
         "properties": {
@@ -72,7 +76,7 @@ def answer_schema(workflow: Workflow) -> dict[str, Any]:
                 "required": list(workflow.views),
                 "additionalProperties": False,
             },
-            "summary": {"type": "string", "maxLength": MAX_SUMMARY_CHARS},
+            "summary": {"type": "string"},
         },
         "required": [*REASONING_KEYS, "phase", "cameras", "summary"],
         "additionalProperties": False,
