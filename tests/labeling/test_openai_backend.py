@@ -176,7 +176,12 @@ def test_concurrency_is_bounded(toy_workflow, make_source, tmp_path):
         with lock:
             active[0] += 1
             peak[0] = max(peak[0], active[0])
-        time.sleep(0.05)
+        deadline = time.monotonic() + 1.0
+        while active[0] < 2 and time.monotonic() < deadline:  # wait for a partner request
+            time.sleep(0.005)
+        with lock:
+            peak[0] = max(peak[0], active[0])
+        time.sleep(0.02)
         with lock:
             active[0] -= 1
         return 200, json.dumps(VALID), 0.0

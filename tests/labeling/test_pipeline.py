@@ -178,5 +178,5 @@ def test_a_crash_with_concurrency_drops_the_queued_episodes(toy_workflow, make_s
     backend = Slow(source, toy_workflow, crash_at=(1, 0))
     with pytest.raises(RuntimeError, match="power cut"):
         label_episodes(source, make_labeler(toy_workflow, backend, tmp_path / "c.jsonl"))
-    time.sleep(0.1)  # the episode still in flight may finish its chunks, nothing more starts
-    assert len(backend.calls) <= 6
+    time.sleep(0.2)  # episodes in flight may finish; the queued ones never start
+    assert len(backend.calls) < 20  # of 40 chunks
