@@ -6,8 +6,8 @@ Writes `results/label_speed.json` with two measurements:
   recorded and upscaled to 448 px high (what a VLM would be sent); frames come decoded already.
 - oracle end to end on a dataset (default: the 150-episode simulator dataset, `--dataset`): a
   fresh `selvla label run --backend oracle` (read, chunk, answer, validate, decode, write, report)
-  in seconds, for T = 30 and for a stride of 10, with the labels' agreement with the per-frame
-  oracle: the ceiling that chunked labeling puts on any VLM.
+  in seconds, for T = 30, for a stride of 10 and with a phase asked per image, with the labels'
+  agreement with the per-frame oracle: the ceiling that chunked labeling puts on any VLM.
 """
 
 import argparse
@@ -144,6 +144,7 @@ def main(argv: list[str]) -> int:
         runs = {
             "T30": LabelConfig(),
             "T30_stride10": LabelConfig(chunking=ChunkConfig(stride=10)),
+            "T30_per_image": LabelConfig(per_image_phases=True),
         }
         payload["oracle_end_to_end"] = {}
         rows = []

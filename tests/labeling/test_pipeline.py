@@ -180,3 +180,22 @@ def test_a_crash_with_concurrency_drops_the_queued_episodes(toy_workflow, make_s
         label_episodes(source, make_labeler(toy_workflow, backend, tmp_path / "c.jsonl"))
     time.sleep(0.2)  # episodes in flight may finish; the queued ones never start
     assert len(backend.calls) < 20  # of 40 chunks
+
+
+def test_per_image_phases_resolve_phases_shorter_than_a_chunk(toy_workflow, make_source, tmp_path):
+    steps = np.repeat(np.arange(5), [40, 9, 50, 9, 42])  # 9-frame phases inside 30-frame chunks
+    source = make_source(toy_workflow, [150], given_steps=[steps])
+    oracle = OracleBackend(
+        lambda e: source.column("annotation.phase", e), {"toy_pick": toy_workflow}
+    )
+    accuracy = {}
+    for per_image in (False, True):
+        config = LabelConfig(per_image_phases=per_image)
+        cache = ChunkCache(tmp_path / f"{per_image}.jsonl")
+        labeler = ChunkLabeler(oracle, {"toy_pick": toy_workflow}, config, cache)
+        (result,) = label_episodes(source, labeler)
+        assert result.steps[0] == 0 and set(np.diff(result.steps)) <= {0, 1}
+        accuracy[per_image] = np.mean(result.steps == steps)
+    assert accuracy[True] > 0.95 > accuracy[False]
+    records = [json.loads(x) for x in (tmp_path / "True.jsonl").read_text().splitlines()]
+    assert all(len(r["answer"]["image_phases"]) == len(r["frames"]) for r in records)

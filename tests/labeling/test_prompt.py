@@ -87,3 +87,13 @@ def test_prompt_hash_changes_with_text_images_and_schema():
         )
         == 4
     )
+
+
+def test_per_image_mode_asks_for_image_phases(toy_workflow):
+    _, user = PromptBuilder(toy_workflow, ("wrist",), per_image=True).render(_chunk(), "p", [])
+    assert user.endswith(
+        'give "image_phases": the phase shown in each of the 10 images, in order, '
+        "following the same strict order."
+    )
+    _, plain = PromptBuilder(toy_workflow, ("wrist",)).render(_chunk(), "p", [])
+    assert "image_phases" not in plain and user.startswith(plain)

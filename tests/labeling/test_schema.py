@@ -117,3 +117,24 @@ def test_over_long_answer_is_rejected(toy_workflow):
     with pytest.raises(AnswerError, match="over the limit"):
         parse_answer(text, toy_workflow)
     assert parse_answer(text, toy_workflow, max_chars=10**6).phase == "grasping"
+
+
+def test_per_image_phases_schema_and_parsing(toy_workflow):
+    schema = answer_schema(toy_workflow, images=3)
+    listed = schema["properties"]["image_phases"]
+    assert listed["minItems"] == listed["maxItems"] == 3
+    assert listed["items"]["enum"] == list(toy_workflow.distinct_phases)
+    assert schema["required"].index("image_phases") < schema["required"].index("phase")
+    answer = {**GOOD, "image_phases": ["approaching", "Grasping", "grasping"]}
+    parsed = parse_answer(json.dumps(answer), toy_workflow, images=3)
+    assert parsed.image_phases == ("approaching", "grasping", "grasping")
+    assert parse_answer(json.dumps(parsed.to_json()), toy_workflow, images=3) == parsed
+    with pytest.raises(AnswerError, match="image_phases has 2 entries, expected 3"):
+        parse_answer(
+            json.dumps({**answer, "image_phases": ["grasping"] * 2}), toy_workflow, images=3
+        )
+    with pytest.raises(AnswerError, match=r"image_phases\[1\] 'rotating' is not in workflow"):
+        bad = {**answer, "image_phases": ["grasping", "rotating", "grasping"]}
+        parse_answer(json.dumps(bad), toy_workflow, images=3)
+    with pytest.raises(AnswerError, match="lacks 'image_phases'"):
+        parse_answer(json.dumps(GOOD), toy_workflow, images=3)

@@ -53,6 +53,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--stride", type=int, default=None, help="frames between chunk starts")
     run.add_argument("--views", type=_views, default=("wrist", "external"))
     run.add_argument("--image-height", type=int, default=None, help="resize the tiled images")
+    run.add_argument(
+        "--per-image-phases",
+        action="store_true",
+        help="also ask the phase of each of the K images (finer labels, same requests)",
+    )
     run.add_argument("--invalid-retries", type=int, default=2)
     run.add_argument(
         "--max-failed", type=float, default=0.0, help="fraction of failed chunks tolerated"
@@ -132,6 +137,7 @@ def main(argv: list[str]) -> int:
             invalid_retries=args.invalid_retries,
             max_failed_fraction=args.max_failed,
             template_dir=args.prompts,
+            per_image_phases=args.per_image_phases,
         )
         report = commands.label_dataset(
             args.dataset, _backend(args), config, args.workflow, args.out, args.overwrite

@@ -2,7 +2,8 @@
 
 It answers like a perfect VLM would, through the same schema, parser, decoder and writer, so a run
 with it measures what the chunked pipeline itself costs in label quality (chunk resolution) and
-time. A chunk's phase is the one most of its frames carry. It needs no images.
+time. A chunk's phase is the one most of its frames carry; asked per image, it gives each sampled
+frame's phase. It needs no images.
 """
 
 import json
@@ -51,8 +52,14 @@ class OracleBackend:
                 retryable=False,
             )
         active = workflow.cameras_of_phase(phase)
+        per_image: dict[str, list[str]] = {}
+        if "image_phases" in request.schema.get("properties", {}):
+            # Asked per image: the annotated phase of each sampled frame.
+            annotated = np.asarray(self.phases_of(chunk.episode_index))
+            per_image["image_phases"] = [PHASES[int(annotated[f])] for f in chunk.frames]
         return json.dumps(
             {
+                **per_image,
                 "movement": "from annotation",
                 "gripper": "from annotation",
                 "visual_cues": "from annotation",

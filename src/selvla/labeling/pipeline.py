@@ -71,6 +71,9 @@ class LabelConfig:
         template_dir: a folder with system.txt / user.txt replacing the shipped prompts.
         fps: frame rate for the times in prompts and reports.
         gripper_index: the gripper entry of `observation.state` (another robot's may differ).
+        per_image_phases: also ask the phase of each of the K images and decode from those,
+            not only from the clip's one phase (beyond the paper: labels resolve phases
+            shorter than a chunk, at no extra requests).
     """
 
     chunking: ChunkConfig = field(default_factory=ChunkConfig)
@@ -80,6 +83,7 @@ class LabelConfig:
     template_dir: Path | None = None
     fps: float = FPS
     gripper_index: int = GRIPPER_INDEX
+    per_image_phases: bool = False
 
     def __post_init__(self) -> None:
         if self.gripper_index < 0:
@@ -155,17 +159,29 @@ class ChunkLabeler:
         self.config = config
         self.cache = cache
         self._builders = {
-            task: PromptBuilder(wf, config.chunking.views, config.template_dir, config.fps)
+            task: PromptBuilder(
+                wf, config.chunking.views, config.template_dir, config.fps, config.per_image_phases
+            )
             for task, wf in workflows.items()
         }
-        self._schemas = {task: answer_schema(wf) for task, wf in workflows.items()}
+        self._schemas: dict[tuple[str, int | None], dict[str, Any]] = {}
+
+    def _images(self, chunk: ChunkInput) -> int | None:
+        """K when the answer lists a phase per image, else None."""
+        return len(chunk.frames) if self.config.per_image_phases else None
+
+    def _schema(self, workflow: Workflow, images: int | None) -> dict[str, Any]:
+        key = (workflow.task, images)
+        if key not in self._schemas:
+            self._schemas[key] = answer_schema(workflow, images)
+        return self._schemas[key]
 
     def request(
         self, workflow: Workflow, chunk: ChunkInput, prompt: str, history: list[HistoryEntry]
     ) -> ChunkRequest:
         """The rendered request of a chunk (the benchmark's 'ready request')."""
         system, user = self._builders[workflow.task].render(chunk, prompt, history)
-        schema = self._schemas[workflow.task]
+        schema = self._schema(workflow, self._images(chunk))
         return ChunkRequest(
             chunk=chunk,
             task=workflow.task,
@@ -184,7 +200,9 @@ class ChunkLabeler:
         cached = self.cache.get(key)
         if cached is not None:
             try:
-                return parse_answer(json.dumps(cached["answer"]), workflow), None, True, 0
+                images = self._images(chunk)
+                hit = parse_answer(json.dumps(cached["answer"]), workflow, images=images)
+                return hit, None, True, 0
             except AnswerError:
                 pass  # a cache written for another workflow version: ask again
         responses: list[str] = []
@@ -200,7 +218,7 @@ class ChunkLabeler:
                 break
             responses.append(text)
             try:
-                answer = parse_answer(text, workflow)
+                answer = parse_answer(text, workflow, images=self._images(chunk))
                 error = None
                 break
             except AnswerError as failure:
@@ -271,18 +289,33 @@ class ChunkLabeler:
                 HistoryEntry(chunk.chunk_index, chunk.start, chunk.end, phases[-1], summary)
             )
         owner = assign_frames(meta.length, chunk_bounds(meta.length, self.config.chunking))
-        decoded = decode_phases(phases, workflow, owner, self.config.start_first)
+        names = workflow.phase_names
+        if self.config.per_image_phases:
+            evidence = image_evidence(chunks, answers, owner)
+            decoded = decode_phases(evidence, workflow, None, self.config.start_first)
+            counts["phase_disagreements"] = sum(
+                1
+                for chunk, a in zip(chunks, answers, strict=True)
+                if a is not None
+                for frame, p in zip(chunk.frames, a.image_phases, strict=True)
+                if names[decoded.steps[frame]] != p
+            )
+        else:
+            decoded = decode_phases(phases, workflow, owner, self.config.start_first)
+            counts["phase_disagreements"] = decoded.disagreements
+        counts["filled"] = sum(1 for a in answers if a is None)
+        chunk_steps = [
+            int(np.bincount(decoded.steps[owner == c]).argmax()) if np.any(owner == c) else -1
+            for c in range(len(chunks))
+        ]
         rule = workflow.camera_matrix()
-        counts["phase_disagreements"] = decoded.disagreements
-        counts["filled"] = decoded.filled
         counts["camera_disagreements"] = sum(
             1
             for c, a in enumerate(answers)
             if a is not None
-            and decoded.chunk_steps[c] >= 0
+            and chunk_steps[c] >= 0
             and any(
-                a.cameras[v] != bool(rule[decoded.chunk_steps[c], i])
-                for i, v in enumerate(workflow.views)
+                a.cameras[v] != bool(rule[chunk_steps[c], i]) for i, v in enumerate(workflow.views)
             )
         )
         frame_steps = decoded.steps
@@ -295,6 +328,21 @@ class ChunkLabeler:
             counts=counts,
             failures=failures,
         )
+
+
+def image_evidence(
+    chunks: list[ChunkInput], answers: list[ChunkAnswer | None], owner: np.ndarray
+) -> list[str | None]:
+    """Per-frame phase evidence from per-image answers: each frame takes the phase of the
+    nearest sampled image of the chunk that owns it (None where that chunk has no answer)."""
+    evidence: list[str | None] = [None] * len(owner)
+    for c, (chunk, answer) in enumerate(zip(chunks, answers, strict=True)):
+        if answer is None:
+            continue
+        sampled = np.asarray(chunk.frames)
+        for t in np.flatnonzero(owner == c):
+            evidence[t] = answer.image_phases[int(np.abs(sampled - t).argmin())]
+    return evidence
 
 
 def label_episodes(

@@ -85,6 +85,7 @@ class PromptBuilder:
         views: the cameras tiled in each image, left to right.
         template_dir: a folder with `system.txt` and `user.txt` replacing the shipped ones.
         fps: frame rate, for the times in the prompt.
+        per_image: also ask for the phase of every image (`image_phases`), not only the clip's.
     """
 
     def __init__(
@@ -93,10 +94,12 @@ class PromptBuilder:
         views: tuple[str, ...],
         template_dir: Path | None = None,
         fps: float = FPS,
+        per_image: bool = False,
     ) -> None:
         self.workflow = workflow
         self.views = views
         self.fps = fps
+        self.per_image = per_image
         self.system_template = read_template("system", template_dir)
         self.user_template = read_template("user", template_dir)
         horizontal = [s.name for s in workflow.steps if s.movement == "horizontal"]
@@ -126,6 +129,12 @@ class PromptBuilder:
             "first_frame": str(chunk.start),
             "last_frame": str(chunk.end - 1),
             "seconds": f"{chunk.start / self.fps:.1f}-{chunk.end / self.fps:.1f}",
+            "per_image_request": (
+                f' Before "phase", give "image_phases": the phase shown in each of the '
+                f"{len(chunk.frames)} images, in order, following the same strict order."
+                if self.per_image
+                else ""
+            ),
         }
         try:
             system = self.system_template.substitute(values).strip()

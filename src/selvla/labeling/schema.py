@@ -42,34 +42,46 @@ class ChunkAnswer:
         cameras: routed view → whether the VLM calls it active.
         summary: one line, at most `MAX_SUMMARY_CHARS`, for the action history.
         reasoning: the four reasoning steps (possibly empty strings).
+        image_phases: the phase of each sampled image, when asked for (else empty).
     """
 
     phase: str
     cameras: dict[str, bool]
     summary: str
     reasoning: dict[str, str] = field(default_factory=dict)
+    image_phases: tuple[str, ...] = ()
 
     def to_json(self) -> dict[str, Any]:
-        return {
-            **self.reasoning,
-            "phase": self.phase,
-            "cameras": self.cameras,
-            "summary": self.summary,
-        }
+        out: dict[str, Any] = dict(self.reasoning)
+        if self.image_phases:
+            out["image_phases"] = list(self.image_phases)
+        return {**out, "phase": self.phase, "cameras": self.cameras, "summary": self.summary}
 
 
-def answer_schema(workflow: Workflow) -> dict[str, Any]:
+def answer_schema(workflow: Workflow, images: int | None = None) -> dict[str, Any]:
     """JSON schema of an answer for `workflow`: phase as an enum, cameras as booleans.
+
+    With `images` = K the answer also lists `image_phases`, the phase of each of the K images.
 
     No string length limits: not every server's structured-output grammar supports them (the
     parser cuts long strings instead), and enum, boolean and required keys are what matter.
     """
     text = {"type": "string"}
+    enum = {"type": "string", "enum": list(workflow.distinct_phases)}
+    per_image: dict[str, Any] = {}
+    if images is not None:
+        per_image["image_phases"] = {
+            "type": "array",
+            "items": dict(enum),
+            "minItems": images,
+            "maxItems": images,
+        }
     return {
         "type": "object",
         "properties": {
             **{key: dict(text) for key in REASONING_KEYS},
-            "phase": {"type": "string", "enum": list(workflow.distinct_phases)},
+            **per_image,
+            "phase": dict(enum),
             "cameras": {
                 "type": "object",
                 "properties": {view: {"type": "boolean"} for view in workflow.views},
@@ -78,7 +90,7 @@ def answer_schema(workflow: Workflow) -> dict[str, Any]:
             },
             "summary": {"type": "string"},
         },
-        "required": [*REASONING_KEYS, "phase", "cameras", "summary"],
+        "required": [*REASONING_KEYS, *per_image, "phase", "cameras", "summary"],
         "additionalProperties": False,
     }
 
@@ -123,13 +135,16 @@ def _one_line(value: Any, limit: int) -> str:
     return line if len(line) <= limit else line[: limit - 1] + "…"
 
 
-def parse_answer(text: str, workflow: Workflow, max_chars: int = MAX_ANSWER_CHARS) -> ChunkAnswer:
+def parse_answer(
+    text: str, workflow: Workflow, max_chars: int = MAX_ANSWER_CHARS, images: int | None = None
+) -> ChunkAnswer:
     """Validate a raw VLM answer against `workflow`; raise `AnswerError` saying what is wrong.
 
     Accepted leniently (the meaning is unambiguous): code fences, a <think> block, prose around
     the object, phase case and spacing, cameras as 0/1 or "true"/"false" or as a list of active
     view names, an over-long summary or reasoning (cut to one line). Rejected: an over-long
-    answer, no or truncated JSON, a phase outside the workflow, a missing or unknown camera.
+    answer, no or truncated JSON, a phase outside the workflow, a missing or unknown camera,
+    and, when `images` = K is given, `image_phases` that is not a list of K workflow phases.
     """
     if not isinstance(text, str):
         raise AnswerError(f"answer must be text, got {type(text).__name__}")
@@ -139,15 +154,16 @@ def parse_answer(text: str, workflow: Workflow, max_chars: int = MAX_ANSWER_CHAR
     for key in ("phase", "cameras", "summary"):
         if key not in obj:
             raise AnswerError(f"answer lacks {key!r} (keys: {', '.join(map(str, obj)) or 'none'})")
-    phase_text = obj["phase"]
-    if not isinstance(phase_text, str):
-        raise AnswerError(f"phase must be a string, got {phase_text!r}")
-    phases = {p.lower(): p for p in workflow.distinct_phases}
-    phase = phases.get(phase_text.strip().lower().replace(" ", "_"))
-    if phase is None:
-        raise AnswerError(
-            f"phase {phase_text!r} is not in workflow {workflow.task!r} "
-            f"(valid: {', '.join(workflow.distinct_phases)})"
+    phase = _phase(obj["phase"], workflow, "phase")
+    image_phases: tuple[str, ...] = ()
+    if images is not None:
+        listed = obj.get("image_phases")
+        if not isinstance(listed, list):
+            raise AnswerError(f"answer lacks 'image_phases', a list of {images} phases")
+        if len(listed) != images:
+            raise AnswerError(f"image_phases has {len(listed)} entries, expected {images}")
+        image_phases = tuple(
+            _phase(p, workflow, f"image_phases[{i}]") for i, p in enumerate(listed)
         )
     raw_cameras = obj["cameras"]
     if isinstance(raw_cameras, list):
@@ -173,4 +189,19 @@ def parse_answer(text: str, workflow: Workflow, max_chars: int = MAX_ANSWER_CHAR
         cameras=cameras,
         summary=_one_line(obj["summary"], MAX_SUMMARY_CHARS),
         reasoning=reasoning,
+        image_phases=image_phases,
     )
+
+
+def _phase(value: Any, workflow: Workflow, where: str) -> str:
+    """A workflow phase name from an answer's text (case and spacing forgiven)."""
+    if not isinstance(value, str):
+        raise AnswerError(f"{where} must be a string, got {value!r}")
+    phases = {p.lower(): p for p in workflow.distinct_phases}
+    phase = phases.get(value.strip().lower().replace(" ", "_"))
+    if phase is None:
+        raise AnswerError(
+            f"{where} {value!r} is not in workflow {workflow.task!r} "
+            f"(valid: {', '.join(workflow.distinct_phases)})"
+        )
+    return phase
