@@ -37,8 +37,10 @@ class NoBackend:
         raise NotImplementedError
 
 
-def overhead(frames: dict[str, np.ndarray], config: ChunkConfig, repeats: int) -> dict[str, Any]:
-    """Chunks/s from decoded frames to rendered requests, best of `repeats` passes."""
+def overhead(
+    episodes: list[dict[str, np.ndarray]], config: ChunkConfig, repeats: int
+) -> dict[str, Any]:
+    """Chunks/s from decoded frames to rendered requests over `episodes`, best of `repeats`."""
     workflow = builtin_workflow("battery_sorting")
     labeler = ChunkLabeler(
         NoBackend(),
@@ -46,25 +48,29 @@ def overhead(frames: dict[str, np.ndarray], config: ChunkConfig, repeats: int) -
         LabelConfig(chunking=config),
         ChunkCache(Path("/nonexistent/never-written.jsonl")),
     )
-    length = len(next(iter(frames.values())))
-    gripper = np.linspace(0, 1, length)
     history = [
         HistoryEntry(i, 30 * i, 30 * i + 30, "approaching", "moving left " * 4) for i in range(3)
     ]
     best_total, best_images = np.inf, np.inf
     chunks, jpeg_bytes = 0, 0.0
     for _ in range(repeats):
-        start = time.perf_counter()
-        inputs = build_chunk_inputs(0, length, gripper, config, frames)
-        images_done = time.perf_counter()
-        for chunk in inputs:
-            labeler.request(workflow, chunk, "Put the normal battery on the conveyor.", history)
-        end = time.perf_counter()
-        chunks = len(inputs)
-        jpeg_bytes = sum(len(j) for c in inputs for j in c.images) / chunks
-        best_total = min(best_total, end - start)
-        best_images = min(best_images, images_done - start)
+        total = images = 0.0
+        chunks, size = 0, 0
+        for e, frames in enumerate(episodes):
+            length = len(next(iter(frames.values())))
+            start = time.perf_counter()
+            inputs = build_chunk_inputs(e, length, np.linspace(0, 1, length), config, frames)
+            images_done = time.perf_counter()
+            for chunk in inputs:
+                labeler.request(workflow, chunk, "Put the normal battery on the conveyor.", history)
+            total += time.perf_counter() - start
+            images += images_done - start
+            chunks += len(inputs)
+            size += sum(len(j) for c in inputs for j in c.images)
+        jpeg_bytes = size / chunks
+        best_total, best_images = min(best_total, total), min(best_images, images)
     return {
+        "episodes": len(episodes),
         "chunks": chunks,
         "chunks_per_s": chunks / best_total,
         "ms_per_chunk": 1000 * best_total / chunks,
@@ -109,25 +115,29 @@ def main(argv: list[str]) -> int:
         help="the 150-episode dataset (selvla collect --task all --episodes 50)",
     )
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--episodes", type=int, default=12, help="episodes timed for overhead")
     args = parser.parse_args(argv)
 
     rng = np.random.default_rng(0)
-    length = 300
+    views = ("wrist", "external")
     if args.dataset:
         from selvla.labeling import commands
 
         reader = commands.open_reader(args.dataset)
-        length = reader.episodes[0].length
-        frames = {v: np.ascontiguousarray(reader.frames(0, v)) for v in ("wrist", "external")}
+        picks = range(0, len(reader.episodes), max(1, len(reader.episodes) // args.episodes))
+        episodes = [
+            {v: np.ascontiguousarray(reader.frames(e, v)) for v in views}
+            for e in list(picks)[: args.episodes]
+        ]
     else:
-        frames = {
-            v: rng.integers(0, 255, (length, 64, 64, 3), dtype=np.uint8)
-            for v in ("wrist", "external")
-        }
+        episodes = [
+            {v: rng.integers(0, 255, (150, 64, 64, 3), dtype=np.uint8) for v in views}
+            for _ in range(args.episodes)
+        ]
     payload: dict[str, Any] = {"overhead": {}, "frames_source": str(args.dataset or "random 64x64")}
     rows = []
     for height in (None, 448):
-        result = overhead(frames, ChunkConfig(image_height=height), args.repeats)
+        result = overhead(episodes, ChunkConfig(image_height=height), args.repeats)
         name = f"{height or 64} px"
         payload["overhead"][name] = result
         rows.append(
