@@ -219,6 +219,10 @@ def targets(results: dict[str, dict[str, Any]]) -> dict[str, Any]:
         "cpu_router_gating_share_of_chunk": (
             routed["router_gating_ms"] / routed["chunk_ms"], 0.03, "<="),
     }  # fmt: skip
+    if "channel_concat" in results:  # same model minus the router: a hook-free estimate
+        concat = results["channel_concat"]
+        extra = routed["chunk_ms"] - concat["chunk_ms"] + concat["router_gating_ms"]
+        checks["cpu_router_gating_share_by_difference"] = (extra / routed["chunk_ms"], 0.03, "<=")
     out, rows = {}, []
     for key, (value, limit, how) in checks.items():
         met = abs(value - limit) <= 0.15 if how.startswith("≈") else value <= limit

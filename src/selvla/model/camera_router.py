@@ -11,30 +11,34 @@ from torch import nn
 
 from selvla.model.config import PolicyConfig
 
+POOL_HEADS = 2
+"""Learned queries of the prompt pooling: one can find the task, another the sensor words."""
+
 
 class AttentionPool(nn.Module):
-    """Multi-head attention pooling with one learned query per head.
+    """Attention pooling of a token sequence with `heads` learned queries.
 
-    With a learned query q, the score q·W_k x of a token x is a learned linear function of x,
-    so the query and key projection fold into one Linear(D → heads): the same function class
-    as attention with a learned query, in a few small ops (the router must stay cheap).
+    With a learned query q, a token's score q·W_k x is a learned linear function of x, so query
+    and key projection fold into one Linear(D → heads); the value projection folds into the
+    router MLP's first Linear (a weighted sum commutes with it). What is left is the same
+    function as attention pooling with learned queries, in a handful of small ops: the router
+    must stay a small share of the chunk.
     """
 
-    def __init__(self, width: int, heads: int) -> None:
+    def __init__(self, width: int, heads: int = POOL_HEADS) -> None:
         super().__init__()
-        self.heads = heads
         self.scores = nn.Linear(width, heads)
-        self.v_proj = nn.Linear(width, width)
-        self.out_proj = nn.Linear(width, width)
-        self.scale = (width // heads) ** -0.5
+        self.scale = width**-0.5
+        self.out_width = heads * width
 
     def forward(self, tokens: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        """tokens: [B, L, D], mask: [B, L] bool (True = valid, at least one per row) → [B, D]."""
+        """tokens: [B, L, D], mask: [B, L] bool (True = valid, at least one per row).
+
+        Returns [B, heads * D], one attention-weighted mean of the tokens per query.
+        """
         scores = (self.scores(tokens) * self.scale).masked_fill(~mask[..., None], float("-inf"))
         attention = scores.softmax(dim=1)  # [B, L, heads]
-        values = self.v_proj(tokens).unflatten(-1, (self.heads, -1))  # [B, L, heads, D/heads]
-        pooled = torch.einsum("blh,blhd->bhd", attention, values).flatten(1)
-        return self.out_proj(pooled)
+        return (attention.transpose(1, 2) @ tokens).flatten(1)
 
 
 class CameraRouter(nn.Module):
@@ -50,11 +54,13 @@ class CameraRouter(nn.Module):
         """The view whose tokens are mean-pooled."""
         if self.inputs == "wrist_state":
             self.state_proj = nn.Linear(config.state_dim, dims.width)
+            context = dims.width
         else:
-            self.prompt_pool = AttentionPool(dims.width, max(1, dims.width // 64))
+            self.prompt_pool = AttentionPool(dims.width)
+            context = self.prompt_pool.out_width
         self.mlp = nn.Sequential(
-            nn.LayerNorm(2 * dims.width),
-            nn.Linear(2 * dims.width, dims.router_hidden),
+            nn.LayerNorm(context + dims.width),
+            nn.Linear(context + dims.width, dims.router_hidden),
             nn.GELU(),
             nn.Linear(dims.router_hidden, len(config.routed_views)),
         )
