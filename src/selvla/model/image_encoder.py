@@ -16,7 +16,7 @@ from selvla.model.transformer import ViTBlock
 class ConvStem(nn.Module):
     """64 px → 4x4 tokens: a 4x4/4 patchify conv, then two 3x3/2 convs.
 
-    Cheap on a CPU (about 6 MFLOP per 64 px image) yet sees every pixel.
+    Cheap on a CPU (about 4 MFLOP per 64 px image at the "cpu" size) yet sees every pixel.
     """
 
     def __init__(self, width: int) -> None:
