@@ -56,13 +56,13 @@ def plot_timelines(
             if r == rows - 1:
                 ax.set_xlabel("time [s]", fontsize=8)
             ax.tick_params(labelsize=7)
-        if len(changes) and r == 0:
-            names = [PHASES[int(episode["phase"][0])]] + [
-                PHASES[int(episode["phase"][k])] for k in changes
-            ]
-            axes[0, 0].text(0, 1.12, " → ".join(names), transform=axes[0, 0].transAxes, fontsize=6)
     axes[0, -1].legend(fontsize=7, loc="upper right")
-    fig.suptitle(title, fontsize=10)
+    if episodes:
+        # The phase sequence of the first episode, once: per-axes text would widen the layout.
+        first = episodes[0]["phase"]
+        starts = [0, *(np.flatnonzero(np.diff(first)) + 1)] if len(first) else []
+        title += "\n" + " → ".join(PHASES[int(first[k])] for k in starts)
+    fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     with atomic.atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=110)
