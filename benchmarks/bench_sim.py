@@ -149,9 +149,11 @@ def train_probe(
     return train_acc, test_acc
 
 
-def bench_probe(train_seeds: int, test_seeds: int, size: int, epochs: int) -> dict:
+def bench_probe(
+    train_seeds: int, test_seeds: int, size: int, epochs: int, tasks: list[str]
+) -> dict:
     result, rows, ok = {}, [], True
-    for task in TASK_NAMES:
+    for task in tasks:
         spec = get_task_spec(task)
         env = WorkCellEnv(task, image_size=size, views=VIEWS)
         splits = {}
@@ -203,6 +205,7 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--probe-size", type=int, default=64)
     parser.add_argument("--epochs", type=int, default=30)
     parser.add_argument("--expert-seeds", type=int, default=100)
+    parser.add_argument("--tasks", nargs="+", default=list(TASK_NAMES), help="probe tasks")
     parser.add_argument("--threads", type=int, default=2, help="torch threads for the probe")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -212,6 +215,8 @@ def main(argv: list[str]) -> int:
     if "expert" in parts:
         print(f"wrote {write_results('sim_expert', bench_expert(args.expert_seeds))}")
     if "probe" in parts:
-        probe = bench_probe(args.train_seeds, args.test_seeds, args.probe_size, args.epochs)
+        probe = bench_probe(
+            args.train_seeds, args.test_seeds, args.probe_size, args.epochs, args.tasks
+        )
         print(f"wrote {write_results('modality_probe', probe)}")
     return 0

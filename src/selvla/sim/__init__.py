@@ -9,6 +9,13 @@ Public API (the contract the other parts code against):
 Knows nothing of datasets, models or training.
 """
 
+import os
+
+# Headless machines have no display for GLFW; EGL renders offscreen. MuJoCo reads this when it
+# is first imported, so it is set before anything here imports it.
+if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
+    os.environ["MUJOCO_GL"] = "egl"
+
 import gymnasium
 
 from selvla.sim.env import WorkCellEnv, make_env

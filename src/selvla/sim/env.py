@@ -6,7 +6,11 @@ dict (prompt, phase, oracle labels, sub-task success). One `mujoco.Renderer` is 
 RGB, segmentation (thermal) and depth (tactile) so a step with four views stays cheap.
 
 Knows nothing of datasets or policies. The scripted expert lives inside as the phase tracker
-(`expert_action()` asks it for the expert's action).
+(`expert_action()` asks it for the expert's action); under another policy its phase is an
+estimate (stages advance on time and on reaching the expert's goals).
+
+Vector envs: use `AsyncVectorEnv(..., context="forkserver")` or "spawn" once the parent process
+has rendered anything; a forked child inherits the parent's EGL context and hangs.
 """
 
 from typing import Any, ClassVar
@@ -19,6 +23,7 @@ from selvla.core.constants import ACTION_DIM, FPS, PHASES, STATE_DIM, VIEWS
 from selvla.core.errors import InvalidValueError, check_name
 from selvla.sim import robot, workcell
 from selvla.sim.expert import ScriptedExpert
+from selvla.sim.rgb import RGBCamera, RGBConfig
 from selvla.sim.tactile import TactileConfig, TactileSensor
 from selvla.sim.tasks import make_task
 from selvla.sim.thermal import ThermalConfig, ThermalSensor
@@ -108,7 +113,7 @@ class WorkCellEnv(gym.Env):
         views: which views to render (any subset of `VIEWS`; empty renders nothing).
         render_mode: None or "rgb_array" (the views side by side).
         max_steps: truncation horizon; defaults to the task's `max_steps`.
-        thermal, tactile: sensor models.
+        thermal, tactile, rgb: sensor models (rgb: mount error, vibration, noise).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": FPS}
@@ -122,6 +127,7 @@ class WorkCellEnv(gym.Env):
         max_steps: int | None = None,
         thermal: ThermalConfig | None = None,
         tactile: TactileConfig | None = None,
+        rgb: RGBConfig | None = None,
     ) -> None:
         self.task = make_task(task)
         self.task_spec = self.task.spec
@@ -137,6 +143,7 @@ class WorkCellEnv(gym.Env):
         self.data = mujoco.MjData(self.model)
         self.task.bind(self.model)
         self.expert = ScriptedExpert(self.task)
+        self._rgb = {view: RGBCamera(self.model, view, rgb or RGBConfig()) for view in RGB_VIEWS}
         self.thermal = ThermalSensor(thermal or ThermalConfig())
         self.tactile = TactileSensor(tactile or TactileConfig())
         self._renderer: mujoco.Renderer | None = None
@@ -171,6 +178,8 @@ class WorkCellEnv(gym.Env):
         layout_seed, noise_seed = self.np_random.integers(0, 2**63 - 1, size=2)
         layout_rng = np.random.default_rng(int(layout_seed))
         self._noise_rng = np.random.default_rng(int(noise_seed))
+        for camera in self._rgb.values():
+            camera.new_episode(self._noise_rng)
         model, data = self.model, self.data
         mujoco.mj_resetData(model, data)
         home = robot.HOME_QPOS + layout_rng.uniform(-0.03, 0.03, size=6)
@@ -274,8 +283,12 @@ class WorkCellEnv(gym.Env):
         out: dict[str, np.ndarray] = {}
         for view in views:
             if view in RGB_VIEWS:
+                camera = self._rgb[view]
+                saved = data.cam_xpos[camera.id].copy(), data.cam_xmat[camera.id].copy()
+                camera.perturb(data, self._noise_rng)
                 renderer.update_scene(data, camera=view, scene_option=self._rgb_option)
-                out[view] = renderer.render()
+                data.cam_xpos[camera.id], data.cam_xmat[camera.id] = saved
+                out[view] = camera.finish(renderer.render(), self._noise_rng)
             elif view == "thermal":
                 renderer.enable_segmentation_rendering()
                 renderer.update_scene(
