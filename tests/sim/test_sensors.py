@@ -58,3 +58,26 @@ def test_tactile_lights_up_only_when_grasping():
     held = observation["pixels"]["tactile"].astype(int)
     assert np.abs(held - resting).max() > 40
     env.close()
+
+
+def test_rgb_imperfections_are_seeded_and_validated():
+    from selvla.sim.rgb import RGBConfig
+
+    with pytest.raises(InvalidValueError, match="noise"):
+        RGBConfig(noise=-1.0)
+    clean = make_env("battery_sorting", image_size=32, views=("wrist",), rgb=RGBConfig(0, 0, 0, 0))
+    real = make_env("battery_sorting", image_size=32, views=("wrist",))
+    ideal = clean.reset(seed=4)[0]["pixels"]["wrist"]
+    first = real.reset(seed=4)[0]["pixels"]["wrist"]
+    again = real.reset(seed=4)[0]["pixels"]["wrist"]
+    other = real.reset(seed=5)[0]["pixels"]["wrist"]
+    assert np.array_equal(first, again)  # seeded: the same episode renders the same
+    assert not np.array_equal(first, ideal)  # the camera is not the ideal one
+    assert not np.array_equal(first, other)
+    # The camera pose is restored after the render: physics never sees the perturbation.
+    camera = real._rgb["wrist"]
+    before = real.data.cam_xpos[camera.id].copy()
+    real._render_views(("wrist",))
+    assert np.array_equal(before, real.data.cam_xpos[camera.id])
+    clean.close()
+    real.close()
