@@ -206,17 +206,25 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--epochs", type=int, default=30)
     parser.add_argument("--expert-seeds", type=int, default=100)
     parser.add_argument("--tasks", nargs="+", default=list(TASK_NAMES), help="probe tasks")
+    parser.add_argument("--no-write", action="store_true", help="print, write no results")
     parser.add_argument("--threads", type=int, default=2, help="torch threads for the probe")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     parts = args.parts.split(",")
+
+    def write(name: str, payload: dict) -> None:
+        if not args.no_write:
+            print(f"wrote {write_results(name, payload)}")
+
     if "speed" in parts:
-        print(f"wrote {write_results('sim_speed', bench_speed(args.sizes))}")
+        write("sim_speed", bench_speed(args.sizes))
     if "expert" in parts:
-        print(f"wrote {write_results('sim_expert', bench_expert(args.expert_seeds))}")
+        write("sim_expert", bench_expert(args.expert_seeds))
     if "probe" in parts:
-        probe = bench_probe(
-            args.train_seeds, args.test_seeds, args.probe_size, args.epochs, args.tasks
+        write(
+            "modality_probe",
+            bench_probe(
+                args.train_seeds, args.test_seeds, args.probe_size, args.epochs, args.tasks
+            ),
         )
-        print(f"wrote {write_results('modality_probe', probe)}")
     return 0
