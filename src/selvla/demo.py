@@ -20,12 +20,14 @@ from selvla.eval.pipeline import Pipeline, PipelineConfig
 from selvla.eval.report import summarize, to_markdown
 
 DEFAULTS = {
-    "episodes": 12,
-    "steps": 2500,
+    "episodes": 20,
+    "steps": 4000,
     "batch_size": 32,
-    "trials": 6,
+    "trials": 10,
     "preset": "router_wrist_prompt",
 }
+"""Sized for ≤ 25 min on 2 CPU cores: collection ~2.5 s per episode, a `cpu`-size training step
+at batch 32 ~0.15 s of CPU, a 300-step evaluation trial ~3 s (results/*_speed.json)."""
 
 
 def parser() -> argparse.ArgumentParser:
