@@ -84,6 +84,7 @@ def main(argv: list[str]) -> int:
     )
     pipeline = Pipeline(config)
     started = time.perf_counter()
+    pipeline.claim()
     pipeline.collect()
     if args.labeling_study:
         pipeline.perturb_labels()

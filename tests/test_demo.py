@@ -36,3 +36,13 @@ def test_image_size_that_the_model_cannot_read_is_refused_before_work(tmp_path):
     with pytest.raises(InvalidValueError, match="reads 32 px images"):
         main(["--out", str(tmp_path / "d"), *TOY[:-5], "--image-size", "64"])
     assert not (tmp_path / "d").exists()
+
+
+def test_a_folder_made_with_other_settings_is_refused(tmp_path):
+    from selvla.eval.pipeline import Pipeline, PipelineConfig
+
+    common = dict(tasks=("battery_sorting",), image_size=32, presets=("rgb_only",))
+    common |= dict(train_overrides={"size": "tiny"}, root=tmp_path)
+    Pipeline(PipelineConfig(episodes_per_task=1, **common)).claim()
+    with pytest.raises(InvalidValueError, match="episodes_per_task"):
+        Pipeline(PipelineConfig(episodes_per_task=2, **common)).claim()

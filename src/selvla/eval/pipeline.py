@@ -83,6 +83,34 @@ class Pipeline:
         self.root = Path(config.root)
         self.data = self.root / "data"
 
+    def claim(self) -> None:
+        """Record this config in ROOT/pipeline.json, or refuse a folder made with another one:
+        its stage markers would otherwise pass off old results as this config's."""
+        path = self.root / "pipeline.json"
+        mine = json.loads(json.dumps(self._describe()))
+        if path.exists():
+            theirs = json.loads(path.read_text())
+            if theirs != mine:
+                diff = sorted(k for k in mine if theirs.get(k) != mine[k])
+                raise InvalidValueError(
+                    f"{self.root} holds a pipeline run with other settings ({', '.join(diff)}); "
+                    "rerun with those settings to resume it, or choose another folder"
+                )
+            return
+        atomic.write_json(path, mine)
+
+    def _describe(self) -> dict[str, Any]:
+        c = self.config
+        return {
+            "tasks": list(c.tasks),
+            "episodes_per_task": c.episodes_per_task,
+            "image_size": c.image_size,
+            "train_overrides": c.train_overrides,
+            "trials": c.trials,
+            "execute_steps": c.execute_steps,
+            "max_steps": c.max_steps,
+        }
+
     def stage(self, name: str, work: Callable[[], Any]) -> dict[str, Any]:
         """Run `work` unless stage `name` already finished; returns {"seconds", "result"}."""
         marker = self.root / "stages" / f"{name}.json"
@@ -184,6 +212,7 @@ class Pipeline:
 
     def run_all(self) -> dict[str, dict[str, Any]]:
         """Every stage in order; returns {preset: {task: summary}}."""
+        self.claim()
         self.collect()
         out: dict[str, dict[str, Any]] = {}
         for preset in self.config.presets:
