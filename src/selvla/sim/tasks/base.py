@@ -17,6 +17,17 @@ from selvla.core.errors import InvalidValueError, check_name
 from selvla.sim import robot
 from selvla.sim.thermal import AMBIENT_C
 
+PICK_AND_PLACE_PHASES = (
+    "approaching",
+    "adjusting",
+    "grasping",
+    "lifting",
+    "transporting",
+    "placing",
+    "releasing",
+)
+"""The phases of moving one object; tasks that move two objects in turn repeat them."""
+
 
 @dataclass(frozen=True)
 class TaskSpec:

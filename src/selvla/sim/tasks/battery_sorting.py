@@ -10,6 +10,7 @@ import mujoco
 import numpy as np
 
 from selvla.sim.tasks.base import (
+    PICK_AND_PLACE_PHASES,
     Stage,
     Task,
     TaskSpec,
@@ -41,16 +42,7 @@ BIN_WALL = 0.05
 SPEC = TaskSpec(
     name="battery_sorting",
     prompt="Put the normal battery on the conveyor and discard the overheated battery in the bin.",
-    phases=(
-        "approaching",
-        "adjusting",
-        "grasping",
-        "lifting",
-        "transporting",
-        "placing",
-        "releasing",
-    )
-    * 2,
+    phases=PICK_AND_PLACE_PHASES * 2,
     oracle=(
         ("approaching", ("thermal",)),
         ("adjusting", ("thermal",)),

@@ -13,6 +13,7 @@ import mujoco
 import numpy as np
 
 from selvla.sim.tasks.base import (
+    PICK_AND_PLACE_PHASES,
     Stage,
     Task,
     TaskSpec,
@@ -42,16 +43,7 @@ SPEC = TaskSpec(
     name="wire_selection",
     prompt="Sort the wires by thickness: put the thin wire in the rear bin and the thick wire "
     "in the front bin.",
-    phases=(
-        "approaching",
-        "adjusting",
-        "grasping",
-        "lifting",
-        "transporting",
-        "placing",
-        "releasing",
-    )
-    * 2,
+    phases=PICK_AND_PLACE_PHASES * 2,
     oracle=(
         ("approaching", ("external",)),
         ("adjusting", ("external",)),
