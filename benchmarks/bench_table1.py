@@ -21,7 +21,12 @@ from selvla.core.bench import format_table, project_root, write_results
 from selvla.eval.pipeline import Pipeline, PipelineConfig
 from selvla.train.config import TABLE1_POLICIES
 
-FULL = {"episodes": 50, "trials": 50, "steps": 3000}
+FULL = {"episodes": 50, "trials": 50, "steps": 10000}
+"""Budget (measured on this 2-core machine when idle): collection ~2.5 s per episode (6 min),
+a `cpu`-size training step at batch 32 ~0.1-0.15 s (10000 steps: 17-25 min per preset), a
+300-step evaluation trial ~3 s (750 trials: ~40 min): about 2.5 h in all, inside 4 h. The demo
+needed ~64k training samples on 24 demonstrations before sub-tasks succeeded; 10000 x 32 is
+~320k samples on 150."""
 REDUCED = {"episodes": 8, "trials": 5, "steps": 300}
 LABELING_STUDY = ("router_wrist_prompt_no_labels", "router_wrist_prompt_noisy_labels")
 HEADERS = {
