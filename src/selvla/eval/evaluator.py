@@ -25,7 +25,7 @@ from selvla.core.constants import PHASES
 from selvla.core.errors import InvalidValueError, check_name
 from selvla.eval.report import summarize, summarize_task, to_markdown
 from selvla.eval.rollout import EVAL_SEED_START, Episode, RolloutConfig, rollout_task
-from selvla.eval.timeline import plot_timelines
+from selvla.eval.timeline import TimelineEpisode, plot_timelines
 from selvla.eval.video import annotate, write_video
 
 
@@ -83,7 +83,7 @@ class Evaluator:
         files: list[str] = []
         logged = [e for e in episodes[: self.rollout.timeline_trials] if len(e.oracle)]
         if logged:
-            arrays = [
+            arrays: list[TimelineEpisode] = [
                 {"weights": e.weights, "oracle": e.oracle, "phase": e.phase, "seed": e.seed}
                 for e in logged
             ]
@@ -93,12 +93,19 @@ class Evaluator:
             files.append(path.name)
             npz = self.out_dir / f"timelines_{task}.npz"
             with atomic.atomic_path(npz) as tmp, open(tmp, "wb") as f:
+                # allow_pickle is numpy's default, spelled out so that the type checker does not
+                # match the array names below against that bool parameter.
                 np.savez_compressed(
                     f,
+                    allow_pickle=True,
                     **{
-                        f"{key}_{a['seed']}": a[key]
+                        f"{key}_{a['seed']}": value
                         for a in arrays
-                        for key in ("weights", "oracle", "phase")
+                        for key, value in (
+                            ("weights", a["weights"]),
+                            ("oracle", a["oracle"]),
+                            ("phase", a["phase"]),
+                        )
                     },
                 )
             files.append(npz.name)

@@ -118,7 +118,7 @@ def _item(info: dict[str, Any], key: str, i: int) -> Any:
 
 def make_vector_env(
     task: str, config: RolloutConfig, num_envs: int, make_env: Callable[..., gym.Env]
-) -> gym.vector.VectorEnv:
+) -> SyncVectorEnv | AsyncVectorEnv:
     factory = functools.partial(make_env, task, image_size=config.image_size, views=config.views)
     if num_envs == 1:
         return SyncVectorEnv([factory], autoreset_mode=AutoresetMode.DISABLED)
@@ -144,7 +144,12 @@ def rollout_task(
     seeds = [config.seed_start + i for i in range(config.trials)]
     num_envs = min(config.num_envs, config.trials)
     envs = make_vector_env(task, config, num_envs, make_env)
-    low, high = envs.single_action_space.low, envs.single_action_space.high
+    action_space = envs.single_action_space
+    if not isinstance(action_space, gym.spaces.Box):
+        raise InvalidValueError(
+            f"task {task!r} has action space {action_space}; expected a Box (joint targets)"
+        )
+    low, high = action_space.low, action_space.high
     cap = min(max_steps, config.max_steps or max_steps)
     results: dict[int, Episode] = {}
     slots = [_Slot(trial=i) for i in range(num_envs)]
@@ -155,7 +160,8 @@ def rollout_task(
     torch.manual_seed(config.seed_start)
     bar = tqdm(total=config.trials, desc=f"eval {task}", disable=not progress, leave=False)
     try:
-        obs, info = envs.reset(seed=seeds[:num_envs])
+        first_seeds: list[int | None] = list(seeds[:num_envs])
+        obs, info = envs.reset(seed=first_seeds)
         if "task" in info:
             prompts = [str(p) for p in info["task"]]
         while any(s.trial is not None for s in slots):
@@ -228,8 +234,8 @@ def rollout_task(
             if reset_mask.any():
                 obs, reset_info = envs.reset(seed=reset_seeds, options={"reset_mask": reset_mask})
                 if "task" in reset_info:
-                    for i in np.flatnonzero(reset_mask):
-                        prompts[i] = str(reset_info["task"][i])
+                    for row in np.flatnonzero(reset_mask):
+                        prompts[row] = str(reset_info["task"][row])
     finally:
         bar.close()
         envs.close()

@@ -5,6 +5,7 @@ policies; it is given arrays.
 """
 
 from pathlib import Path
+from typing import TypedDict
 
 import matplotlib
 
@@ -18,8 +19,17 @@ from selvla.core.constants import FPS, PHASES, ROUTED_VIEWS
 COLOURS = {"external": "tab:blue", "thermal": "tab:red", "tactile": "tab:green"}
 
 
+class TimelineEpisode(TypedDict):
+    """One logged episode as `plot_timelines` reads it."""
+
+    weights: np.ndarray  # [T, V-1] router weights (NaN where the policy has no router)
+    oracle: np.ndarray  # [T, V-1] in {0, 1}
+    phase: np.ndarray  # [T] indices into PHASES
+    seed: int
+
+
 def plot_timelines(
-    episodes: list[dict[str, np.ndarray]],
+    episodes: list[TimelineEpisode],
     path: Path,
     *,
     title: str,

@@ -3,6 +3,8 @@
 Owns only the shadow copies; knows nothing of the optimizer or the policy's structure.
 """
 
+from typing import Any
+
 import torch
 from torch import nn
 
@@ -36,12 +38,12 @@ class EMA:
             if name in self.shadow:
                 p.copy_(self.shadow[name])
 
-    def state_dict(self) -> dict[str, object]:
+    def state_dict(self) -> dict[str, Any]:
         return {"decay": self.decay, "updates": self.updates, "shadow": self.shadow}
 
-    def load_state_dict(self, state: dict[str, object]) -> None:
-        self.decay = float(state["decay"])  # type: ignore[arg-type]
-        self.updates = int(state["updates"])  # type: ignore[call-overload]
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.decay = float(state["decay"])
+        self.updates = int(state["updates"])
         shadow = state["shadow"]
         assert isinstance(shadow, dict)
         missing = set(self.shadow) - set(shadow)

@@ -14,7 +14,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Protocol, cast
 
 import torch
 from accelerate import Accelerator
@@ -32,6 +32,10 @@ from selvla.train.ema import EMA
 from selvla.train.sampler import ResumableSampler
 from selvla.train.schedule import make_scheduler
 
+if TYPE_CHECKING:
+    # Only for annotations: importing the model at module load would pull in the whole stack.
+    from selvla.model import Policy
+
 RUN_FORMAT_VERSION = 1
 CONFIG_FILE = "config.json"
 LOG_FILE = "log.jsonl"
@@ -40,6 +44,14 @@ POLICY_DIR = "policy"
 
 DatasetBuilder = Callable[[TrainConfig, Path], Any]
 PolicyBuilder = Callable[[TrainConfig, dict[str, Any]], nn.Module]
+
+
+class TrainablePolicy(Protocol):
+    """What the loop calls on the policy besides nn.Module's own methods."""
+
+    def compute_loss(self, batch: dict[str, Any]) -> tuple[torch.Tensor, dict[str, float]]: ...
+
+    def save_pretrained(self, directory: str | Path) -> Path: ...
 
 
 def check_dataset(config: TrainConfig, data_path: Path) -> dict[str, Any]:
@@ -109,7 +121,8 @@ def load_base_policy(policy: nn.Module, base_run: Path) -> dict[str, int]:
     base_dir = base_run / POLICY_DIR
     if not base_dir.exists():
         raise CheckpointError(f"--init-from {base_run}: no exported policy at {base_dir}")
-    report = load_base_weights(policy, Policy.from_pretrained(base_dir))  # type: ignore[arg-type]
+    # --init-from only makes sense for the real Policy (default_policy builds it).
+    report = load_base_weights(cast(Policy, policy), Policy.from_pretrained(base_dir))
     return {key: len(names) for key, names in report.items()}
 
 
@@ -121,7 +134,9 @@ class _LossModule(nn.Module):
         self.policy = policy
 
     def forward(self, batch: dict[str, Any]) -> tuple[torch.Tensor, dict[str, float]]:
-        return self.policy.compute_loss(batch)
+        # nn.Module types submodule attributes as `Tensor | Module`; the policy's contract is the
+        # protocol above.
+        return cast(TrainablePolicy, self.policy).compute_loss(batch)
 
 
 @dataclass
@@ -213,7 +228,8 @@ def train(
         if config.lora:
             from selvla.model import apply_lora
 
-            policy = apply_lora(policy, rank=config.lora_rank) or policy
+            # LoRA targets the real Policy's backbone and action expert, as --init-from does.
+            policy = apply_lora(cast("Policy", policy), rank=config.lora_rank) or policy
     params = [p for p in policy.parameters() if p.requires_grad]
     optimizer = torch.optim.AdamW(
         params, lr=config.lr, betas=config.betas, weight_decay=config.weight_decay
@@ -303,7 +319,7 @@ def train(
         step, batch_in_epoch = step + 1, batch_in_epoch + 1
 
         metrics = {"loss": _float(loss), **{k: _float(v) for k, v in raw_metrics.items()}}
-        metrics["lr"] = scheduler.get_last_lr()[0]
+        metrics["lr"] = _float(scheduler.get_last_lr()[0])
         if grad_norm is not None:
             metrics["grad_norm"] = _float(grad_norm)
         bar.update(1)
@@ -338,7 +354,7 @@ def export_policy(policy: nn.Module, ema: EMA | None, path: Path) -> None:
         ema.copy_to(policy)
     tmp = path.with_name(f".{path.name}.tmp")
     shutil.rmtree(tmp, ignore_errors=True)
-    policy.save_pretrained(tmp)
+    cast(TrainablePolicy, policy).save_pretrained(tmp)
     shutil.rmtree(path, ignore_errors=True)
     tmp.replace(path)
     if ema is not None:
@@ -378,7 +394,10 @@ def _policy_config(policy: nn.Module) -> Any:
     cfg = getattr(policy, "config", None)
     if cfg is None:
         return None
-    return dataclasses.asdict(cfg) if dataclasses.is_dataclass(cfg) else str(cfg)
+    # is_dataclass is also true of a dataclass type; asdict needs an instance.
+    if dataclasses.is_dataclass(cfg) and not isinstance(cfg, type):
+        return dataclasses.asdict(cfg)
+    return str(cfg)
 
 
 def read_run(run_dir: str | Path) -> dict[str, Any]:
