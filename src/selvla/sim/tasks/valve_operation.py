@@ -12,7 +12,7 @@ import math
 import mujoco
 import numpy as np
 
-from selvla.sim.tasks.base import Stage, Task, TaskSpec, body_geoms, draw_hidden
+from selvla.sim.tasks.base import Stage, Task, TaskSpec, body_geoms, draw_hidden, touching
 
 VALVES = ("valve_left", "valve_right")
 HOT_HOSE_C, HOT_FITTING_C = 68.0, 48.0
@@ -21,6 +21,11 @@ LEVER_Z = 0.085
 OPEN_ANGLE = 0.5 * math.pi
 OPEN_ENOUGH, CLOSED_ENOUGH = 1.2, 0.3
 """A valve counts as open past 1.2 rad (69°) and as closed below 0.3 rad (17°)."""
+
+TURNED_IN_GRIP = 1.0
+"""Rotation (rad) of a lever that must happen while both fingers hold it for the valve to count
+as deliberately opened. A free lever turns under any touch: an arm sweeping through it knocks
+it open, and untrained policies did so on most episodes of a 30-step REDUCED study."""
 
 BUTTON_TOP = 0.042
 BUTTON_TRAVEL = 0.01
@@ -111,6 +116,7 @@ class ValveOperation(Task):
         self._hose = {name: model.geom(f"{name}_hose").id for name in VALVES}
         self._fitting = {name: model.geom(f"{name}_fitting").id for name in VALVES}
         self._lever_geoms = {name: body_geoms(model, f"{name}_lever") for name in VALVES}
+        self._fingers = (body_geoms(model, "finger_left"), body_geoms(model, "finger_right"))
 
     def initialize_episode(
         self,
@@ -130,6 +136,9 @@ class ValveOperation(Task):
         self.hot = VALVES[0] if self.hidden_value else VALVES[1]
         self.other = VALVES[1] if self.hidden_value else VALVES[0]
         self.held_steps = 0
+        # Levers start at 0 rad (mj_resetData); the settle steps do not touch them.
+        self._angle = dict.fromkeys(VALVES, 0.0)
+        self.turned_in_grip = dict.fromkeys(VALVES, 0.0)
 
     def geom_temperature(self, model: mujoco.MjModel) -> np.ndarray:
         temperature = super().geom_temperature(model)
@@ -140,15 +149,36 @@ class ValveOperation(Task):
     def _pressed(self, data: mujoco.MjData) -> bool:
         return bool(data.qpos[self._slide] <= -PRESSED_DEPTH)
 
+    def _gripped(self, data: mujoco.MjData, name: str) -> bool:
+        """Whether both fingers touch the lever of valve `name` (a grip, not a brush)."""
+        return all(touching(data, finger, self._lever_geoms[name]) for finger in self._fingers)
+
     def after_step(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         self.held_steps = self.held_steps + 1 if self._pressed(data) else 0
+        for name in VALVES:
+            angle = float(data.qpos[self._hinge[name]])
+            # Signed: turning back while gripped undoes the credit.
+            if self._gripped(data, name):
+                self.turned_in_grip[name] += angle - self._angle[name]
+            self._angle[name] = angle
+
+    def _opened(self, data: mujoco.MjData, name: str) -> bool:
+        """Open now, and turned open deliberately: most of the turn made with the lever gripped."""
+        return bool(
+            data.qpos[self._hinge[name]] >= OPEN_ENOUGH
+            and self.turned_in_grip[name] >= TURNED_IN_GRIP
+        )
 
     def subtask_success(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, bool]:
         held = self.held_steps >= HOLD_STEPS
+        hot_open = self._opened(data, self.hot)
         return {
-            "hot_valve_open": bool(data.qpos[self._hinge[self.hot]] >= OPEN_ENOUGH),
-            # Judged when the operation ends (button held): closed at reset is no achievement.
+            "hot_valve_open": hot_open,
+            # Judged when the operation ends (button held) and only after the hot valve was
+            # opened: closed at reset, or left closed by a policy that never turns any valve, is
+            # no achievement.
             "other_valve_closed": held
+            and hot_open
             and bool(data.qpos[self._hinge[self.other]] <= CLOSED_ENOUGH),
             "button_held": held,
         }
