@@ -5,6 +5,10 @@ Two hoses run into two identical valves; one hose, at random, is hot. The expert
 an inspection pose centred between the valves (the same whatever side is hot), so the thermal
 camera decides during `approaching`; only then does it go to the hot side, grip the lever
 (tactile) and turn it a quarter turn, and finally press and hold the button in front.
+
+Success asks for deliberate work: a valve counts as opened only if it is open now and was turned
+most of the way while both fingers held its lever (a knocked lever swings open too), and the
+other valve counts as left closed only once the hot one is opened and the button is held.
 """
 
 import math
