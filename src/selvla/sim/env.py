@@ -13,7 +13,7 @@ Vector envs: use `AsyncVectorEnv(..., context="forkserver")` or "spawn" once the
 has rendered anything; a forked child inherits the parent's EGL context and hangs.
 """
 
-from typing import Any, ClassVar
+from typing import Any
 
 import gymnasium as gym
 import mujoco
@@ -116,7 +116,8 @@ class WorkCellEnv(gym.Env):
         thermal, tactile, rgb: sensor models (rgb: mount error, vibration, noise).
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": FPS}
+    # gymnasium declares `metadata` an instance attribute; a ClassVar would contradict it.
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": FPS}  # noqa: RUF012
 
     def __init__(
         self,
@@ -151,7 +152,7 @@ class WorkCellEnv(gym.Env):
         self._arm_qpos = np.array([self.model.joint(j).qposadr[0] for j in robot.ARM_JOINTS])
         self._finger_qpos = np.array([self.model.joint(j).qposadr[0] for j in robot.FINGER_JOINTS])
         size = self.image_size
-        pixels = {
+        pixels: dict[str, gym.Space[Any]] = {
             view: gym.spaces.Box(0, 255, (size, size, 3), dtype=np.uint8) for view in self.views
         }
         self.observation_space = gym.spaces.Dict(

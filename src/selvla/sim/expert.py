@@ -60,7 +60,7 @@ class ScriptedExpert:
         self.ik = ArmIK()
         self.speed, self.yaw_speed = speed, yaw_speed
         self.tolerance, self.timeout = tolerance, timeout
-        self._arm_qpos = None
+        self._arm_qpos: np.ndarray | None = None
 
     # --- stage bookkeeping -------------------------------------------------------------------
     def reset(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
@@ -116,7 +116,7 @@ class ScriptedExpert:
             return overdue or (self.k >= self.duration and stage.until(model, data))
         if stage.goal is None:
             return self.k >= self.duration
-        error = np.linalg.norm(data.site(robot.TCP_SITE).xpos - self.goal_pos)
+        error = float(np.linalg.norm(data.site(robot.TCP_SITE).xpos - self.goal_pos))
         return overdue or (self.k >= self.duration + 1 and error < self.tolerance)
 
     def observe(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:

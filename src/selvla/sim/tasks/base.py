@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+from numpy.typing import ArrayLike
 
 from selvla.core.constants import PHASES, ROUTED_VIEWS
 from selvla.core.errors import InvalidValueError, check_name
@@ -208,7 +209,7 @@ def finger_geoms(model: mujoco.MjModel) -> set[int]:
     return body_geoms(model, "finger_left") | body_geoms(model, "finger_right")
 
 
-def in_box(point: np.ndarray, center: np.ndarray, half: np.ndarray) -> bool:
+def in_box(point: ArrayLike, center: ArrayLike, half: ArrayLike) -> bool:
     """Whether `point` lies inside the axis-aligned box `center ± half`."""
     return bool(np.all(np.abs(np.asarray(point) - np.asarray(center)) <= np.asarray(half)))
 
