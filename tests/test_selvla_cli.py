@@ -1,3 +1,5 @@
+import pytest
+
 from selvla.cli import main
 
 
@@ -11,3 +13,9 @@ def test_help_lists_every_verb(capsys):
 def test_unknown_verb_names_the_closest(capsys):
     assert main(["colect"]) == 2
     assert "did you mean 'collect'" in capsys.readouterr().err
+
+
+def test_bench_passes_help_to_the_benchmark(capsys):
+    with pytest.raises(SystemExit):
+        main(["bench", "sim", "--help"])
+    assert "selvla bench sim" in capsys.readouterr().out

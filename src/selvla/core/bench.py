@@ -83,7 +83,9 @@ def format_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="selvla bench", description=__doc__)
     parser.add_argument("name", help=f"one of: {', '.join(available()) or '(none found)'}")
-    args, rest = parser.parse_known_args(argv)
+    # Only the name is ours: everything after it, --help included, belongs to the benchmark.
+    args = parser.parse_args(argv[:1])
+    rest = argv[1:]
     name = check_name("benchmark", args.name, available())
     path = project_root() / "benchmarks" / f"bench_{name}.py"
     spec = importlib.util.spec_from_file_location(f"bench_{name}", path)
