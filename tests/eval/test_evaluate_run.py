@@ -60,10 +60,10 @@ def test_policy_checkpoint_of_another_format_version_is_refused(tiny_run, tmp_pa
     meta_path = run / "policy" / "config.json"
     meta = json.loads(meta_path.read_text())
     meta_path.write_text(json.dumps({**meta, "format_version": 99}))
-    with pytest.raises(CheckpointError, match="format_version 99"):
+    with pytest.raises(CheckpointError, match="format version 99"):
         evaluate_run(run, ("battery_sorting",), out_dir=tmp_path / "e", trials=1)
 
 
 def test_missing_run_is_a_clear_error(tmp_path):
-    with pytest.raises(CheckpointError, match=r"no config\.json"):
+    with pytest.raises(CheckpointError, match=r"config\.json is missing"):
         evaluate_run(tmp_path / "nothing", ("battery_sorting",), trials=1)

@@ -5,7 +5,6 @@ Owns the wiring of the components, the narrow interface (`compute_loss`, `predic
 carries in its checkpoint. Knows nothing of datasets on disk, training loops or the simulator.
 """
 
-import json
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,6 +17,7 @@ from torch import nn
 from selvla.core import atomic
 from selvla.core.constants import ACTION, OBS_STATE
 from selvla.core.errors import CheckpointError, InvalidValueError
+from selvla.core.versioned import VERSION_KEY, read_versioned_json
 from selvla.data.normalizer import Normalizer
 from selvla.model.action_expert import ActionExpert
 from selvla.model.backbone import Backbone, KVCache
@@ -276,11 +276,11 @@ class Policy(nn.Module):
         directory = Path(directory)
         state = {k: v.detach().contiguous().cpu() for k, v in self.state_dict().items()}
         with atomic.atomic_path(directory / WEIGHTS_FILE) as tmp:
-            save_file(state, str(tmp), metadata={"format_version": str(FORMAT_VERSION)})
+            save_file(state, str(tmp), metadata={VERSION_KEY: str(FORMAT_VERSION)})
         atomic.write_json(
             directory / CONFIG_FILE,
             {
-                "format_version": FORMAT_VERSION,
+                VERSION_KEY: FORMAT_VERSION,
                 "policy": self.config.to_dict(),
                 "normalizer": self.normalizer.config(),
                 "lora": self.lora,
@@ -293,18 +293,9 @@ class Policy(nn.Module):
         """Rebuild a policy saved by `save_pretrained`, LoRA adapters included."""
         directory = Path(directory)
         config_path, weights_path = directory / CONFIG_FILE, directory / WEIGHTS_FILE
-        for path in (config_path, weights_path):
-            if not path.is_file():
-                raise CheckpointError(f"checkpoint file {path} is missing")
-        try:
-            meta = json.loads(config_path.read_text())
-        except json.JSONDecodeError as error:
-            raise CheckpointError(f"{config_path} is not valid JSON: {error}") from error
-        version = meta.get("format_version")
-        if version != FORMAT_VERSION:
-            raise CheckpointError(
-                f"{config_path}: format_version {version!r}, this code reads {FORMAT_VERSION}"
-            )
+        meta = read_versioned_json(config_path, FORMAT_VERSION)
+        if not weights_path.is_file():
+            raise CheckpointError(f"checkpoint file {weights_path} is missing")
         policy = cls(
             PolicyConfig.from_dict(meta["policy"]), Normalizer.from_config(meta["normalizer"])
         )

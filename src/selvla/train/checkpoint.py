@@ -25,6 +25,7 @@ from torch import nn
 
 from selvla.core import atomic
 from selvla.core.errors import CheckpointError
+from selvla.core.versioned import VERSION_KEY, read_versioned_json
 
 CHECKPOINT_FORMAT_VERSION = 1
 CHECKPOINTS_DIR = "checkpoints"
@@ -68,7 +69,7 @@ def save(
     tmp.mkdir()
     save_file(_tensors(model), str(tmp / "model.safetensors"))
     torch.save(training_state, tmp / "training_state.pt")
-    meta = {"format_version": CHECKPOINT_FORMAT_VERSION, "step": step}
+    meta = {VERSION_KEY: CHECKPOINT_FORMAT_VERSION, "step": step}
     (tmp / "checkpoint.json").write_text(json.dumps(meta) + "\n")
     shutil.rmtree(final, ignore_errors=True)
     os.replace(tmp, final)
@@ -90,19 +91,7 @@ def latest(run_dir: Path) -> Path | None:
 
 def check(path: Path) -> dict[str, Any]:
     """Read a checkpoint's metadata; raise `CheckpointError` if missing or of another version."""
-    meta_path = path / "checkpoint.json"
-    if not meta_path.exists():
-        raise CheckpointError(f"checkpoint {path}: missing {meta_path.name}")
-    try:
-        meta = json.loads(meta_path.read_text())
-    except json.JSONDecodeError as error:
-        raise CheckpointError(f"checkpoint {meta_path}: not JSON ({error})") from error
-    version = meta.get("format_version")
-    if version != CHECKPOINT_FORMAT_VERSION:
-        raise CheckpointError(
-            f"checkpoint {path}: format version {version!r}, this SelVLA reads version "
-            f"{CHECKPOINT_FORMAT_VERSION}; retrain or use the SelVLA release that wrote it"
-        )
+    meta = read_versioned_json(path / "checkpoint.json", CHECKPOINT_FORMAT_VERSION)
     for name in ("model.safetensors", "training_state.pt"):
         if not (path / name).exists():
             raise CheckpointError(f"checkpoint {path}: missing {name}")

@@ -26,6 +26,7 @@ from tqdm.auto import tqdm
 from selvla.core import atomic
 from selvla.core.constants import image_key
 from selvla.core.errors import CheckpointError, DatasetError, InvalidValueError
+from selvla.core.versioned import VERSION_KEY, read_versioned_json
 from selvla.train import checkpoint
 from selvla.train.config import TrainConfig
 from selvla.train.ema import EMA
@@ -164,14 +165,7 @@ def _check_run_folder(config: TrainConfig, out: Path, resume: bool) -> TrainConf
                 "another --out"
             )
         return config
-    if not saved_path.exists():
-        raise CheckpointError(f"--resume: {out} has no {CONFIG_FILE}; nothing to resume")
-    saved = json.loads(saved_path.read_text())
-    if saved.get("format_version") != RUN_FORMAT_VERSION:
-        raise CheckpointError(
-            f"run {out}: format version {saved.get('format_version')!r}, expected "
-            f"{RUN_FORMAT_VERSION}"
-        )
+    saved = read_versioned_json(saved_path, RUN_FORMAT_VERSION, "--resume: nothing to resume")
     saved_config = TrainConfig.from_dict(saved["train"])
     # Only the length of a run may change on resume; anything else would not be a resume.
     if saved_config.replace(steps=config.steps) != config:
@@ -269,7 +263,7 @@ def train(
 
     if accelerator.is_main_process:
         record = {
-            "format_version": RUN_FORMAT_VERSION,
+            VERSION_KEY: RUN_FORMAT_VERSION,
             "train": config.to_dict(),
             "label_source": config.label_source,
             "routing_loss_weight": config.routing_loss_weight,
@@ -403,15 +397,9 @@ def _policy_config(policy: nn.Module) -> Any:
 def read_run(run_dir: str | Path) -> dict[str, Any]:
     """The resolved config a run folder records; a clear error if it is not a finished run."""
     run = Path(run_dir)
-    path = run / CONFIG_FILE
-    if not path.exists():
-        raise CheckpointError(f"run {run}: no {CONFIG_FILE}; train it with `selvla train`")
-    record = json.loads(path.read_text())
-    if record.get("format_version") != RUN_FORMAT_VERSION:
-        raise CheckpointError(
-            f"run {run}: format version {record.get('format_version')!r}, this SelVLA reads "
-            f"version {RUN_FORMAT_VERSION}"
-        )
+    record = read_versioned_json(
+        run / CONFIG_FILE, RUN_FORMAT_VERSION, "train it with `selvla train`"
+    )
     if not (run / POLICY_DIR).exists():
         raise CheckpointError(f"run {run}: no exported policy yet (training unfinished?)")
     return record
