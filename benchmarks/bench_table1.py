@@ -18,7 +18,8 @@ import numpy as np
 
 from selvla.core import atomic
 from selvla.core.bench import format_table, project_root, write_results
-from selvla.eval.pipeline import Pipeline, PipelineConfig
+from selvla.eval.offline import HELDOUT_SEED_START
+from selvla.eval.pipeline import HELDOUT_EPISODES, Pipeline, PipelineConfig
 from selvla.train.config import TABLE1_POLICIES
 
 FULL = {"episodes": 50, "trials": 50, "steps": 10000}
@@ -91,14 +92,17 @@ def main(argv: list[str]) -> int:
     started = time.perf_counter()
     pipeline.claim()
     pipeline.collect()
+    pipeline.collect_heldout()
     if args.labeling_study:
         pipeline.perturb_labels()
     table: dict[str, dict[str, Any]] = {}
+    offline: dict[str, dict[str, Any]] = {}
     for preset in presets:
         pipeline.train(preset)
         table[preset] = {t: pipeline.evaluate(preset, t)["result"] for t in tasks}
-        write_outputs(table, pipeline, reduced, complete=False, args=args)
-    write_outputs(table, pipeline, reduced, complete=True, args=args)
+        offline[preset] = pipeline.offline(preset)["result"]
+        write_outputs(table, offline, pipeline, reduced, complete=False, args=args)
+    write_outputs(table, offline, pipeline, reduced, complete=True, args=args)
     print(f"table1 finished in {time.perf_counter() - started:.0f} s (this invocation)")
     return 0
 
@@ -114,6 +118,7 @@ def preset_summary(per_task: dict[str, Any]) -> dict[str, Any]:
 
 def write_outputs(
     table: dict[str, dict[str, Any]],
+    offline: dict[str, dict[str, Any]],
     pipeline: Pipeline,
     reduced: bool,
     complete: bool,
@@ -137,8 +142,10 @@ def write_outputs(
             "execute_steps": config.execute_steps,
             "training_seeds": "0.. per task (collection, failed expert seeds skipped)",
             "eval_seeds": f"100000..{100000 + config.trials - 1} per task",
+            "heldout_seeds": f"{HELDOUT_SEED_START}.. per task, {HELDOUT_EPISODES} demonstrations",
         },
         "presets": {p: preset_summary(t) for p, t in table.items()},
+        "offline": offline,
         "stage_seconds": pipeline.times(),
     }
     write_results("table1", payload)
@@ -205,11 +212,46 @@ def to_markdown(payload: dict[str, Any]) -> str:
                 + " | ".join(f"{v.get('top1_in_oracle', float('nan')):.2f}" for v in vals)
                 + " |"
             )
+    if payload.get("offline"):
+        lines += offline_markdown(payload["offline"], payload["protocol"])
     times = payload["stage_seconds"]
     lines += ["", "Measured stage times (s):", "", "| stage | seconds |", "|---|---|"]
     lines += [f"| {k} | {v:.0f} |" for k, v in times.items()]
     lines += ["", f"Total: {sum(times.values()):.0f} s.", ""]
     return "\n".join(lines)
+
+
+def offline_markdown(offline: dict[str, Any], protocol: dict[str, Any]) -> list[str]:
+    """The open-loop probe: mean chunk error per task and phase (lower is better), beside the
+    share of the phase's frames where the oracle marks thermal / tactile active."""
+    names = list(offline)
+    lines = [
+        "",
+        "Open-loop action error on held-out demonstrations "
+        f"({protocol.get('heldout_seeds', 'unseen seeds')}): RMS error of the sampled 16-step "
+        "chunk against the expert's, in normalised action units (lower is better; same noise "
+        "for every policy). `thermal` / `tactile`: share of the phase's frames where the "
+        "oracle marks that view active.",
+        "",
+        "| task | phase | thermal | tactile | "
+        + " | ".join(HEADERS.get(n, n) for n in names)
+        + " |",
+        "|---|---|---|---|" + "---|" * len(names),
+    ]
+    first = offline[names[0]]["tasks"]
+    for task, entry in first.items():
+        for phase, stats in entry["phases"].items():
+            share = stats["labels"]
+            errors = [offline[n]["tasks"][task]["phases"][phase]["error"] for n in names]
+            best = min(errors)
+            cells = [f"**{e:.3f}**" if e == best else f"{e:.3f}" for e in errors]
+            lines.append(
+                f"| {task} | {phase} ({stats['frames']}) | {share['thermal']:.2f} | "
+                f"{share['tactile']:.2f} | " + " | ".join(cells) + " |"
+            )
+    cells = [f"**{offline[n]['error']:.3f}**" for n in names]
+    lines.append("| **all** | | | | " + " | ".join(cells) + " |")
+    return lines
 
 
 def plot_long_horizon(payload: dict[str, Any], path: Path) -> Path:

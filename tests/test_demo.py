@@ -46,3 +46,31 @@ def test_a_folder_made_with_other_settings_is_refused(tmp_path):
     Pipeline(PipelineConfig(episodes_per_task=1, **common)).claim()
     with pytest.raises(InvalidValueError, match="episodes_per_task"):
         Pipeline(PipelineConfig(episodes_per_task=2, **common)).claim()
+
+
+def test_open_loop_probe_scores_a_preset_on_unseen_layouts(tmp_path):
+    from selvla.data.reader import DatasetReader
+    from selvla.eval.offline import HELDOUT_SEED_START
+    from selvla.eval.pipeline import Pipeline, PipelineConfig
+
+    train = {"size": "tiny", "steps": 2, "batch_size": 4, "warmup_steps": 0}
+    pipeline = Pipeline(
+        PipelineConfig(
+            root=tmp_path,
+            tasks=("battery_sorting",),
+            episodes_per_task=1,
+            image_size=32,
+            presets=("rgb_only",),
+            train_overrides=train,
+            progress=False,
+        )
+    )
+    pipeline.collect()
+    pipeline.collect_heldout(episodes_per_task=1)
+    pipeline.train("rgb_only")
+    result = pipeline.offline("rgb_only")["result"]
+    seeds = [e.seed for e in DatasetReader(pipeline.heldout).episodes]
+    assert seeds == [HELDOUT_SEED_START]
+    phases = result["tasks"]["battery_sorting"]["phases"]
+    assert {"approaching", "grasping", "placing"} <= set(phases)
+    assert sum(p["frames"] for p in phases.values()) == result["frames"] > 0

@@ -23,6 +23,12 @@ def _task(k_first, k_second, n=10):
     return {"subtasks": subtasks, "chain": chain, "average": average, "router": None}
 
 
+def _offline(error):
+    phase = {"frames": 12, "error": error, "labels": {"external": 1, "thermal": 0.25, "tactile": 1}}
+    return {"tasks": {"a": {"phases": {"grasping": phase}, "error": error, "frames": 12}},
+            "error": error, "frames": 12}  # fmt: skip
+
+
 def test_markdown_and_figure_from_a_synthetic_study(tmp_path):
     bench = _bench()
     payload = {
@@ -40,6 +46,10 @@ def test_markdown_and_figure_from_a_synthetic_study(tmp_path):
             "rgb_only": bench.preset_summary({"a": _task(0, 0), "b": _task(2, 1)}),
             "router_wrist_prompt": bench.preset_summary({"a": _task(9, 8), "b": _task(7, 7)}),
         },
+        "offline": {
+            "rgb_only": _offline(0.9),
+            "router_wrist_prompt": _offline(0.4),
+        },
         "stage_seconds": {"collect": 3.0, "train_rgb_only": 10.0},
     }
     text = bench.to_markdown(payload)
@@ -47,5 +57,6 @@ def test_markdown_and_figure_from_a_synthetic_study(tmp_path):
     assert "| a | first | 0% (0/10)" in text
     assert "Router: Wrist + Prompt" in text and "w/o Multimodal" in text
     assert "**85.0%**" in text  # task a of the router: (9 + 8) / 20
+    assert "| a | grasping (12) | 0.25 | 1.00 | 0.900 | **0.400** |" in text  # best in bold
     path = bench.plot_long_horizon(payload, tmp_path / "long_horizon.png")
     assert path.stat().st_size > 1000

@@ -1,9 +1,11 @@
 """The end-to-end pipeline as resumable, timed stages: collect → train (per preset) → evaluate
-(per preset and task). `selvla demo` and `selvla bench table1` are thin layers over it.
+(per preset and task), and the open-loop probe (held-out demonstrations, per preset).
+`selvla demo` and `selvla bench table1` are thin layers over it.
 
 Owns the work-folder layout and the stage markers:
 
     ROOT/data/                         the collected dataset (its own resume: `collect`)
+    ROOT/heldout/                      demonstrations on unseen layouts (open-loop probe)
     ROOT/runs/<preset>/                training run folders (their own resume: `--resume`)
     ROOT/eval/<preset>/<task>/         evaluation outputs per preset and task
     ROOT/stages/<stage>.json           written when a stage finishes: seconds + its result
@@ -75,6 +77,10 @@ class PipelineConfig:
             raise InvalidValueError("episodes_per_task and trials must be >= 1")
 
 
+HELDOUT_EPISODES = 10
+"""Held-out demonstrations per task for the open-loop probe."""
+
+
 class Pipeline:
     """Run stages of a `PipelineConfig`; each returns its result and records its time."""
 
@@ -82,6 +88,7 @@ class Pipeline:
         self.config = config
         self.root = Path(config.root)
         self.data = self.root / "data"
+        self.heldout = self.root / "heldout"
 
     def claim(self) -> None:
         """Record this config in ROOT/pipeline.json, or refuse a folder made with another one:
@@ -132,23 +139,37 @@ class Pipeline:
         }
 
     def collect(self) -> dict[str, Any]:
-        def work() -> dict[str, Any]:
-            from selvla.data.collect import CollectPlan, collect
-            from selvla.data.writer import WriterConfig
-            from selvla.sim import run_expert
+        """The training demonstrations: `episodes_per_task` per task from seed 0."""
+        plan_args = (self.config.tasks, self.config.episodes_per_task)
+        return self.stage("collect", lambda: self._collect(self.data, *plan_args, first_seed=0))
 
-            plan = CollectPlan(self.config.tasks, self.config.episodes_per_task)
-            size = self.config.image_size
-            report = collect(
-                self.data,
-                plan,
-                run_expert,
-                WriterConfig(image_size=(size, size)),
-                progress=self.config.progress,
-            )
-            return {"episodes": report.episodes, "frames": report.frames}
+    def collect_heldout(self, episodes_per_task: int = HELDOUT_EPISODES) -> dict[str, Any]:
+        """Demonstrations on unseen layouts for the open-loop probe (`selvla.eval.offline`)."""
+        from selvla.eval.offline import HELDOUT_SEED_START
 
-        return self.stage("collect", work)
+        return self.stage(
+            "collect_heldout",
+            lambda: self._collect(
+                self.heldout, self.config.tasks, episodes_per_task, HELDOUT_SEED_START
+            ),
+        )
+
+    def _collect(
+        self, out: Path, tasks: tuple[str, ...], episodes_per_task: int, first_seed: int
+    ) -> dict[str, Any]:
+        from selvla.data.collect import CollectPlan, collect
+        from selvla.data.writer import WriterConfig
+        from selvla.sim import run_expert
+
+        size = self.config.image_size
+        report = collect(
+            out,
+            CollectPlan(tasks, episodes_per_task, first_seed=first_seed),
+            run_expert,
+            WriterConfig(image_size=(size, size)),
+            progress=self.config.progress,
+        )
+        return {"episodes": report.episodes, "frames": report.frames}
 
     def perturb_labels(self, flip: float = 0.1, shift_s: float = 0.5) -> dict[str, Any]:
         """Add the `noisy` label source (oracle labels with flipped bits and shifted phase
@@ -206,6 +227,21 @@ class Pipeline:
             return {k: v for k, v in summary.items() if k != "episodes"}
 
         return self.stage(f"eval_{preset}_{task}", work)
+
+    def offline(self, preset: str, stride: int = 4) -> dict[str, Any]:
+        """Open-loop action error of a trained preset on the held-out demonstrations."""
+
+        def work() -> dict[str, Any]:
+            from selvla.data.dataset import Dataset
+            from selvla.eval.offline import action_error_by_phase
+            from selvla.model import Policy
+            from selvla.train.trainer import POLICY_DIR
+
+            policy = Policy.from_pretrained(self.run_dir(preset) / POLICY_DIR).eval()
+            dataset = Dataset(self.heldout, policy.config.views, policy.config.horizon)
+            return action_error_by_phase(policy, dataset, stride=stride)
+
+        return self.stage(f"offline_{preset}", work)
 
     def eval_dir(self, preset: str, task: str) -> Path:
         return self.root / "eval" / preset / task
