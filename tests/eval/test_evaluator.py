@@ -43,7 +43,10 @@ def test_eval_on_short_episodes_writes_its_files(tmp_path):
         assert (tmp_path / name).stat().st_size > 0, name
     assert (tmp_path / f"video_fake_{task['seeds'][0]}.mp4").stat().st_size > 0
     saved = json.loads((tmp_path / "results.json").read_text())
-    assert saved["tasks"]["fake"]["router"]["steps"] == 12  # 2 timeline trials x 6 steps
+    assert saved["tasks"]["fake"]["router"]["steps"] == 18  # every trial scores: 3 x 6 steps
+    with np.load(tmp_path / "timelines_fake.npz") as logged:  # the 2 plotted trials only
+        assert sorted(logged) == sorted(f"{k}_{s}" for k in ("weights", "oracle", "phase")
+                                        for s in task["seeds"][:2])  # fmt: skip
     # logged after each step t = 1..6, thermal while t < 3: argmax (thermal) right 2 of 6
     assert saved["tasks"]["fake"]["router"]["top1_in_oracle"] == pytest.approx(1 / 3)
     assert "| fake | first |" in (tmp_path / "results.md").read_text()

@@ -45,7 +45,8 @@ class RolloutConfig:
         image_size: side of the rendered images; must match the training data.
         views: the views rendered and handed to the policy.
         record_trials: the first this many trials keep every frame for videos.
-        timeline_trials: the first this many trials keep per-step router logs for plots.
+        timeline_trials: the first this many trials are plotted (every trial logs its router
+            weights, oracle labels and phase per step).
     """
 
     trials: int = 50
@@ -197,15 +198,12 @@ def rollout_task(
                     reset_mask[i] = bool(terminated[i] or truncated[i])
                     continue
                 slot.steps += 1
-                if slot.trial < config.timeline_trials or slot.trial < config.record_trials:
-                    w = (
-                        slot.weights
-                        if slot.weights is not None
-                        else np.full(len(ROUTED_VIEWS), np.nan)
-                    )
-                    slot.log_w.append(np.asarray(w, dtype=np.float32))
-                    slot.log_o.append(np.asarray(info["oracle_cameras"][i], dtype=np.float32))
-                    slot.log_p.append(int(info["phase_index"][i]))
+                # Every trial logs its router weights (they score the router's agreement);
+                # only the first `timeline_trials` are plotted and the first `record_trials` filmed.
+                w = slot.weights if slot.weights is not None else np.full(len(ROUTED_VIEWS), np.nan)
+                slot.log_w.append(np.asarray(w, dtype=np.float32))
+                slot.log_o.append(np.asarray(info["oracle_cameras"][i], dtype=np.float32))
+                slot.log_p.append(int(info["phase_index"][i]))
                 if slot.trial < config.record_trials:
                     slot.frames.append({v: obs["pixels"][v][i].copy() for v in config.views})
                 if terminated[i] or truncated[i] or slot.steps >= cap:
