@@ -22,3 +22,18 @@ def test_cli_trains_and_resumes(tiny_dataset, tmp_path, capsys):
     # --resume without --preset continues the saved config; --steps extends the run
     assert main(["train", "--resume", "--steps", "2", *common]) == 0
     assert "trained 2 steps" in capsys.readouterr().out
+    # --preset with --resume keeps the run's length too, instead of the preset's default
+    assert main(["train", "--preset", "rgb_only", *small, "--resume", *common]) == 0
+    assert "trained 2 steps" in capsys.readouterr().out
+
+
+def test_resume_refuses_a_shorter_run_or_another_config(tiny_dataset, tmp_path, capsys):
+    out = str(tmp_path / "run")
+    common = ["--data", str(tiny_dataset), "--out", out, "--no-progress"]
+    small = ["--size", "tiny", "--batch-size", "4", "--warmup-steps", "0"]
+    assert main(["train", "--preset", "rgb_only", *small, "--steps", "2", *common]) == 0
+    capsys.readouterr()
+    assert main(["train", "--resume", "--steps", "1", *common]) == 2
+    assert "already at step 2, past steps=1" in capsys.readouterr().err
+    assert main(["train", "--resume", "--lr", "0.1", *common]) == 2
+    assert "differs from the saved run in ['lr']" in capsys.readouterr().err

@@ -4,8 +4,9 @@ import argparse
 import json
 from pathlib import Path
 
+from selvla.core.versioned import read_versioned_json
 from selvla.train.config import LABEL_PRESETS, TRAIN_PRESETS, TrainConfig, train_config
-from selvla.train.trainer import CONFIG_FILE, train
+from selvla.train.trainer import CONFIG_FILE, RUN_FORMAT_VERSION, train
 
 
 def parser() -> argparse.ArgumentParser:
@@ -59,14 +60,20 @@ def main(argv: list[str]) -> int:
     }
     if args.lora:
         overrides["lora"] = True
-    saved = Path(args.out) / CONFIG_FILE
-    if args.preset is None and args.resume and saved.exists():
-        config = TrainConfig.from_dict(json.loads(saved.read_text())["train"])
-        config = config.replace(**{k: v for k, v in overrides.items() if k == "steps"})
-    elif args.preset is None:
-        raise SystemExit("selvla train: --preset is required (or --resume an existing --out)")
-    else:
+    saved_path = Path(args.out) / CONFIG_FILE
+    saved = None
+    if args.resume and saved_path.exists():
+        record = read_versioned_json(saved_path, RUN_FORMAT_VERSION)
+        saved = TrainConfig.from_dict(record["train"])
+        # A resumed run keeps its length unless --steps says otherwise.
+        overrides.setdefault("steps", saved.steps)
+    if args.preset is not None:
         config = train_config(args.preset, **overrides)
+    elif saved is not None:
+        # Any other override differing from the saved run is refused by `train`.
+        config = saved.replace(**overrides)
+    else:
+        raise SystemExit("selvla train: --preset is required (or --resume an existing --out)")
     result = train(config, args.data, args.out, resume=args.resume, progress=not args.no_progress)
     shown = ", ".join(f"{k}={v:.4g}" for k, v in result.metrics.items())
     print(f"trained {result.steps} steps in {result.seconds:.0f} s → {result.run_dir}  ({shown})")

@@ -200,6 +200,11 @@ def train(
     data_path, out = Path(data_path), Path(out_dir)
     config = _check_run_folder(config, out, resume)
     latest = checkpoint.latest(out) if resume else None
+    if latest is not None and checkpoint.check(latest)["step"] > config.steps:
+        raise InvalidValueError(
+            f"--resume: {out} is already at step {checkpoint.check(latest)['step']}, past "
+            f"steps={config.steps}; ask for at least that many steps"
+        )
     if config.init_from is not None:
         base = Path(config.init_from)
         if not (base / POLICY_DIR).exists():
@@ -234,7 +239,6 @@ def train(
         total_steps=config.steps,
         min_ratio=config.min_lr_ratio,
     )
-    ema = EMA(policy, config.ema_decay) if config.ema_decay > 0 else None
     sampler = ResumableSampler(
         len(dataset), config.seed, accelerator.process_index, accelerator.num_processes
     )
@@ -250,6 +254,8 @@ def train(
     )
     module = _LossModule(policy)
     module, optimizer = accelerator.prepare(module, optimizer)
+    # After `prepare` has moved the policy: the averages live on the weights' device.
+    ema = EMA(policy, config.ema_decay) if config.ema_decay > 0 else None
 
     step, epoch, batch_in_epoch = 0, 0, 0
     if latest is not None:
