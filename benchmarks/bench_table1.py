@@ -20,7 +20,9 @@ from selvla.core import atomic
 from selvla.core.bench import format_table, project_root, write_results
 from selvla.eval.offline import HELDOUT_SEED_START
 from selvla.eval.pipeline import HELDOUT_EPISODES, Pipeline, PipelineConfig
-from selvla.train.config import TABLE1_POLICIES
+from selvla.eval.report import format_rate, summarize
+from selvla.eval.rollout import EVAL_SEED_START
+from selvla.train.config import TABLE1_POLICIES, train_config
 
 FULL = {"episodes": 50, "trials": 50, "steps": 10000}
 """Budget (measured on this 2-core machine when idle): collection ~2.5 s per episode (6 min),
@@ -67,9 +69,19 @@ def main(argv: list[str]) -> int:
     episodes = args.episodes or scale["episodes"]
     trials = args.trials or scale["trials"]
     steps = args.steps or scale["steps"]
-    reduced = (episodes, trials, steps) != (FULL["episodes"], FULL["trials"], FULL["steps"])
     presets = tuple(args.presets) + (LABELING_STUDY if args.labeling_study else ())
     tasks = tuple(args.tasks or TASK_NAMES)
+    # Anything below the protocol, or another model or image size, is a planning run.
+    defaults = parser().parse_args([])
+    reduced = (
+        episodes < FULL["episodes"]
+        or trials < FULL["trials"]
+        or steps < FULL["steps"]
+        or set(tasks) != set(TASK_NAMES)
+        or any(
+            getattr(args, k) != getattr(defaults, k) for k in ("size", "batch_size", "image_size")
+        )
+    )
     config = PipelineConfig(
         root=Path(args.root),
         tasks=tasks,
@@ -93,7 +105,7 @@ def main(argv: list[str]) -> int:
     pipeline.claim()
     pipeline.collect()
     pipeline.collect_heldout()
-    if args.labeling_study:
+    if any(train_config(p).label_source == "noisy" for p in presets):
         pipeline.perturb_labels()
     table: dict[str, dict[str, Any]] = {}
     offline: dict[str, dict[str, Any]] = {}
@@ -102,18 +114,16 @@ def main(argv: list[str]) -> int:
         table[preset] = {t: pipeline.evaluate(preset, t)["result"] for t in tasks}
         offline[preset] = pipeline.offline(preset)["result"]
         write_outputs(table, offline, pipeline, reduced, complete=False, args=args)
-    write_outputs(table, offline, pipeline, reduced, complete=True, args=args)
+    complete = set(TABLE1_POLICIES) <= set(table)
+    write_outputs(table, offline, pipeline, reduced, complete=complete, args=args)
     print(f"table1 finished in {time.perf_counter() - started:.0f} s (this invocation)")
     return 0
 
 
 def preset_summary(per_task: dict[str, Any]) -> dict[str, Any]:
-    averages = [s["average"] for s in per_task.values()]
-    return {
-        "tasks": per_task,
-        "average": float(np.mean(averages)),
-        "std_over_tasks": float(np.std(averages, ddof=1)) if len(averages) > 1 else 0.0,
-    }
+    """{"tasks", "average", "std_over_tasks"}: the evaluator's summary, flattened."""
+    summary = summarize(per_task)
+    return {"tasks": summary["tasks"], **summary["overall"]}
 
 
 def write_outputs(
@@ -141,12 +151,13 @@ def write_outputs(
             "image_size": config.image_size,
             "execute_steps": config.execute_steps,
             "training_seeds": "0.. per task (collection, failed expert seeds skipped)",
-            "eval_seeds": f"100000..{100000 + config.trials - 1} per task",
+            "eval_seeds": f"{EVAL_SEED_START}..{EVAL_SEED_START + config.trials - 1} per task",
             "heldout_seeds": f"{HELDOUT_SEED_START}.. per task, {HELDOUT_EPISODES} demonstrations",
         },
         "presets": {p: preset_summary(t) for p, t in table.items()},
         "offline": offline,
         "stage_seconds": pipeline.times(),
+        "wall_clock_seconds": pipeline.wall_clock()["seconds"],
     }
     write_results("table1", payload)
     results = project_root() / "results"
@@ -162,11 +173,7 @@ def write_outputs(
 
 
 def _cell(rate: dict[str, Any]) -> str:
-    low, high = rate["ci95"]
-    return (
-        f"{100 * rate['rate']:.0f}% ({rate['successes']}/{rate['trials']})"
-        f"<br>[{100 * low:.0f}, {100 * high:.0f}]"
-    )
+    return format_rate(rate, sep="<br>")
 
 
 def to_markdown(payload: dict[str, Any]) -> str:
@@ -217,7 +224,14 @@ def to_markdown(payload: dict[str, Any]) -> str:
     times = payload["stage_seconds"]
     lines += ["", "Measured stage times (s):", "", "| stage | seconds |", "|---|---|"]
     lines += [f"| {k} | {v:.0f} |" for k, v in times.items()]
-    lines += ["", f"Total: {sum(times.values()):.0f} s.", ""]
+    wall = payload.get("wall_clock_seconds")
+    lines += ["", f"Sum of stage times: {sum(times.values()) / 3600:.2f} h."]
+    if wall is not None:
+        lines += [
+            f"Wall clock, first stage start to last stage end: {wall / 3600:.2f} h (invocations "
+            "sharing the root may run stages side by side on the machine's cores)."
+        ]
+    lines.append("")
     return "\n".join(lines)
 
 

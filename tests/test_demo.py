@@ -74,3 +74,32 @@ def test_open_loop_probe_scores_a_preset_on_unseen_layouts(tmp_path):
     phases = result["tasks"]["battery_sorting"]["phases"]
     assert {"approaching", "grasping", "placing"} <= set(phases)
     assert sum(p["frames"] for p in phases.values()) == result["frames"] > 0
+
+
+def test_a_stage_running_in_another_process_is_refused_then_runs_once(tmp_path):
+    import fcntl
+
+    from selvla.eval.pipeline import Pipeline, PipelineConfig
+
+    config = PipelineConfig(
+        root=tmp_path,
+        tasks=("battery_sorting",),
+        episodes_per_task=1,
+        image_size=32,
+        presets=("rgb_only",),
+        train_overrides={"size": "tiny"},
+    )
+    pipeline = Pipeline(config)
+    calls = []
+    (tmp_path / "stages").mkdir()
+    with open(tmp_path / "stages" / "work.lock", "w") as other:  # another process's lock
+        fcntl.flock(other, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        with pytest.raises(InvalidValueError, match="running in another process"):
+            pipeline.stage("work", lambda: calls.append(1))
+    assert calls == []
+    record = pipeline.stage("work", lambda: calls.append(1) or {"done": True})
+    assert record["result"] == {"done": True} and "commit" in record
+    assert pipeline.stage("work", lambda: calls.append(1))["skipped"] and calls == [1]
+    span = pipeline.wall_clock()
+    assert span["end"] == record["finished"]
+    assert span["seconds"] == pytest.approx(record["seconds"], abs=1e-6)

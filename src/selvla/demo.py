@@ -18,6 +18,7 @@ from typing import Any
 from selvla.core import atomic
 from selvla.eval.pipeline import Pipeline, PipelineConfig
 from selvla.eval.report import summarize, to_markdown
+from selvla.eval.rollout import EVAL_SEED_START
 
 DEFAULTS = {
     "episodes": 12,
@@ -89,7 +90,7 @@ def write_report(pipeline: Pipeline, preset: str, per_task: dict[str, Any], seco
         "",
         f"Policy preset `{preset}` trained on {pipeline.collect()['result']['episodes']} "
         f"expert demonstrations ({', '.join(per_task)}), evaluated closed-loop on unseen seeds "
-        f"(≥ 100000). Machine: {platform.machine()}, {platform.system()}.",
+        f"(≥ {EVAL_SEED_START}). Machine: {platform.machine()}, {platform.system()}.",
         "",
         to_markdown(results, title="Sub-task success"),
     ]

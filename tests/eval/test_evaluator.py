@@ -97,6 +97,8 @@ def test_chain_is_the_long_horizon_curve():
     assert summary["subtasks"]["b"]["successes"] == 2
     assert summary["task_success"]["successes"] == 1
     assert summary["average"] == pytest.approx(2 / 3)
+    with pytest.raises(InvalidValueError, match=r"reports sub-tasks \['a', 'b'\], not \['c'\]"):
+        summarize_task("t", ("a", "c"), [ep(True, True)])
 
 
 def test_bad_rollout_values_are_named():

@@ -41,7 +41,8 @@ def provenance() -> dict[str, Any]:
             check=True,
         ).stdout.strip()
         dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
+            # Benchmarks rewrite their own results/: only other changes make a run "dirty".
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", ".", ":!results"],
             cwd=project_root(),
             capture_output=True,
             text=True,

@@ -43,7 +43,8 @@ def load_frames(video_path: Path, fps: int, root: Path, cache_dir: Path | None) 
     try:
         cache_dir.mkdir(parents=True, exist_ok=True)
         for stale in cache_dir.glob(cache_stem(video_path, root) + ".*.npy"):
-            stale.unlink(missing_ok=True)
+            if stale != path:  # another process may be writing (or reading) the current one
+                stale.unlink(missing_ok=True)
         with atomic_path(path) as tmp, open(tmp, "wb") as f:
             np.save(f, frames)
     except OSError:

@@ -15,6 +15,7 @@ stopped; a stage interrupted midway resumes through its own mechanism. Knows the
 through their library entry points.
 """
 
+import fcntl
 import json
 import time
 from collections.abc import Callable
@@ -23,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from selvla.core import atomic
+from selvla.core.bench import provenance
 from selvla.core.errors import InvalidValueError
 
 
@@ -119,24 +121,61 @@ class Pipeline:
         }
 
     def stage(self, name: str, work: Callable[[], Any]) -> dict[str, Any]:
-        """Run `work` unless stage `name` already finished; returns {"seconds", "result"}."""
+        """Run `work` unless stage `name` already finished; returns its marker record
+        {"stage", "seconds", "finished", "commit", "result"}.
+
+        Several invocations may share one root (e.g. disjoint presets on separate cores): a stage
+        another process is running is refused, never run twice at once.
+        """
         marker = self.root / "stages" / f"{name}.json"
         if marker.exists():
-            record = json.loads(marker.read_text())
-            record["skipped"] = True
-            return record
-        started = time.perf_counter()
-        result = work()
-        record = {"stage": name, "seconds": time.perf_counter() - started, "result": result}
-        atomic.write_json(marker, record)
+            return {**json.loads(marker.read_text()), "skipped": True}
+        marker.parent.mkdir(parents=True, exist_ok=True)
+        with open(marker.with_suffix(".lock"), "w") as lock:
+            try:
+                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise InvalidValueError(
+                    f"stage {name!r} of {self.root} is running in another process; wait for it "
+                    "to finish (its marker appears in stages/), then rerun"
+                ) from None
+            if marker.exists():  # finished by another process just before the lock was ours
+                return {**json.loads(marker.read_text()), "skipped": True}
+            started = time.perf_counter()
+            result = work()
+            record = {
+                "stage": name,
+                "seconds": time.perf_counter() - started,
+                "finished": time.time(),
+                "commit": provenance()["commit"],
+                "result": result,
+            }
+            atomic.write_json(marker, record)
         return record
 
     def times(self) -> dict[str, float]:
         """Seconds of every finished stage, by name."""
-        return {
-            p.stem: json.loads(p.read_text())["seconds"]
-            for p in sorted((self.root / "stages").glob("*.json"))
-        }
+        return {name: record["seconds"] for name, record in self._markers().items()}
+
+    def wall_clock(self) -> dict[str, float]:
+        """First start to last finish over every finished stage (Unix seconds), whichever
+        process ran it: the elapsed time of the whole study, unlike the sum of `times()` when
+        stages ran side by side."""
+        spans = [
+            (record["finished"] - record["seconds"], record["finished"])
+            for record in self._markers().values()
+        ]
+        start, end = min(a for a, _ in spans), max(b for _, b in spans)
+        return {"start": start, "end": end, "seconds": end - start}
+
+    def _markers(self) -> dict[str, dict[str, Any]]:
+        records = {}
+        for path in sorted((self.root / "stages").glob("*.json")):
+            record = json.loads(path.read_text())
+            # Markers written before "finished" was recorded: the file's own write time.
+            record.setdefault("finished", path.stat().st_mtime)
+            records[path.stem] = record
+        return records
 
     def collect(self) -> dict[str, Any]:
         """The training demonstrations: `episodes_per_task` per task from seed 0."""
@@ -247,7 +286,8 @@ class Pipeline:
         return self.root / "eval" / preset / task
 
     def run_all(self) -> dict[str, dict[str, Any]]:
-        """Every stage in order; returns {preset: {task: summary}}."""
+        """The closed-loop stages in order (what the demo runs): collect, then train and evaluate
+        every preset; returns {preset: {task: summary}}."""
         self.claim()
         self.collect()
         out: dict[str, dict[str, Any]] = {}

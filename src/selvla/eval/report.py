@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from selvla.core.errors import InvalidValueError
 from selvla.eval.rollout import Episode
 from selvla.eval.wilson import rate_with_interval
 
@@ -36,6 +37,18 @@ def router_agreement(episodes: list[Episode]) -> dict[str, float] | None:
 
 
 def summarize_task(task: str, subtasks: tuple[str, ...], episodes: list[Episode]) -> dict[str, Any]:
+    """Success of every sub-task (Wilson 95%), the long-horizon chain P(1..k), router agreement.
+
+    Every episode must report every sub-task of the task's spec: a missing name is a mismatch
+    between the spec and the env, never a silent failure.
+    """
+    for e in episodes:
+        missing = [s for s in subtasks if s not in e.subtask_success]
+        if missing:
+            raise InvalidValueError(
+                f"task {task!r}: episode seed {e.seed} reports sub-tasks "
+                f"{sorted(e.subtask_success)}, not {missing}"
+            )
     n = len(episodes)
     rates = {
         name: rate_with_interval(sum(e.subtask_success.get(name, False) for e in episodes), n)
@@ -76,10 +89,11 @@ def summarize(per_task: dict[str, dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-def _pct(rate: dict[str, Any]) -> str:
+def format_rate(rate: dict[str, Any], sep: str = " ") -> str:
+    """`rate_with_interval` output as "40% (4/10) [17, 69]", `sep` before the interval."""
     low, high = rate["ci95"]
     return (
-        f"{100 * rate['rate']:.0f}% ({rate['successes']}/{rate['trials']}) "
+        f"{100 * rate['rate']:.0f}% ({rate['successes']}/{rate['trials']}){sep}"
         f"[{100 * low:.0f}, {100 * high:.0f}]"
     )
 
@@ -89,8 +103,8 @@ def to_markdown(results: dict[str, Any], title: str = "Closed-loop evaluation") 
     lines = [f"## {title}", "", "| task | sub-task | success (k/n) [95% CI] |", "|---|---|---|"]
     for task, summary in results["tasks"].items():
         for name, rate in summary["subtasks"].items():
-            lines.append(f"| {task} | {name} | {_pct(rate)} |")
-        lines.append(f"| {task} | **all sub-tasks** | {_pct(summary['task_success'])} |")
+            lines.append(f"| {task} | {name} | {format_rate(rate)} |")
+        lines.append(f"| {task} | **all sub-tasks** | {format_rate(summary['task_success'])} |")
         lines.append(f"| {task} | *average of sub-tasks* | {100 * summary['average']:.1f}% |")
     overall = results["overall"]
     lines += [

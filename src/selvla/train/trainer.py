@@ -48,7 +48,12 @@ PolicyBuilder = Callable[[TrainConfig, dict[str, Any]], nn.Module]
 
 
 class TrainablePolicy(Protocol):
-    """What the loop calls on the policy besides nn.Module's own methods."""
+    """What the loop calls on the policy besides nn.Module's own methods.
+
+    `compute_loss(batch)`: batch is a collated `selvla.data.Dataset` sample dict (images
+    uint8 [B, S, S, 3] per view, state [B, 7], action [B, H, 7], action_is_pad [B, H], ...);
+    returns (the scalar loss to backpropagate, float metrics for the log).
+    """
 
     def compute_loss(self, batch: dict[str, Any]) -> tuple[torch.Tensor, dict[str, float]]: ...
 
@@ -194,7 +199,7 @@ def train(
 
     `resume=True` continues from the newest checkpoint and ends in the same state an
     uninterrupted run would reach. `stop_after` ends the call after that many total steps
-    (checkpointing there) without finishing the schedule: tests and the study use it to simulate
+    (checkpointing there) without finishing the schedule: the tests use it to simulate
     an interruption. Every check that can fail runs before the dataset is loaded.
     """
     data_path, out = Path(data_path), Path(out_dir)
