@@ -80,6 +80,20 @@ def test_collect_all_tasks_skips_failed_seeds(tmp_path, fake_sim, capsys):
     assert len(DatasetReader(out).episodes) == 3
 
 
+def test_collection_recorded_before_the_size_limits_existed_is_complete(tmp_path, fake_sim, capsys):
+    out = tmp_path / "ds"
+    argv = ["collect", "--task", "wire_selection", "--episodes", "1", "--out", str(out),
+            "--image-size", "16", "--no-progress"]  # fmt: skip
+    assert main(argv) == 0
+    recorded = json.loads((out / "meta/selvla_collection.json").read_text())
+    for name in ("data_files_size_in_mb", "video_files_size_in_mb", "chunks_size"):
+        del recorded["config"][name]
+    (out / "meta/selvla_collection.json").write_text(json.dumps(recorded))
+    capsys.readouterr()
+    assert main(argv) == 0
+    assert "already complete" in capsys.readouterr().out
+
+
 def test_collect_resumes_after_an_interruption(tmp_path, fake_sim, monkeypatch):
     out = tmp_path / "ds"
     argv = ["collect", "--task", "wire_selection", "--episodes", "3", "--out", str(out),

@@ -85,7 +85,7 @@ def test_images_come_from_the_cache_on_reopen(dataset_root):
     cache = list((dataset_root / layout.CACHE_DIR).glob("*thermal*.npy"))
     assert len(cache) == 1
     again = Dataset(dataset_root, views=("thermal",))
-    assert isinstance(again._images["thermal"][0], np.memmap)
+    assert isinstance(again._images["thermal"].files[0], np.memmap)
     assert torch.equal(again[5][image_key("thermal")], first)
 
 

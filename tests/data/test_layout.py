@@ -32,6 +32,31 @@ def test_files_are_where_lerobot_looks(dataset_root):
     assert not (dataset_root / layout.STAGING_DIR).exists()
 
 
+def test_default_limits_keep_a_small_dataset_in_one_file_each(dataset_root):
+    info = json.loads((dataset_root / "meta/info.json").read_text())
+    assert (info["chunks_size"], info["data_files_size_in_mb"], info["video_files_size_in_mb"]) == (
+        layout.CHUNKS_SIZE, layout.DATA_FILES_SIZE_IN_MB, layout.VIDEO_FILES_SIZE_IN_MB
+    )  # fmt: skip
+    assert [p.relative_to(dataset_root).as_posix() for p in dataset_root.glob("data/*/*")] == [
+        "data/chunk-000/file-000.parquet"
+    ]
+    for view in VIEWS:
+        assert len(list(dataset_root.glob(f"videos/{image_key(view)}/*/*"))) == 1
+
+
+def test_pack_files_rolls_over_like_lerobot():
+    assert layout.pack_files([], 1, 10) == []
+    mb = layout.BYTES_PER_MB
+    # 0.4 + 0.4 fit in 1 MB, a third does not; 3 MB alone exceeds the limit and stands alone.
+    sizes = [0.4 * mb, 0.4 * mb, 0.4 * mb, 3 * mb, 0.1 * mb]
+    assert layout.pack_files(sizes, 1, 10) == [(0, 0), (0, 0), (0, 1), (0, 2), (0, 3)]
+    assert layout.pack_files(sizes, 1, 2) == [(0, 0), (0, 0), (0, 1), (1, 0), (1, 1)]
+    # A per-file header counts once per file.
+    assert layout.pack_files(sizes, 1, 10, per_file=0.3 * mb) == [
+        (0, 0), (0, 1), (0, 2), (0, 3), (0, 4)
+    ]  # fmt: skip
+
+
 def test_info_json(dataset_root):
     info = json.loads((dataset_root / "meta/info.json").read_text())
     assert list(info)[:13] == [

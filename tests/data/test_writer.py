@@ -131,3 +131,22 @@ def test_config_is_validated():
     WriterConfig(image_size=(15, 16), codec="h264-lossless")
     with pytest.raises(InvalidValueError, match="did you mean 'h264'"):
         WriterConfig(codec="h246")
+    with pytest.raises(InvalidValueError, match="data_files_size_in_mb must be positive"):
+        WriterConfig(data_files_size_in_mb=0)
+    with pytest.raises(InvalidValueError, match="chunks_size must be ≥ 1"):
+        WriterConfig(chunks_size=0)
+
+
+def test_progress_written_before_the_size_limits_existed_resumes(tmp_path):
+    root = tmp_path / "ds"
+    with DatasetWriter(root, CONFIG) as writer:
+        writer.add_episode(make_episode(5, 0))
+    progress = json.loads((root / layout.PROGRESS_FILE).read_text())
+    for name in ("data_files_size_in_mb", "video_files_size_in_mb", "chunks_size"):
+        del progress["config"][name]
+    (root / layout.PROGRESS_FILE).write_text(json.dumps(progress))
+    with DatasetWriter(root, CONFIG) as writer:
+        assert writer.resumed
+        writer.add_episode(make_episode(6, 1))
+        writer.finalize()
+    assert [e.length for e in DatasetReader(root).episodes] == [5, 6]

@@ -149,7 +149,10 @@ def _finished_collection(root: Path) -> dict[str, Any] | None:
     path = root / "meta" / "selvla_collection.json"
     if not path.is_file():
         return {}
-    return _comparable(json.loads(path.read_text()))
+    recorded = json.loads(path.read_text())
+    if "config" in recorded:  # settings added since it was written take their defaults
+        recorded["config"] = WriterConfig.from_json(recorded["config"]).to_json()
+    return _comparable(recorded)
 
 
 def _comparable(plan_json: dict[str, Any]) -> dict[str, Any]:

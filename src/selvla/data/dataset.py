@@ -93,7 +93,7 @@ class Dataset(torch.utils.data.Dataset):
         self._labels = (
             self._float_column(camera_label_key(labels), n) if labels is not None else None
         )
-        self._images = {view: reader.view_rows(view) for view in self.views}
+        self._images = {view: reader.view_frames(view) for view in self.views}
         self._masks = {view: self._mask_column(view, n) for view in self.views}
 
         ends = np.empty(n, dtype=np.int64)
@@ -129,11 +129,12 @@ class Dataset(torch.utils.data.Dataset):
         row = int(self._rows[item])
         sample: dict[str, Any] = {}
         for view in self.views:
-            frames, frame_rows = self._images[view]
+            frames = self._images[view]
             available = bool(self._masks[view][row])
-            image = np.array(frames[frame_rows[row]]) if available else None
-            if image is None:
-                image = np.zeros(frames.shape[1:], dtype=np.uint8)
+            if available:
+                image = np.array(frames.frame(row))
+            else:
+                image = np.zeros(frames.frame_shape, dtype=np.uint8)
             sample[image_key(view)] = torch.from_numpy(image)
             sample[image_mask_key(view)] = torch.tensor(available)
         chunk = self._chunks[row]

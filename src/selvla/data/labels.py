@@ -1,20 +1,23 @@
 """Adding a camera-label source (`annotation.cameras.<source>`) to a finished dataset.
 
 Rewrites only the parquet tables and the JSON metadata; videos (and so the decoded frame caches,
-keyed by video size and mtime) stay as they are. Each file is replaced atomically and info.json
-last, so an interrupted call leaves the dataset as it was, or with an extra column that a rerun
-replaces. Knows nothing of how the labels were made (oracle, VLM, noise).
+keyed by video size and mtime) stay as they are. Every data and episodes file is first written
+beside its original, and only when all are written are they renamed over the originals; info.json
+comes last. An interrupted call leaves the dataset as it was, or (killed among the renames) with
+the new column in some files, which a rerun replaces. Knows nothing of how the labels were made
+(oracle, VLM, noise).
 """
 
 import os
 import re
+from contextlib import ExitStack
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from selvla.core import atomic
-from selvla.core.constants import ROUTED_VIEWS, camera_label_key
+from selvla.core.constants import EPISODE_INDEX, INDEX, ROUTED_VIEWS, camera_label_key
 from selvla.core.errors import DatasetError, InvalidValueError
 from selvla.data import layout, stats, tables
 from selvla.data.reader import DatasetReader
@@ -50,29 +53,28 @@ def add_label_source(
     column = _label_column(reader, source, labels)
     feature = layout.label_feature()
 
-    for chunk, file in sorted({e.data_file for e in reader.episodes}):
-        data_path = layout.data_path(root, chunk, file)
-        table = pq.read_table(data_path)
-        rows = table.column("index").to_numpy()
-        table = _set_column(table, key, tables.column(column[rows], feature))
-        features = {k: v for k, v in reader.features.items() if v["dtype"] != "video"}
-        features[key] = feature
-        table = tables.with_hf_metadata(table, {k: features[k] for k in table.column_names})
-        with atomic.atomic_path(data_path) as tmp:
-            pq.write_table(table, tmp)
-
+    features = {k: v for k, v in reader.features.items() if v["dtype"] != "video"}
+    features[key] = feature
     episode_stats = {
         e.index: stats.numeric_stats(column[e.dataset_from_index : e.dataset_to_index])
         for e in reader.episodes
     }
-    for episodes_path in sorted((root / layout.EPISODES_DIR).glob("chunk-*/file-*.parquet")):
-        table = pq.read_table(episodes_path)
-        indices = table.column("episode_index").to_pylist()
-        for stat in layout.STAT_NAMES:
-            values = [episode_stats[i][stat].tolist() for i in indices]
-            table = _set_column(table, f"stats/{key}/{stat}", pa.array(values))
-        with atomic.atomic_path(episodes_path) as tmp:
-            pq.write_table(table, tmp)
+    # Leaving the stack renames every written file over its original; an error removes them all.
+    with ExitStack() as written:
+        for chunk, file in sorted({e.data_file for e in reader.episodes}):
+            data_path = layout.data_path(root, chunk, file)
+            table = pq.read_table(data_path)
+            rows = table.column(INDEX).to_numpy()
+            table = _set_column(table, key, tables.column(column[rows], feature))
+            table = tables.with_hf_metadata(table, {k: features[k] for k in table.column_names})
+            pq.write_table(table, written.enter_context(atomic.atomic_path(data_path)))
+        for episodes_path in sorted((root / layout.EPISODES_DIR).glob("chunk-*/file-*.parquet")):
+            table = pq.read_table(episodes_path)
+            indices = table.column(EPISODE_INDEX).to_pylist()
+            for stat in layout.STAT_NAMES:
+                values = [episode_stats[i][stat].tolist() for i in indices]
+                table = _set_column(table, f"stats/{key}/{stat}", pa.array(values))
+            pq.write_table(table, written.enter_context(atomic.atomic_path(episodes_path)))
 
     stats_json = stats.to_json(reader.stats)
     stats_json[key] = stats.to_json({key: stats.numeric_stats(column)})[key]

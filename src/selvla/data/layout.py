@@ -5,6 +5,7 @@ agree on one layout and it stays the one LeRobot writes and reads. Knows nothing
 of torch or of models.
 """
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,7 +33,11 @@ ROBOT_TYPE = "selvla_sim_6dof"
 CHUNKS_SIZE = 1000
 """LeRobot's default maximum number of files per chunk folder."""
 DATA_FILES_SIZE_IN_MB = 100
+"""LeRobot's default size limit of one data parquet file."""
 VIDEO_FILES_SIZE_IN_MB = 500
+"""LeRobot's default size limit of one MP4 file (per camera)."""
+BYTES_PER_MB = 1024 * 1024
+"""LeRobot counts file sizes in MiB."""
 
 INFO_PATH = "meta/info.json"
 STATS_PATH = "meta/stats.json"
@@ -151,6 +156,9 @@ def build_info(
     total_episodes: int,
     total_frames: int,
     total_tasks: int,
+    chunks_size: int = CHUNKS_SIZE,
+    data_files_size_in_mb: float = DATA_FILES_SIZE_IN_MB,
+    video_files_size_in_mb: float = VIDEO_FILES_SIZE_IN_MB,
 ) -> dict[str, Any]:
     """The whole `meta/info.json`, keys in LeRobot's order."""
     has_video = any(ft["dtype"] == "video" for ft in features.values())
@@ -160,9 +168,9 @@ def build_info(
         "total_episodes": total_episodes,
         "total_frames": total_frames,
         "total_tasks": total_tasks,
-        "chunks_size": CHUNKS_SIZE,
-        "data_files_size_in_mb": DATA_FILES_SIZE_IN_MB,
-        "video_files_size_in_mb": VIDEO_FILES_SIZE_IN_MB,
+        "chunks_size": chunks_size,
+        "data_files_size_in_mb": data_files_size_in_mb,
+        "video_files_size_in_mb": video_files_size_in_mb,
         "fps": fps,
         "splits": {"train": f"0:{total_episodes}"},
         "data_path": DATA_PATH,
@@ -183,6 +191,27 @@ def video_path(root: Path, video_key: str, chunk_index: int = 0, file_index: int
     return root / VIDEO_PATH.format(
         video_key=video_key, chunk_index=chunk_index, file_index=file_index
     )
+
+
+def pack_files(
+    sizes: Sequence[float], limit_in_mb: float, chunks_size: int, per_file: float = 0
+) -> list[tuple[int, int]]:
+    """(chunk_index, file_index) of consecutive parts of `sizes` bytes, as LeRobot rolls over.
+
+    A part starts a new file when it would take the current one past `limit_in_mb`, counting
+    `per_file` bytes (a header) once per file; a part larger than the limit gets a file of its
+    own. File indices count up within a chunk folder; after `chunks_size` files the next file is
+    file 0 of the next chunk.
+    """
+    limit = limit_in_mb * BYTES_PER_MB
+    placed: list[tuple[int, int]] = []
+    number, used = 0, per_file
+    for size in sizes:
+        if placed and used + size > limit:
+            number, used = number + 1, per_file
+        placed.append(divmod(number, chunks_size))
+        used += size
+    return placed
 
 
 def check_codec(name: str) -> VideoCodec:

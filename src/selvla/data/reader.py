@@ -45,7 +45,34 @@ class EpisodeInfo:
     dataset_from_index: int
     dataset_to_index: int
     data_file: tuple[int, int]
-    video_spans: dict[str, tuple[int, int, float, float]]
+    video_spans: dict[str, tables.VideoSpan]
+
+
+@dataclass(frozen=True)
+class ViewFrames:
+    """One view's frames for every dataset row, left in the arrays of its video files.
+
+    Row r shows `files[file_of_row[r]][frame_of_row[r]]`. Each file's array is memory-mapped from
+    the frame cache when there is one; files are never joined into one array, which would load
+    every frame into memory.
+
+    Attributes:
+        files: uint8[F_i, H, W, 3] per video file, in (chunk_index, file_index) order.
+        file_of_row: int64[N] position in `files` of each row's frame.
+        frame_of_row: int64[N] index of each row's frame within its file.
+    """
+
+    files: tuple[np.ndarray, ...]
+    file_of_row: np.ndarray
+    frame_of_row: np.ndarray
+
+    @property
+    def frame_shape(self) -> tuple[int, ...]:
+        return tuple(self.files[0].shape[1:])
+
+    def frame(self, row: int) -> np.ndarray:
+        """uint8[H, W, 3] frame of dataset row `row` (a read-only view when memory-mapped)."""
+        return self.files[self.file_of_row[row]][self.frame_of_row[row]]
 
 
 class DatasetReader:
@@ -82,7 +109,7 @@ class DatasetReader:
             cache_dir = self.root / layout.CACHE_DIR
         self.cache_dir: Path | None = Path(cache_dir) if cache_dir is not None else None
         self._frames: dict[Path, np.ndarray] = {}
-        self._view_rows: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        self._view_frames: dict[str, ViewFrames] = {}
         self._check_totals()
 
     # -- metadata ------------------------------------------------------------------------------
@@ -218,44 +245,41 @@ class DatasetReader:
         return self.episodes[episode_index]
 
     def frames(self, episode_index: int, view: str) -> np.ndarray:
-        """uint8[T, H, W, 3] frames of one episode and view (a read-only view of the cache)."""
-        all_frames, rows = self.view_rows(view)
+        """uint8[T, H, W, 3] frames of one episode and view (a copy out of the cache)."""
+        frames = self.view_frames(view)
         episode = self.episode(episode_index)
-        return all_frames[rows[episode.dataset_from_index : episode.dataset_to_index]]
+        rows = slice(episode.dataset_from_index, episode.dataset_to_index)
+        file = frames.files[frames.file_of_row[episode.dataset_from_index]]  # one per episode
+        return file[frames.frame_of_row[rows]]
 
-    def view_rows(self, view: str) -> tuple[np.ndarray, np.ndarray]:
-        """(frames uint8[F, H, W, 3], row → frame index int64[N]) for a view, over all rows.
-
-        With several video files per view the frames of all files are stacked, so one index
-        array serves every row. This is what the torch loader indexes per sample.
-        """
+    def view_frames(self, view: str) -> ViewFrames:
+        """A view's frames for every row, as the torch loader indexes them per sample."""
         check_name("view", view, self.views)
-        if view not in self._view_rows:
-            self._view_rows[view] = self._build_view_rows(view)
-        return self._view_rows[view]
+        if view not in self._view_frames:
+            self._view_frames[view] = self._build_view_frames(view)
+        return self._view_frames[view]
 
-    def _build_view_rows(self, view: str) -> tuple[np.ndarray, np.ndarray]:
+    def _build_view_frames(self, view: str) -> ViewFrames:
         key = image_key(view)
         if self.features[key]["dtype"] == "image":
             frames = self._image_column(key)
-            return frames, np.arange(len(frames))
-        files = sorted({span[:2] for e in self.episodes for span in [e.video_spans[key]]})
-        stacked, offsets = [], {}
-        total = 0
+            every = np.arange(len(frames))
+            return ViewFrames((frames,), np.zeros_like(every), every)
+        files = sorted({e.video_spans[key][:2] for e in self.episodes})
+        position = {chunk_file: i for i, chunk_file in enumerate(files)}
+        arrays = []
         for chunk, file in files:
             path = layout.video_path(self.root, key, chunk, file)
-            frames = self._video(path)
-            offsets[(chunk, file)] = total
-            stacked.append(frames)
-            total += len(frames)
-            self._check_video(path, frames, key, (chunk, file))
-        all_frames = stacked[0] if len(stacked) == 1 else np.concatenate(stacked)
-        rows = np.empty(self.num_frames, dtype=np.int64)
+            arrays.append(self._video(path))
+            self._check_video(path, arrays[-1], key, (chunk, file))
+        file_of_row = np.empty(self.num_frames, dtype=np.int64)
+        frame_of_row = np.empty(self.num_frames, dtype=np.int64)
         for e in self.episodes:
             chunk, file, start, _ = e.video_spans[key]
-            first = offsets[(chunk, file)] + round(start * self.fps)
-            rows[e.dataset_from_index : e.dataset_to_index] = first + np.arange(e.length)
-        return all_frames, rows
+            rows = slice(e.dataset_from_index, e.dataset_to_index)
+            file_of_row[rows] = position[(chunk, file)]
+            frame_of_row[rows] = round(start * self.fps) + np.arange(e.length)
+        return ViewFrames(tuple(arrays), file_of_row, frame_of_row)
 
     # -- checks --------------------------------------------------------------------------------
 

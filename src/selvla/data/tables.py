@@ -6,7 +6,7 @@ how the values were produced.
 """
 
 import json
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any, Protocol
 
 import numpy as np
@@ -19,6 +19,9 @@ from selvla.data.stats import Stats
 TASK_COLUMN = "task"
 """tasks.parquet stores the prompt as the pandas index; LeRobot reads `tasks.index`."""
 PANDAS_INDEX_COLUMN = "__index_level_0__"
+
+VideoSpan = tuple[int, int, float, float]
+"""(chunk_index, file_index, from_timestamp, to_timestamp); seconds from the file's start."""
 
 
 class EpisodeLike(Protocol):
@@ -65,10 +68,15 @@ def with_hf_metadata(table: pa.Table, features: dict[str, dict[str, Any]]) -> pa
 
 def episodes_table(
     records: Sequence[EpisodeLike],
-    spans: dict[str, list[tuple[float, float]]],
+    data_files: Sequence[tuple[int, int]],
+    videos: Mapping[str, Sequence[VideoSpan]],
     per_episode: list[dict[str, Stats]],
 ) -> pa.Table:
-    """meta/episodes: one row per episode, with file pointers, video spans and flat stats."""
+    """meta/episodes: one row per episode, with file pointers, video spans and flat stats.
+
+    `data_files` holds each episode's data (chunk_index, file_index); `videos` each camera
+    feature's spans, one per episode.
+    """
     lengths = np.array([r.length for r in records], dtype=np.int64)
     starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
     zeros = np.zeros(len(records), dtype=np.int64)
@@ -76,16 +84,16 @@ def episodes_table(
         EPISODE_INDEX: pa.array([r.episode_index for r in records], pa.int64()),
         "tasks": pa.array([[r.prompt] for r in records], pa.list_(pa.string())),
         "length": pa.array(lengths),
-        "data/chunk_index": pa.array(zeros),
-        "data/file_index": pa.array(zeros),
+        "data/chunk_index": pa.array([chunk for chunk, _ in data_files], pa.int64()),
+        "data/file_index": pa.array([file for _, file in data_files], pa.int64()),
         "dataset_from_index": pa.array(starts),
         "dataset_to_index": pa.array(starts + lengths),
     }
-    for key, key_spans in spans.items():
-        table[f"videos/{key}/chunk_index"] = pa.array(zeros)
-        table[f"videos/{key}/file_index"] = pa.array(zeros)
-        table[f"videos/{key}/from_timestamp"] = pa.array([a for a, _ in key_spans], pa.float64())
-        table[f"videos/{key}/to_timestamp"] = pa.array([b for _, b in key_spans], pa.float64())
+    for key, spans in videos.items():
+        table[f"videos/{key}/chunk_index"] = pa.array([s[0] for s in spans], pa.int64())
+        table[f"videos/{key}/file_index"] = pa.array([s[1] for s in spans], pa.int64())
+        table[f"videos/{key}/from_timestamp"] = pa.array([s[2] for s in spans], pa.float64())
+        table[f"videos/{key}/to_timestamp"] = pa.array([s[3] for s in spans], pa.float64())
     for key in per_episode[0] if per_episode else ():
         for stat in per_episode[0][key]:
             values = [np.asarray(s[key][stat]).tolist() for s in per_episode]

@@ -7,6 +7,9 @@ exactly when the progress file lists it, so a crash loses at most the episode be
 `finalize` joins the staged episodes into the v3.0 files (videos by packet copy, never
 re-encoded), writes `meta/info.json` last and then removes the progress file and staging. A reader
 refuses a folder with a progress file, so an interrupted write never loads silently wrong.
+Consecutive episodes share a data file, and per camera a video file, until the next would take it
+past the config's size limit; then the writer rolls over to the next file, and after
+`chunks_size` files to the next chunk folder, as LeRobot does.
 
 Knows nothing of the simulator (it takes `selvla.core.episode.Episode`) or of torch.
 """
@@ -16,10 +19,12 @@ import json
 import os
 import shutil
 from dataclasses import asdict, dataclass, field
+from itertools import accumulate, pairwise
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 
 from selvla.core import atomic
@@ -55,6 +60,10 @@ class WriterConfig:
         label_sources: camera-label sources every episode carries (`annotation.cameras.<source>`).
         fps: recording rate in Hz.
         codec: a name in `layout.CODECS`.
+        data_files_size_in_mb: a data parquet file takes consecutive episodes up to this size
+            (MiB); an episode larger than it gets a file of its own.
+        video_files_size_in_mb: the same for each camera's MP4 files.
+        chunks_size: files per chunk folder before the next chunk starts.
     """
 
     views: tuple[str, ...] = VIEWS
@@ -62,6 +71,9 @@ class WriterConfig:
     label_sources: tuple[str, ...] = ("oracle",)
     fps: int = FPS
     codec: str = "h264"
+    data_files_size_in_mb: float = layout.DATA_FILES_SIZE_IN_MB
+    video_files_size_in_mb: float = layout.VIDEO_FILES_SIZE_IN_MB
+    chunks_size: int = layout.CHUNKS_SIZE
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "views", tuple(self.views))
@@ -75,6 +87,11 @@ class WriterConfig:
             )
         if self.fps <= 0:
             raise InvalidValueError(f"fps must be positive, got {self.fps}")
+        for name in ("data_files_size_in_mb", "video_files_size_in_mb"):
+            if not getattr(self, name) > 0:
+                raise InvalidValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.chunks_size < 1:
+            raise InvalidValueError(f"chunks_size must be ≥ 1, got {self.chunks_size}")
         codec = layout.check_codec(self.codec)
         for view in self.views:
             layout.check_image_shape(view, (*self.image_size, 3), codec)
@@ -195,21 +212,11 @@ class DatasetWriter:
             self._codec,
         )
         columns = self._data_columns(staged, tasks)
-        data_table = tables.data_table(columns, features)
-        with atomic.atomic_path(layout.data_path(root)) as tmp:
-            pq.write_table(data_table, tmp)
-
-        spans = {}
-        for view in config.views:
-            segments = [self._segment(r.episode_index, view) for r in self.episodes]
-            key = image_key(view)
-            spans[key] = video.concatenate(segments, layout.video_path(root, key), config.fps)
-            lengths = [round((b - a) * config.fps) for a, b in spans[key]]
-            if lengths != [r.length for r in self.episodes]:
-                raise DatasetError(f"{segments[0].parent}: staged {view!r} videos lost frames")
+        data_files = self._write_data(tables.data_table(columns, features))
+        videos = {image_key(view): self._write_videos(view) for view in config.views}
 
         per_episode = self._episode_stats(columns, staged)
-        episodes_table = tables.episodes_table(self.episodes, spans, per_episode)
+        episodes_table = tables.episodes_table(self.episodes, data_files, videos, per_episode)
         with atomic.atomic_path(layout.episodes_path(root)) as tmp:
             pq.write_table(episodes_table, tmp)
         with atomic.atomic_path(root / layout.TASKS_PATH) as tmp:
@@ -226,7 +233,16 @@ class DatasetWriter:
         if collection is not None:
             atomic.write_json(root / "meta" / "selvla_collection.json", collection)
         total_frames = int(sum(r.length for r in self.episodes))
-        info = layout.build_info(features, config.fps, len(self.episodes), total_frames, len(tasks))
+        info = layout.build_info(
+            features,
+            config.fps,
+            len(self.episodes),
+            total_frames,
+            len(tasks),
+            config.chunks_size,
+            config.data_files_size_in_mb,
+            config.video_files_size_in_mb,
+        )
         atomic.write_json(root / layout.INFO_PATH, info)
         # info.json is in place: only now is the dataset finished.
         self.progress_path.unlink()
@@ -234,6 +250,46 @@ class DatasetWriter:
         self.close()
         (root / LOCK_FILE).unlink(missing_ok=True)
         return root
+
+    def _write_data(self, table: pa.Table) -> list[tuple[int, int]]:
+        """Write the frame rows into data files; returns each episode's (chunk, file) index.
+
+        An episode's size is that of its rows written as a parquet file on their own, less the
+        schema and metadata that a file holds once; rows joined compress no worse than apart.
+        """
+        bounds = [0, *accumulate(r.length for r in self.episodes)]
+        per_file = parquet_size(table.slice(0, 0))
+        sizes = [parquet_size(table.slice(a, b - a)) - per_file for a, b in pairwise(bounds)]
+        placed = layout.pack_files(
+            sizes, self.config.data_files_size_in_mb, self.config.chunks_size, per_file
+        )
+        for (chunk, file), members in file_members(placed).items():
+            rows = table.slice(bounds[members[0]], bounds[members[-1] + 1] - bounds[members[0]])
+            with atomic.atomic_path(layout.data_path(self.root, chunk, file)) as tmp:
+                pq.write_table(rows, tmp)
+        return placed
+
+    def _write_videos(self, view: str) -> list[tables.VideoSpan]:
+        """Join a view's staged segments into video files; returns each episode's span.
+
+        The staged segment sizes bound the joined file's (one header instead of several).
+        """
+        key, fps = image_key(view), self.config.fps
+        segments = [self._segment(r.episode_index, view) for r in self.episodes]
+        placed = layout.pack_files(
+            [s.stat().st_size for s in segments],
+            self.config.video_files_size_in_mb,
+            self.config.chunks_size,
+        )
+        spans: list[tables.VideoSpan] = []
+        for (chunk, file), members in file_members(placed).items():
+            path = layout.video_path(self.root, key, chunk, file)
+            joined = video.concatenate([segments[i] for i in members], path, fps)
+            for i, (start, end) in zip(members, joined, strict=True):
+                if round((end - start) * fps) != self.episodes[i].length:
+                    raise DatasetError(f"{segments[i]}: staged {view!r} video lost frames")
+                spans.append((chunk, file, start, end))
+        return spans
 
     # -- internals -----------------------------------------------------------------------------
 
@@ -394,3 +450,18 @@ class DatasetWriter:
             episode_stats |= stats.from_json(record.image_stats)
             result.append(episode_stats)
         return result
+
+
+def parquet_size(table: pa.Table) -> int:
+    """Bytes of `table` written as a parquet file (in memory)."""
+    sink = pa.BufferOutputStream()
+    pq.write_table(table, sink)
+    return int(sink.getvalue().size)
+
+
+def file_members(placed: list[tuple[int, int]]) -> dict[tuple[int, int], list[int]]:
+    """(chunk, file) → the indices of the episodes placed in it, files in order."""
+    members: dict[tuple[int, int], list[int]] = {}
+    for i, chunk_file in enumerate(placed):
+        members.setdefault(chunk_file, []).append(i)
+    return members
