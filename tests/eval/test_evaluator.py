@@ -83,6 +83,10 @@ def test_wilson_interval_matches_known_values():
     assert wilson_interval(0, 10) == pytest.approx((0.0, 0.2775), abs=1e-4)
     assert wilson_interval(5, 10) == pytest.approx((0.2366, 0.7634), abs=1e-4)
     assert wilson_interval(10, 10) == pytest.approx((0.7225, 1.0), abs=1e-4)
+    for n in range(1, 201):  # the rate is always inside its own interval, exactly at 0/n, n/n
+        assert wilson_interval(0, n)[0] == 0.0 and wilson_interval(n, n)[1] == 1.0
+        low, high = wilson_interval(n // 3, n)
+        assert low <= n // 3 / n <= high
     with pytest.raises(InvalidValueError):
         wilson_interval(3, 2)
 

@@ -16,7 +16,7 @@ def _bench():
     return module
 
 
-def _task(k_first, k_second, n=10):
+def _task(k_first, k_second, n=50):
     subtasks = {"first": rate_with_interval(k_first, n), "second": rate_with_interval(k_second, n)}
     chain = [rate_with_interval(k_first, n), rate_with_interval(min(k_first, k_second), n)]
     average = (k_first + k_second) / (2 * n)
@@ -54,9 +54,9 @@ def test_markdown_and_figure_from_a_synthetic_study(tmp_path):
     }
     text = bench.to_markdown(payload)
     assert "REDUCED" in text
-    assert "| a | first | 0% (0/10)" in text
+    assert "| a | first | 0% (0/50)" in text
     assert "Router: Wrist + Prompt" in text and "w/o Multimodal" in text
-    assert "**85.0%**" in text  # task a of the router: (9 + 8) / 20
+    assert "**17.0%**" in text  # task a of the router: (9 + 8) / 100
     assert "| a | grasping (12) | 0.25 | 1.00 | 0.900 | **0.400** |" in text  # best in bold
     path = bench.plot_long_horizon(payload, tmp_path / "long_horizon.png")
     assert path.stat().st_size > 1000
