@@ -284,8 +284,10 @@ def plot_long_horizon(payload: dict[str, Any], path: Path) -> Path:
             chain = summary["tasks"][task]["chain"]
             k = np.arange(1, len(chain) + 1)
             rate = np.array([c["rate"] for c in chain])
-            low = rate - np.array([c["ci95"][0] for c in chain])
-            high = np.array([c["ci95"][1] for c in chain]) - rate
+            # Results stored before the Wilson bounds were exact at 0/n and n/n carry ~1e-17
+            # rounding there; an error bar cannot be negative.
+            low = np.clip(rate - np.array([c["ci95"][0] for c in chain]), 0, None)
+            high = np.clip(np.array([c["ci95"][1] for c in chain]) - rate, 0, None)
             ax.errorbar(
                 k, rate, yerr=[low, high], marker="o", capsize=3, label=HEADERS.get(name, name)
             )

@@ -58,5 +58,7 @@ def test_markdown_and_figure_from_a_synthetic_study(tmp_path):
     assert "Router: Wrist + Prompt" in text and "w/o Multimodal" in text
     assert "**17.0%**" in text  # task a of the router: (9 + 8) / 100
     assert "| a | grasping (12) | 0.25 | 1.00 | 0.900 | **0.400** |" in text  # best in bold
+    stored = payload["presets"]["rgb_only"]["tasks"]["a"]["chain"][0]
+    stored["ci95"][0] = 6.9e-18  # a 0/50 bound as the old Wilson code stored it
     path = bench.plot_long_horizon(payload, tmp_path / "long_horizon.png")
     assert path.stat().st_size > 1000
