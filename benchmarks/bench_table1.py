@@ -9,6 +9,7 @@ planning (clearly labelled as such in every output); its per-stage times are in 
 """
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -19,6 +20,7 @@ import numpy as np
 from selvla.core import atomic
 from selvla.core.bench import format_table, project_root, write_results
 from selvla.eval.offline import HELDOUT_SEED_START
+from selvla.eval.paired import paired_difference
 from selvla.eval.pipeline import HELDOUT_EPISODES, Pipeline, PipelineConfig
 from selvla.eval.report import format_rate, summarize
 from selvla.eval.rollout import EVAL_SEED_START
@@ -31,6 +33,8 @@ a `cpu`-size training step at batch 32 ~0.1-0.15 s (10000 steps: 17-25 min per p
 needed ~64k training samples on 24 demonstrations before sub-tasks succeeded; 10000 x 32 is
 ~320k samples on 150."""
 REDUCED = {"episodes": 8, "trials": 5, "steps": 300}
+BASELINE = "static_multimodal"
+"""The preset every other is compared with, trial by trial: the paper's static fusion."""
 LABELING_STUDY = ("router_wrist_prompt_no_labels", "router_wrist_prompt_noisy_labels")
 HEADERS = {
     "rgb_only": "w/o Multimodal",
@@ -126,6 +130,27 @@ def preset_summary(per_task: dict[str, Any]) -> dict[str, Any]:
     return {"tasks": summary["tasks"], **summary["overall"]}
 
 
+def paired_vs_static(
+    pipeline: Pipeline, presets: list[str], tasks: tuple[str, ...]
+) -> dict[str, dict[str, Any]]:
+    """Each preset's average sub-task success minus static fusion's, paired trial by trial
+    (every preset is evaluated on the same seeds), with a bootstrap 95% interval."""
+    if BASELINE not in presets:
+        return {}
+
+    def per_trial(preset: str) -> dict[str, float]:
+        scores = {}
+        for task in tasks:
+            results = json.loads((pipeline.eval_dir(preset, task) / "results.json").read_text())
+            for episode in results["tasks"][task]["episodes"]:
+                done = list(episode["subtask_success"].values())
+                scores[f"{task}/{episode['seed']}"] = sum(done) / len(done)
+        return scores
+
+    baseline = per_trial(BASELINE)
+    return {p: paired_difference(per_trial(p), baseline) for p in presets if p != BASELINE}
+
+
 def write_outputs(
     table: dict[str, dict[str, Any]],
     offline: dict[str, dict[str, Any]],
@@ -156,6 +181,7 @@ def write_outputs(
         },
         "presets": {p: preset_summary(t) for p, t in table.items()},
         "offline": offline,
+        "paired_vs_static": paired_vs_static(pipeline, list(table), config.tasks),
         "stage_seconds": pipeline.times(),
         "wall_clock_seconds": pipeline.wall_clock()["seconds"],
     }
@@ -208,6 +234,23 @@ def to_markdown(payload: dict[str, Any]) -> str:
         for n in names
     ]
     lines.append("| **Average SR** | | " + " | ".join(cells) + " |")
+    paired = payload.get("paired_vs_static") or {}
+    if paired:
+
+        def points(d: dict[str, Any] | None) -> str:
+            if d is None:
+                return "—"
+            low, high = (100 * x for x in d["ci95"])
+            return f"{100 * d['mean']:+.1f} [{low:+.1f}, {high:+.1f}]"
+
+        cells = [points(paired.get(n)) for n in names]
+        lines.append(f"| **Δ vs {HEADERS[BASELINE]}, paired** | | " + " | ".join(cells) + " |")
+        lines += [
+            "",
+            f"Δ: average sub-task success minus {HEADERS[BASELINE]}'s, in points, paired by "
+            "evaluation seed (every preset meets the same layouts), with a bootstrap 95% "
+            "interval over the trials.",
+        ]
     routed = [n for n in names if any(presets[n]["tasks"][t].get("router") for t in tasks)]
     if routed:
         lines += ["", "Router agreement with the oracle labels (top-1 view in the oracle set):", ""]

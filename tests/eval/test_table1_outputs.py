@@ -50,6 +50,7 @@ def test_markdown_and_figure_from_a_synthetic_study(tmp_path):
             "rgb_only": _offline(0.9),
             "router_wrist_prompt": _offline(0.4),
         },
+        "paired_vs_static": {"router_wrist_prompt": {"mean": 0.5, "ci95": [0.25, 0.75]}},
         "stage_seconds": {"collect": 3.0, "train_rgb_only": 10.0},
     }
     text = bench.to_markdown(payload)
@@ -57,6 +58,7 @@ def test_markdown_and_figure_from_a_synthetic_study(tmp_path):
     assert "| a | first | 0% (0/50)" in text
     assert "Router: Wrist + Prompt" in text and "w/o Multimodal" in text
     assert "**17.0%**" in text  # task a of the router: (9 + 8) / 100
+    assert "| **Δ vs w/ Multimodal, paired** | | — | +50.0 [+25.0, +75.0] |" in text
     assert "| a | grasping (12) | 0.25 | 1.00 | 0.900 | **0.400** |" in text  # best in bold
     stored = payload["presets"]["rgb_only"]["tasks"]["a"]["chain"][0]
     stored["ci95"][0] = 6.9e-18  # a 0/50 bound as the old Wilson code stored it
