@@ -253,15 +253,29 @@ def to_markdown(payload: dict[str, Any]) -> str:
         ]
     routed = [n for n in names if any(presets[n]["tasks"][t].get("router") for t in tasks)]
     if routed:
-        lines += ["", "Router agreement with the oracle labels (top-1 view in the oracle set):", ""]
-        lines += ["| preset | " + " | ".join(tasks) + " |", "|---|" + "---|" * len(tasks)]
+        offline = payload.get("offline") or {}
+        lines += [
+            "",
+            "Router agreement with the oracle labels: share of steps whose top-weighted view is "
+            "one the oracle marks active. Closed loop, the oracle follows the env's phase "
+            "estimate (the expert's stage machine, which moves on by timeout when a policy "
+            "stalls); on the held-out demonstrations it follows the true phase.",
+            "",
+            "| preset | " + " | ".join(f"{t} (closed loop / held-out)" for t in tasks) + " |",
+            "|---|" + "---|" * len(tasks),
+        ]
+
+        def top1(router: dict[str, Any] | None) -> str:
+            return "—" if not router else f"{router['top1_in_oracle']:.2f}"
+
         for n in routed:
-            vals = [presets[n]["tasks"][t].get("router") or {} for t in tasks]
-            lines.append(
-                f"| {HEADERS.get(n, n)} | "
-                + " | ".join(f"{v.get('top1_in_oracle', float('nan')):.2f}" for v in vals)
-                + " |"
-            )
+            held = offline.get(n, {}).get("tasks", {})
+            cells = [
+                f"{top1(presets[n]['tasks'][t].get('router'))} / "
+                f"{top1(held.get(t, {}).get('router'))}"
+                for t in tasks
+            ]
+            lines.append(f"| {HEADERS.get(n, n)} | " + " | ".join(cells) + " |")
     if payload.get("offline"):
         lines += offline_markdown(payload["offline"], payload["protocol"])
     times = payload["stage_seconds"]

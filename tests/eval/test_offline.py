@@ -47,6 +47,8 @@ def test_error_by_phase_covers_every_strided_frame_and_repeats_exactly(tiny_run,
     assert phase["frames"] == first["frames"]
     assert phase["labels"] == {"external": 1.0, "thermal": 1.0, "tactile": 1.0}
     assert 0 < first["error"] < float("inf")
+    router = first["tasks"]["battery_sorting"]["router"]  # labels all 1: any top view agrees
+    assert router["steps"] == first["frames"] and router["top1_in_oracle"] == 1.0
 
 
 def test_error_by_phase_refuses_a_mismatched_dataset(tiny_run, policy):

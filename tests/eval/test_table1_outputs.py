@@ -53,7 +53,11 @@ def test_markdown_and_figure_from_a_synthetic_study(tmp_path):
         "paired_vs_static": {"router_wrist_prompt": {"mean": 0.5, "ci95": [0.25, 0.75]}},
         "stage_seconds": {"collect": 3.0, "train_rgb_only": 10.0},
     }
+    router = payload["presets"]["router_wrist_prompt"]["tasks"]
+    router["a"]["router"] = {"top1_in_oracle": 0.5}
+    payload["offline"]["router_wrist_prompt"]["tasks"]["a"]["router"] = {"top1_in_oracle": 0.75}
     text = bench.to_markdown(payload)
+    assert "| Router: Wrist + Prompt | 0.50 / 0.75 | — / — |" in text  # task b: no router logged
     assert "REDUCED" in text
     assert "| a | first | 0% (0/50)" in text
     assert "Router: Wrist + Prompt" in text and "w/o Multimodal" in text

@@ -23,6 +23,7 @@ from selvla.core.constants import (
 )
 from selvla.core.errors import InvalidValueError
 from selvla.data.dataset import Dataset
+from selvla.eval.report import weight_agreement
 from selvla.model import Policy
 
 HELDOUT_SEED_START = 200_000
@@ -58,8 +59,9 @@ def action_error_by_phase(
 
     The dataset must load the policy's views and horizon, with camera labels (reported beside
     each phase as the share of its frames where each routed view is labelled active).
-    Returns {task: {"phases": {phase: {"frames", "error", "labels": {view: share}}},
-    "error", "frames"}}, plus "error" and "frames" over everything.
+    Returns {"tasks": {task: {"phases": {phase: {"frames", "error", "labels": {view: share}}},
+    "error", "frames", "router"}}, "error", "frames"}; "router" is `weight_agreement` of the
+    router's weights with the labels on these true phases (None without a router).
     """
     if stride < 1:
         raise InvalidValueError(f"stride must be >= 1, got {stride}")
@@ -74,16 +76,20 @@ def action_error_by_phase(
     generator = torch.Generator().manual_seed(seed)
     errors: dict[tuple[str, str], list[float]] = defaultdict(list)
     labels: dict[tuple[str, str], list[np.ndarray]] = defaultdict(list)
+    # per task, per frame: (router weights [K-1], oracle labels [K-1])
+    routed: dict[str, list[tuple[np.ndarray, np.ndarray]]] = defaultdict(list)
     for batch in loader:
         target = batch[ACTION]
         noise = torch.randn(target.shape, generator=generator)
-        predicted, _ = policy.predict_action_chunk(batch, noise=noise.to(policy.device))
+        predicted, weights = policy.predict_action_chunk(batch, noise=noise.to(policy.device))
         error = chunk_error(policy, predicted.cpu(), target, batch[ACTION_IS_PAD])
         for i, value in enumerate(error.tolist()):
             task = dataset.reader.episode(int(batch[EPISODE_INDEX][i])).task_name
             key = (task, PHASES[int(batch[PHASE][i])])
             errors[key].append(value)
             labels[key].append(batch[CAMERA_LABELS][i].numpy())
+            if weights is not None:
+                routed[task].append((weights[i].cpu().numpy(), batch[CAMERA_LABELS][i].numpy()))
     tasks = list(dict.fromkeys(task for task, _ in errors))
     result: dict[str, Any] = {}
     for task in tasks:
@@ -98,7 +104,10 @@ def action_error_by_phase(
                 "labels": dict(zip(ROUTED_VIEWS, map(float, share), strict=True)),
             }
         values = [v for phase in phases for v in errors[(task, phase)]]
-        entry.update(error=float(np.mean(values)), frames=len(values))
+        entry.update(error=float(np.mean(values)), frames=len(values), router=None)
+        if routed[task]:
+            logged, oracle = (np.stack(column) for column in zip(*routed[task], strict=True))
+            entry["router"] = weight_agreement(logged, oracle)
         result[task] = entry
     everything = [v for vs in errors.values() for v in vs]
     return {"tasks": result, "error": float(np.mean(everything)), "frames": len(everything)}

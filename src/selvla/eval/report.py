@@ -14,26 +14,29 @@ from selvla.eval.rollout import Episode
 from selvla.eval.wilson import rate_with_interval
 
 
-def router_agreement(episodes: list[Episode]) -> dict[str, float] | None:
-    """How the logged router weights match the oracle labels, over every logged step.
+def weight_agreement(weights: np.ndarray, oracle: np.ndarray) -> dict[str, float]:
+    """How router weights [N, K-1] match oracle labels [N, K-1], over the N steps.
 
     top1_in_oracle: the view with the largest weight is one the oracle marks active (steps
     where the oracle marks none are skipped). mae: mean |w − label| over views and steps.
     """
-    weights = [e.weights for e in episodes if len(e.weights) and np.isfinite(e.weights).all()]
-    if not weights:
-        return None
-    w = np.concatenate(weights)
-    o = np.concatenate(
-        [e.oracle for e in episodes if len(e.weights) and np.isfinite(e.weights).all()]
-    )
-    active = o.sum(axis=1) > 0
-    top1 = o[np.arange(len(o)), w.argmax(axis=1)] > 0.5
+    active = oracle.sum(axis=1) > 0
+    top1 = oracle[np.arange(len(oracle)), weights.argmax(axis=1)] > 0.5
     return {
         "top1_in_oracle": float(top1[active].mean()) if active.any() else float("nan"),
-        "mae": float(np.abs(w - o).mean()),
-        "steps": len(w),
+        "mae": float(np.abs(weights - oracle).mean()),
+        "steps": len(weights),
     }
+
+
+def router_agreement(episodes: list[Episode]) -> dict[str, float] | None:
+    """`weight_agreement` over every logged step of the routed episodes; None without a router."""
+    routed = [e for e in episodes if len(e.weights) and np.isfinite(e.weights).all()]
+    if not routed:
+        return None
+    return weight_agreement(
+        np.concatenate([e.weights for e in routed]), np.concatenate([e.oracle for e in routed])
+    )
 
 
 def summarize_task(task: str, subtasks: tuple[str, ...], episodes: list[Episode]) -> dict[str, Any]:
