@@ -14,10 +14,15 @@ def test_missing_dataset_is_one_clear_line(capsys, tmp_path):
     assert "does not exist" in capsys.readouterr().err
 
 
+SMALL = ["--size", "tiny", "--batch-size", "4", "--warmup-steps", "0"]
+
+
+def _run_args(tiny_dataset, tmp_path):
+    return ["--data", str(tiny_dataset), "--out", str(tmp_path / "run"), "--no-progress"]
+
+
 def test_cli_trains_and_resumes(tiny_dataset, tmp_path, capsys):
-    out = str(tmp_path / "run")
-    common = ["--data", str(tiny_dataset), "--out", out, "--no-progress"]
-    small = ["--size", "tiny", "--batch-size", "4", "--warmup-steps", "0"]
+    common, small = _run_args(tiny_dataset, tmp_path), SMALL
     assert main(["train", "--preset", "rgb_only", *small, "--steps", "1", *common]) == 0
     # --resume without --preset continues the saved config; --steps extends the run
     assert main(["train", "--resume", "--steps", "2", *common]) == 0
@@ -28,9 +33,7 @@ def test_cli_trains_and_resumes(tiny_dataset, tmp_path, capsys):
 
 
 def test_resume_refuses_a_shorter_run_or_another_config(tiny_dataset, tmp_path, capsys):
-    out = str(tmp_path / "run")
-    common = ["--data", str(tiny_dataset), "--out", out, "--no-progress"]
-    small = ["--size", "tiny", "--batch-size", "4", "--warmup-steps", "0"]
+    common, small = _run_args(tiny_dataset, tmp_path), SMALL
     assert main(["train", "--preset", "rgb_only", *small, "--steps", "2", *common]) == 0
     capsys.readouterr()
     assert main(["train", "--resume", "--steps", "1", *common]) == 2
