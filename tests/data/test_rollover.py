@@ -12,7 +12,7 @@ import pytest
 import torch
 from synthetic import SIZE, make_episodes
 
-from selvla.core.constants import CAMERA_LABELS, EPISODE_INDEX, FPS, VIEWS, image_key
+from selvla.core.constants import CAMERA_LABELS, EPISODE_INDEX, FPS, FRAME_INDEX, VIEWS, image_key
 from selvla.data import (
     Dataset,
     DatasetReader,
@@ -131,9 +131,13 @@ def test_reader_and_loader_see_what_one_file_gives(rolled_root, one_file_root):
     rolled, one = DatasetReader(rolled_root), DatasetReader(one_file_root, cache_dir=None)
     assert len(files(one_file_root, "data/chunk-*/file-*.parquet")) == 1
     assert rolled.data.equals(one.data)
-    for i in range(len(LENGTHS)):
-        for view in VIEWS:
-            np.testing.assert_array_equal(rolled.frames(i, view), one.frames(i, view))
+    # The two datasets are separate lossy encodes of the same images, and libx264 output can
+    # differ run to run by a level or two: compare them within codec tolerance, and the loader
+    # below exactly against the rolled dataset's own frames.
+    frames = {(i, v): rolled.frames(i, v) for i in range(len(LENGTHS)) for v in VIEWS}
+    for (i, view), got in frames.items():
+        assert got.shape == one.frames(i, view).shape
+        assert np.abs(got.astype(int) - one.frames(i, view)).mean() < 3.0, (i, view)
     first = Dataset(rolled_root, horizon=4)
     cached = Dataset(rolled_root, horizon=4)  # every video file now comes from its cache
     for view in VIEWS:  # each video file memory-mapped from its own cache, none joined in memory
@@ -145,6 +149,9 @@ def test_reader_and_loader_see_what_one_file_gives(rolled_root, one_file_root):
         for dataset in (first, cached):
             sample, expected = dataset[item], reference[item]
             assert sample.keys() == expected.keys()
+            episode, frame = int(expected[EPISODE_INDEX]), int(expected[FRAME_INDEX])
+            for view in VIEWS:
+                expected[image_key(view)] = torch.from_numpy(frames[(episode, view)][frame])
             for name, value in expected.items():
                 if isinstance(value, torch.Tensor):
                     assert torch.equal(sample[name], value), (item, name)
