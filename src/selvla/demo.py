@@ -4,7 +4,7 @@ Collects expert demonstrations of every task (oracle camera labels come with the
 task's per-phase rule), trains a CPU-sized routed policy (the paper's `router_wrist_prompt`),
 evaluates it closed-loop on unseen seeds, and writes `OUT/report.md` with the success table, a
 router-timeline plot and a video. Every stage is resumable: rerunning continues where an
-interrupted demo stopped. Thin: the work lives in `selvla.eval.pipeline`.
+interrupted demo stopped. Thin: the work lives in `selvla.study.pipeline`.
 """
 
 import argparse
@@ -16,9 +16,9 @@ from pathlib import Path
 from typing import Any
 
 from selvla.core import atomic
-from selvla.eval.pipeline import Pipeline, PipelineConfig
 from selvla.eval.report import summarize, to_markdown
 from selvla.eval.rollout import EVAL_SEED_START
+from selvla.study.pipeline import Pipeline, PipelineConfig
 
 DEFAULTS = {
     "episodes": 12,

@@ -1,13 +1,8 @@
-import sys
-from pathlib import Path
+"""A finished 3-episode dataset (two tasks, 16 px gradients) shared by the data tests."""
 
 import pytest
-import torch
 
-sys.path.insert(0, str(Path(__file__).parent))
-torch.set_num_threads(1)
-
-from synthetic import make_episodes, write_dataset  # noqa: E402
+from synthetic import make_episodes, write_dataset
 
 TASKS = ["battery_sorting", "battery_sorting", "wire_selection"]
 LENGTHS = [20, 7, 13]

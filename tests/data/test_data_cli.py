@@ -6,10 +6,10 @@ import types
 
 import numpy as np
 import pytest
-from synthetic import make_episode
 
 from selvla.cli import main
-from selvla.data import DatasetReader, video
+from selvla.data import DatasetReader, collect_cli, layout, video
+from synthetic import make_episode
 
 
 def test_data_info(dataset_root, capsys):
@@ -52,8 +52,19 @@ def fake_sim(monkeypatch):
         episode.success = {"sub": seed != 1}
         return episode
 
+    class FakeExpert:
+        """`SimExpert`'s interface over the fake `run_expert` (looked up per call, so a test
+        may swap it)."""
+
+        def __call__(self, task, seed, image_size=64, views=()):
+            return module.run_expert(task, seed, image_size=image_size, views=views)
+
+        def close(self):
+            pass
+
     module.run_expert = run_expert
     monkeypatch.setitem(sys.modules, "selvla.sim", module)
+    monkeypatch.setattr(collect_cli, "SimExpert", FakeExpert)
     return calls
 
 
@@ -85,10 +96,10 @@ def test_collection_recorded_before_the_size_limits_existed_is_complete(tmp_path
     argv = ["collect", "--task", "wire_selection", "--episodes", "1", "--out", str(out),
             "--image-size", "16", "--no-progress"]  # fmt: skip
     assert main(argv) == 0
-    recorded = json.loads((out / "meta/selvla_collection.json").read_text())
+    recorded = json.loads((out / layout.COLLECTION_PATH).read_text())
     for name in ("data_files_size_in_mb", "video_files_size_in_mb", "chunks_size"):
         del recorded["config"][name]
-    (out / "meta/selvla_collection.json").write_text(json.dumps(recorded))
+    (out / layout.COLLECTION_PATH).write_text(json.dumps(recorded))
     capsys.readouterr()
     assert main(argv) == 0
     assert "already complete" in capsys.readouterr().out

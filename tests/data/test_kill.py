@@ -10,15 +10,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from synthetic import SIZE, make_episode
 
 from selvla.core.constants import ACTION, image_key
 from selvla.core.errors import DatasetError
 from selvla.data import DatasetReader, DatasetWriter, WriterConfig, layout
+from synthetic import SIZE, make_episode
 
 WRITER = f"""
 import sys
-sys.path.insert(0, {str(Path(__file__).parent)!r})
+sys.path.insert(0, {str(Path(__file__).parents[1])!r})  # tests/, where synthetic is
 from synthetic import SIZE, make_episode
 from selvla.data import DatasetWriter, WriterConfig
 writer = DatasetWriter(sys.argv[1], WriterConfig(image_size=(SIZE, SIZE)))

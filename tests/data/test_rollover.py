@@ -10,7 +10,6 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 import torch
-from synthetic import SIZE, make_episodes
 
 from selvla.core.constants import CAMERA_LABELS, EPISODE_INDEX, FPS, FRAME_INDEX, VIEWS, image_key
 from selvla.data import (
@@ -23,6 +22,7 @@ from selvla.data import (
 )
 from selvla.data import labels as labels_module
 from selvla.data.layout import BYTES_PER_MB
+from synthetic import SIZE, make_episodes, write_dataset
 
 LENGTHS = [20, 7, 13, 9, 16, 11]
 ROLLING = WriterConfig(
@@ -39,13 +39,6 @@ ONE_PER_FILE = WriterConfig(
 )
 
 
-def write(root, config, episodes):
-    with DatasetWriter(root, config) as writer:
-        for episode in episodes:
-            writer.add_episode(episode)
-        return writer.finalize()
-
-
 @pytest.fixture(scope="module")
 def six():
     return make_episodes(LENGTHS)
@@ -53,7 +46,7 @@ def six():
 
 @pytest.fixture(scope="module")
 def one_file_root(tmp_path_factory, six):
-    return write(tmp_path_factory.mktemp("one") / "ds", WriterConfig(image_size=(SIZE, SIZE)), six)
+    return write_dataset(tmp_path_factory.mktemp("one") / "ds", six)
 
 
 @pytest.fixture(scope="module")
@@ -84,7 +77,7 @@ def numbered(count, chunks_size):
 
 
 def test_an_episode_larger_than_the_limit_gets_its_own_file(tmp_path, six):
-    root = write(tmp_path / "ds", ONE_PER_FILE, six)
+    root = write_dataset(tmp_path / "ds", six, config=ONE_PER_FILE)
     expected = [(0, 0), (0, 1), (0, 2), (0, 3), (1, 0), (1, 1)]
     assert files(root, "data/chunk-*/file-*.parquet") == expected
     for view in VIEWS:

@@ -1,12 +1,9 @@
 """Round trip with the real simulator: collect 2 expert episodes, load them, same values."""
 
-import os
-
 import numpy as np
 import pytest
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-sim = pytest.importorskip("selvla.sim")
+sim = pytest.importorskip("selvla.sim")  # MuJoCo renders headless: see tests/conftest.py
 
 from selvla.core.constants import (  # noqa: E402
     ACTION,

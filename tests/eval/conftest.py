@@ -2,26 +2,21 @@
 
 import numpy as np
 import pytest
-import torch
 
-from selvla.core.constants import ACTION_DIM, ROUTED_VIEWS, STATE_DIM, VIEWS
+from selvla.core.constants import ROUTED_VIEWS
 from selvla.core.episode import Episode
-
-torch.set_num_threads(1)
+from synthetic import make_episode
 
 
 def _episode(length: int, seed: int, size: int = 32) -> Episode:
-    rng = np.random.default_rng(seed)
-    return Episode(
-        task="battery_sorting",
-        prompt="Sort the batteries.",
-        seed=seed,
-        images={v: rng.integers(0, 255, (length, size, size, 3), np.uint8) for v in VIEWS},
-        state=rng.normal(size=(length, STATE_DIM)).astype(np.float32) * 0.1,
-        action=rng.normal(size=(length, ACTION_DIM)).astype(np.float32) * 0.1,
+    return make_episode(
+        length,
+        seed,
+        size=size,
+        pixels="noise",
+        scale=0.1,
         phase=np.zeros(length, dtype=np.int64),
-        camera_labels={"oracle": np.ones((length, len(ROUTED_VIEWS)), np.float32)},
-        success={"sub": True},
+        camera_labels=np.ones((length, len(ROUTED_VIEWS)), np.float32),
     )
 
 

@@ -7,7 +7,7 @@ from eval_fakes import SPEC, FakeEnv, FakePolicy
 from selvla.core.errors import InvalidValueError
 from selvla.eval.evaluator import Evaluator
 from selvla.eval.report import summarize_task
-from selvla.eval.rollout import Episode, RolloutConfig
+from selvla.eval.rollout import RolloutConfig, TrialResult
 from selvla.eval.wilson import wilson_interval
 
 
@@ -94,7 +94,7 @@ def test_wilson_interval_matches_known_values():
 def test_chain_is_the_long_horizon_curve():
     def ep(a, b):
         empty = np.zeros((0, 3), np.float32)
-        return Episode(0, {"a": a, "b": b}, 1, empty, empty, np.zeros(0, np.int64))
+        return TrialResult(0, {"a": a, "b": b}, 1, empty, empty, np.zeros(0, np.int64))
 
     summary = summarize_task("t", ("a", "b"), [ep(True, True), ep(True, False), ep(False, True)])
     assert [c["successes"] for c in summary["chain"]] == [2, 1]

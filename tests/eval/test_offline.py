@@ -9,7 +9,7 @@ from selvla.core.errors import InvalidValueError
 from selvla.data.dataset import Dataset
 from selvla.eval.offline import action_error_by_phase, chunk_error
 from selvla.model import Policy
-from selvla.train.trainer import POLICY_DIR
+from selvla.train.run_folder import POLICY_DIR
 
 
 @pytest.fixture(scope="module")

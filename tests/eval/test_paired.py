@@ -1,7 +1,5 @@
 """The paired comparison of two policies on the same evaluation seeds."""
 
-import json
-
 import numpy as np
 import pytest
 
@@ -28,30 +26,3 @@ def test_pairing_requires_the_same_trials():
         paired_difference({"t/1": 1.0, "t/2": 0.0}, {"t/1": 0.0})
     with pytest.raises(InvalidValueError, match="at least one"):
         paired_difference({}, {})
-
-
-def test_table1_pairs_every_preset_with_static_fusion_by_seed(tmp_path):
-    from test_table1_outputs import _bench
-
-    bench = _bench()
-
-    class Folders:
-        def eval_dir(self, preset, task):
-            return tmp_path / preset / task
-
-    def write(preset, successes):
-        episodes = [
-            {"seed": 100000 + i, "subtask_success": {"a": s, "b": False}}
-            for i, s in enumerate(successes)
-        ]
-        (tmp_path / preset / "t").mkdir(parents=True)
-        (tmp_path / preset / "t" / "results.json").write_text(
-            json.dumps({"tasks": {"t": {"episodes": episodes}}})
-        )
-
-    write("static_multimodal", [True, False, False, False])
-    write("router_wrist_prompt", [True, True, True, False])
-    paired = bench.paired_vs_static(Folders(), ["static_multimodal", "router_wrist_prompt"], ("t",))
-    assert list(paired) == ["router_wrist_prompt"]
-    assert paired["router_wrist_prompt"]["mean"] == pytest.approx(0.25)  # 2 trials x 1/2 of 4
-    assert bench.paired_vs_static(Folders(), ["router_wrist_prompt"], ("t",)) == {}

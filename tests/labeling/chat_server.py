@@ -1,14 +1,18 @@
-"""A chat-completions server on 127.0.0.1 for the tests: scripted answers, errors and delays."""
+"""A chat-completions server on 127.0.0.1 for the tests: scripted answers and errors.
+
+A script that must hold its answer (a slow server, requests that must overlap) blocks on a
+`threading.Event` or `Barrier` the test controls: the script runs in the request's own thread,
+and an event says what happened where a sleep only guesses how long it takes.
+"""
 
 import json
 import threading
-import time
 from collections.abc import Callable
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
 
-Reply = tuple[int, Any, float]
-"""(HTTP status, body: a dict sent as JSON or a str as the answer content, delay in seconds)."""
+Reply = tuple[int, Any]
+"""(HTTP status, body: a dict sent as JSON or a str as the answer content)."""
 
 
 def completion(content: str) -> dict[str, Any]:
@@ -68,8 +72,7 @@ class ChatServer:
                 with server._lock:
                     server.requests.append(body)
                     n = len(server.requests) - 1
-                status, reply, delay = server.script(body, n)
-                time.sleep(delay)
+                status, reply = server.script(body, n)
                 if status != 200:
                     message = reply if isinstance(reply, str) else json.dumps(reply)
                     headers = {"Retry-After": "0"} if status == 429 else None

@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 
 from selvla.core.constants import OBS_STATE, PHASE, PHASES
+from selvla.labeling.pipeline import GRIPPER_INDEX
 from selvla.labeling.workflow import Workflow, load_workflow
+from synthetic import make_episode
 
 GOLDEN = Path(__file__).parent / "golden"
 
@@ -26,7 +28,9 @@ class Meta:
 
 
 class FakeSource:
-    """Episodes of the toy workflow: per-frame phases stepping through it, random pixels."""
+    """Synthetic episodes of a workflow behind the pipeline's `EpisodeSource`: per-frame phases
+    step through the workflow (cut at random places drawn from `seed`, or `given_steps`), the
+    gripper is closed in steps 1 and 2, the pixels are noise."""
 
     def __init__(
         self,
@@ -40,40 +44,34 @@ class FakeSource:
             Meta(i, "Pick the warm cube.", workflow.task, n) for i, n in enumerate(lengths)
         ]
         self._steps = {}
-        self._frames = {}
-        self._state = {}
+        self._episodes = {}
         for meta in self.episodes:
             n = meta.length
-            cuts = np.sort(rng.choice(np.arange(1, n), len(workflow.steps) - 1, replace=False))
-            steps = np.searchsorted(cuts, np.arange(n), side="right")
-            if given_steps is not None:
+            if given_steps is None:
+                cuts = np.sort(rng.choice(np.arange(1, n), len(workflow.steps) - 1, replace=False))
+                steps = np.searchsorted(cuts, np.arange(n), side="right")
+            else:
                 steps = np.asarray(given_steps[meta.index])
+            phase = np.array([PHASES.index(workflow.phase_names[s]) for s in steps], np.int64)
+            episode = make_episode(
+                n, meta.index, workflow.task, pixels="noise", phase=phase, prompt=meta.prompt
+            )
+            episode.state[:, GRIPPER_INDEX] = np.isin(steps, [1, 2]).astype(np.float32)
             self._steps[meta.index] = steps
-            self._frames[meta.index] = {
-                v: rng.integers(0, 255, (n, 16, 16, 3), dtype=np.uint8)
-                for v in ("wrist", "external", "thermal", "tactile")
-            }
-            state = rng.normal(size=(n, 7)).astype(np.float32)
-            state[:, 6] = np.isin(steps, [1, 2]).astype(np.float32)
-            self._state[meta.index] = state
-        names = workflow.phase_names
-        self._phase = {
-            e: np.array([PHASES.index(names[s]) for s in steps], np.int64)
-            for e, steps in self._steps.items()
-        }
+            self._episodes[meta.index] = episode
 
     def steps(self, episode_index: int) -> np.ndarray:
         return self._steps[episode_index]
 
     def frames(self, episode_index: int, view: str) -> np.ndarray:
-        return self._frames[episode_index][view]
+        return self._episodes[episode_index].images[view]
 
     def column(self, key: str, episode_index: int | None = None) -> np.ndarray:
         assert episode_index is not None
         if key == OBS_STATE:
-            return self._state[episode_index]
+            return self._episodes[episode_index].state
         if key == PHASE:
-            return self._phase[episode_index]
+            return self._episodes[episode_index].phase
         raise KeyError(key)
 
 

@@ -8,48 +8,40 @@ import pytest
 from chat_server import ChatServer
 
 from selvla.cli import main as selvla
-from selvla.core.constants import ACTION_DIM, PHASES, STATE_DIM, VIEWS
+from selvla.core.constants import PHASES
 from selvla.core.episode import Episode
 from selvla.core.errors import DatasetError
 from selvla.labeling import commands
 from selvla.labeling.chunking import ChunkConfig
 from selvla.labeling.openai_backend import OpenAIBackend, OpenAIConfig
 from selvla.labeling.pipeline import LabelConfig, LabelingError
-from selvla.labeling.workflow import builtin_workflow
+from selvla.labeling.workflow import Workflow, builtin_workflow, load_workflow
+from synthetic import make_episode, write_dataset
 
-SIZE = 16
 WORKFLOW = builtin_workflow("battery_sorting")
+PROMPT = "Put the normal battery on the conveyor and discard the overheated battery."
 
 
-def episode(seed: int, length: int = 168) -> Episode:
-    """A battery-sorting episode whose phases follow the workflow, 12 frames per step."""
-    rng = np.random.default_rng(seed)
-    steps = np.minimum(np.arange(length) // 12, len(WORKFLOW.steps) - 1)
-    phase = np.array([PHASES.index(WORKFLOW.phase_names[s]) for s in steps], np.int64)
-    state = rng.normal(size=(length, STATE_DIM)).astype(np.float32)
-    return Episode(
-        task="battery_sorting",
-        prompt="Put the normal battery on the conveyor and discard the overheated battery.",
-        seed=seed,
-        images={v: rng.integers(0, 255, (length, SIZE, SIZE, 3), dtype=np.uint8) for v in VIEWS},
-        state=state,
-        action=rng.normal(size=(length, ACTION_DIM)).astype(np.float32),
-        phase=phase,
-        camera_labels={"oracle": WORKFLOW.camera_labels(steps)},
-        success={"normal_battery_on_conveyor": True, "hot_battery_in_bin": True},
+def episode(
+    seed: int, length: int = 168, workflow: Workflow = WORKFLOW, frames_per_step: int = 12
+) -> Episode:
+    """An episode of `workflow`'s task whose phases and oracle labels follow its steps."""
+    steps = np.minimum(np.arange(length) // frames_per_step, len(workflow.steps) - 1)
+    return make_episode(
+        length,
+        seed,
+        workflow.task,
+        pixels="noise",
+        phase=np.array([PHASES.index(workflow.phase_names[s]) for s in steps], np.int64),
+        camera_labels=workflow.camera_labels(steps),
+        prompt=PROMPT,
     )
 
 
 @pytest.fixture
 def dataset(tmp_path_factory):
-    from selvla.data import DatasetWriter, WriterConfig
-
     root = tmp_path_factory.mktemp("labeling") / "ds"
-    with DatasetWriter(root, WriterConfig(image_size=(SIZE, SIZE))) as writer:
-        for seed in range(2):
-            writer.add_episode(episode(seed))
-        writer.finalize()
-    return root
+    return write_dataset(root, [episode(seed) for seed in range(2)])
 
 
 def sources(root):
@@ -87,7 +79,7 @@ def test_openai_run_over_http_decodes_video_and_writes(dataset):
         "cameras": {"external": False, "thermal": True, "tactile": False},
         "summary": "moving above the batteries",
     }
-    with ChatServer(lambda body, n: (200, json.dumps(answer), 0.0)) as server:
+    with ChatServer(lambda body, n: (200, json.dumps(answer))) as server:
         backend = OpenAIBackend(OpenAIConfig(base_url=server.url, model="test-vlm", concurrency=2))
         report = commands.label_dataset(dataset, backend, LabelConfig(), progress=False)
     assert report["written"] and report["asked"] == 12
@@ -100,7 +92,7 @@ def test_openai_run_over_http_decodes_video_and_writes(dataset):
 
 
 def test_a_failing_server_writes_nothing(dataset):
-    with ChatServer(lambda body, n: (500, "GPU fell off", 0.0)) as server:
+    with ChatServer(lambda body, n: (500, "GPU fell off")) as server:
         config = OpenAIConfig(base_url=server.url, model="test-vlm", max_retries=1, backoff_s=0.001)
         with pytest.raises(LabelingError, match=r"12 of 12 chunks have no valid answer.*HTTP 500"):
             commands.label_dataset(dataset, OpenAIBackend(config), LabelConfig(), progress=False)
@@ -147,19 +139,9 @@ def test_cli_verbs_and_their_errors(dataset, capsys):
 
 
 def test_a_users_own_task_needs_its_workflow_file(tmp_path, capsys):
-    from selvla.data import DatasetWriter, WriterConfig
-    from selvla.labeling.workflow import load_workflow
-
     toy = Path(__file__).parent / "golden" / "toy_workflow.yaml"
-    workflow = load_workflow(toy)
-    mine = episode(0, length=90)
-    steps = np.minimum(np.arange(90) // 18, len(workflow.steps) - 1)
-    mine.task = "toy_pick"
-    mine.phase = np.array([PHASES.index(workflow.phase_names[s]) for s in steps], np.int64)
-    mine.camera_labels = {"oracle": workflow.camera_labels(steps)}
-    with DatasetWriter(tmp_path / "mine", WriterConfig(image_size=(SIZE, SIZE))) as writer:
-        writer.add_episode(mine)
-        writer.finalize()
+    mine = episode(0, length=90, workflow=load_workflow(toy), frames_per_step=18)
+    write_dataset(tmp_path / "mine", [mine])
     argv = ["label", "run", str(tmp_path / "mine"), "--backend", "oracle"]
     assert selvla(argv) == 2
     assert "task 'toy_pick' has no shipped workflow" in capsys.readouterr().err

@@ -3,6 +3,8 @@
 import base64
 import json
 import socket
+import threading
+import time
 
 import numpy as np
 import pytest
@@ -63,7 +65,7 @@ def free_port() -> int:
 
 def test_good_answer_and_the_request_on_the_wire(toy_workflow, make_source, tmp_path):
     request = a_request(toy_workflow, make_source, tmp_path)
-    with ChatServer(lambda body, n: (200, json.dumps(VALID), 0.0)) as server:
+    with ChatServer(lambda body, n: (200, json.dumps(VALID))) as server:
         text = backend(server.url).complete(request)
     assert json.loads(text) == VALID
     (sent,) = server.requests
@@ -80,7 +82,7 @@ def test_good_answer_and_the_request_on_the_wire(toy_workflow, make_source, tmp_
 
 def test_429_and_500_are_retried_with_backoff(toy_workflow, make_source, tmp_path):
     request = a_request(toy_workflow, make_source, tmp_path)
-    replies = [(429, "slow down", 0.0), (500, "oops", 0.0), (200, json.dumps(VALID), 0.0)]
+    replies = [(429, "slow down"), (500, "oops"), (200, json.dumps(VALID))]
     with ChatServer(lambda body, n: replies[n]) as server:
         assert json.loads(backend(server.url).complete(request))["phase"] == "approaching"
     assert len(server.requests) == 3
@@ -89,7 +91,7 @@ def test_429_and_500_are_retried_with_backoff(toy_workflow, make_source, tmp_pat
 def test_persistent_5xx_fails_after_the_retries(toy_workflow, make_source, tmp_path):
     request = a_request(toy_workflow, make_source, tmp_path)
     failing = pytest.raises(BackendError, match=r"HTTP 503 .* after 3 attempts")
-    with ChatServer(lambda body, n: (503, "overloaded", 0.0)) as server, failing as failure:
+    with ChatServer(lambda body, n: (503, "overloaded")) as server, failing as failure:
         backend(server.url).complete(request)
     assert failure.value.retryable and len(server.requests) == 3
 
@@ -97,16 +99,27 @@ def test_persistent_5xx_fails_after_the_retries(toy_workflow, make_source, tmp_p
 def test_400_is_not_retried(toy_workflow, make_source, tmp_path):
     request = a_request(toy_workflow, make_source, tmp_path)
     failing = pytest.raises(BackendError, match=r"HTTP 400 .*too many images")
-    with ChatServer(lambda body, n: (400, "too many images", 0.0)) as server, failing as failure:
+    with ChatServer(lambda body, n: (400, "too many images")) as server, failing as failure:
         backend(server.url).complete(request)
     assert not failure.value.retryable and len(server.requests) == 1
 
 
 def test_a_slow_server_times_out(toy_workflow, make_source, tmp_path):
     request = a_request(toy_workflow, make_source, tmp_path)
+    gave_up, second = threading.Event(), threading.Event()
+
+    def script(body, n):
+        if n == 1:
+            second.set()
+        gave_up.wait(30)  # answers only once the client has given up, however loaded the machine
+        return 200, json.dumps(VALID)
+
     failing = pytest.raises(BackendError, match=r"no answer from .* within 0.2 s after 2 attempts")
-    with ChatServer(lambda body, n: (200, json.dumps(VALID), 1.5)) as server, failing:
-        backend(server.url, timeout_s=0.2, max_retries=1).complete(request)
+    with ChatServer(script) as server:
+        with failing:
+            backend(server.url, timeout_s=0.2, max_retries=1).complete(request)
+        gave_up.set()
+        assert second.wait(30)  # the retry reached the server
     assert len(server.requests) == 2
 
 
@@ -120,9 +133,7 @@ def test_an_unreachable_server_is_named(toy_workflow, make_source, tmp_path):
 
 
 def test_preflight_names_the_served_models():
-    with ChatServer(
-        lambda body, n: (200, "", 0.0), models=("Qwen/Qwen3-VL-30B-A3B-Instruct",)
-    ) as s:
+    with ChatServer(lambda body, n: (200, ""), models=("Qwen/Qwen3-VL-30B-A3B-Instruct",)) as s:
         backend(s.url, model="Qwen/Qwen3-VL-30B-A3B-Instruct").preflight()
         with pytest.raises(BackendError, match="did you mean 'Qwen/Qwen3-VL-30B-A3B-Instruct'"):
             backend(s.url, model="Qwen/Qwen3-VL-30B-A3B-Instruc").preflight()
@@ -132,7 +143,7 @@ def test_invalid_json_is_re_asked_with_a_correction(toy_workflow, make_source, t
     """Through the pipeline: a bad answer is shown back to the model, the retry is used."""
     source = make_source(toy_workflow, [30])
     replies = ['{"phase": "approaching", "cameras": {', json.dumps(VALID)]
-    with ChatServer(lambda body, n: (200, replies[min(n, 1)], 0.0)) as server:
+    with ChatServer(lambda body, n: (200, replies[min(n, 1)])) as server:
         (result,) = label_episodes(source, labeler(toy_workflow, backend(server.url), tmp_path))
     assert result.counts["invalid"] == 1 and result.counts["failed"] == 0
     retry = server.requests[1]["messages"]
@@ -144,7 +155,7 @@ def test_invalid_json_is_re_asked_with_a_correction(toy_workflow, make_source, t
 def test_a_phase_outside_the_workflow_is_a_recorded_failure(toy_workflow, make_source, tmp_path):
     source = make_source(toy_workflow, [60])
     outside = json.dumps({**VALID, "phase": "rotating"})
-    with ChatServer(lambda body, n: (200, outside, 0.0)) as server:
+    with ChatServer(lambda body, n: (200, outside)) as server:
         lab = labeler(toy_workflow, backend(server.url), tmp_path, invalid_retries=1)
         (result,) = label_episodes(source, lab)
     assert result.counts["failed"] == 2 and result.counts["invalid"] == 4
@@ -158,7 +169,7 @@ def test_http_failures_end_as_failures_not_labels(toy_workflow, make_source, tmp
     from selvla.labeling.pipeline import LabelingError, check_failures, summarise
 
     source = make_source(toy_workflow, [30, 30])
-    with ChatServer(lambda body, n: (500, "down", 0.0)) as server:
+    with ChatServer(lambda body, n: (500, "down")) as server:
         results = label_episodes(source, labeler(toy_workflow, backend(server.url), tmp_path))
     summary = summarise(results)
     assert summary["failed"] == 2 and "HTTP 500" in summary["failures"][0]["error"]
@@ -167,31 +178,34 @@ def test_http_failures_end_as_failures_not_labels(toy_workflow, make_source, tmp
 
 
 def test_concurrency_is_bounded(toy_workflow, make_source, tmp_path):
-    import threading
-    import time
-
+    """concurrency=2: two requests in flight at once, never three. Each request waits at a
+    barrier of 2, which opens only while both are in flight (requests sent one at a time fail
+    there after 30 s), and the peak in flight must be 2."""
+    pair = threading.Barrier(2, timeout=30)
     active, peak, lock = [0], [0], threading.Lock()
 
     def script(body, n):
         with lock:
             active[0] += 1
             peak[0] = max(peak[0], active[0])
-        deadline = time.monotonic() + 1.0
-        while active[0] < 2 and time.monotonic() < deadline:  # wait for a partner request
-            time.sleep(0.005)
-        with lock:
-            peak[0] = max(peak[0], active[0])
-        time.sleep(0.02)
-        with lock:
-            active[0] -= 1
-        return 200, json.dumps(VALID), 0.0
+        try:
+            pair.wait()
+        except threading.BrokenBarrierError:
+            return 500, "no second request in flight within 30 s"
+        else:
+            time.sleep(0.02)  # holds the pair: a third request, were there one, would show
+            return 200, json.dumps(VALID)
+        finally:
+            with lock:
+                active[0] -= 1
 
-    source = make_source(toy_workflow, [30] * 6)
+    source = make_source(toy_workflow, [30] * 6)  # one chunk each: 6 requests, 3 pairs
     with ChatServer(script) as server:
         results = label_episodes(
             source, labeler(toy_workflow, backend(server.url, concurrency=2), tmp_path)
         )
-    assert len(results) == 6 and peak[0] == 2
+    assert len(results) == 6 and all(r.counts["failed"] == 0 for r in results)
+    assert len(server.requests) == 6 and peak[0] == 2
 
 
 def test_bad_configs():

@@ -1,6 +1,7 @@
 """The pipeline end to end on in-memory episodes: oracle answers, history, resume, failures."""
 
 import json
+import threading
 import warnings
 
 import numpy as np
@@ -164,22 +165,34 @@ def test_oracle_refuses_a_phase_outside_the_workflow(toy_workflow, make_source, 
 
 
 def test_a_crash_with_concurrency_drops_the_queued_episodes(toy_workflow, make_source, tmp_path):
-    import time
-
     source = make_source(toy_workflow, [60] * 20, given_steps=[STEPS_30[:60]] * 20)
+    crashed = threading.Event()
+    started = set()
 
-    class Slow(ScriptedBackend):
+    class Gated(ScriptedBackend):
+        """Two episodes at a time; every chunk but the crashing one waits for the crash to
+        reach the caller, so nothing runs on while the pipeline reacts to it."""
+
         max_concurrency = 2
 
         def complete(self, request):
-            time.sleep(0.01)
+            key = (request.chunk.episode_index, request.chunk.chunk_index)
+            started.add(key[0])
+            if key != self.crash_at:
+                assert crashed.wait(30)
             return super().complete(request)
 
-    backend = Slow(source, toy_workflow, crash_at=(1, 0))
+    backend = Gated(source, toy_workflow, crash_at=(0, 0))  # the result waited on first
+    before = set(threading.enumerate())
     with pytest.raises(RuntimeError, match="power cut"):
         label_episodes(source, make_labeler(toy_workflow, backend, tmp_path / "c.jsonl"))
-    time.sleep(0.2)  # episodes in flight may finish; the queued ones never start
-    assert len(backend.calls) < 20  # of 40 chunks
+    crashed.set()
+    for worker in set(threading.enumerate()) - before:  # the pool's: let them run out
+        worker.join(30)
+        assert not worker.is_alive()
+    # The crashed episode, the one in flight beside it, and at most the one its worker took
+    # before the queue was dropped: the 17 queued episodes never start.
+    assert started <= {0, 1, 2} and len(backend.calls) <= 4  # of 40 chunks
 
 
 def test_per_image_phases_resolve_phases_shorter_than_a_chunk(toy_workflow, make_source, tmp_path):

@@ -3,8 +3,6 @@ import torch
 
 from selvla.model.profiling import synthetic_normalizer
 
-torch.set_num_threads(1)  # five engineers share two cores
-
 
 @pytest.fixture
 def normalizer():

@@ -59,3 +59,21 @@ def test_schedule_warms_up_then_decays_to_the_floor():
     assert warmup_cosine(9, **kw) == pytest.approx(1.0)
     assert warmup_cosine(60, **kw) == pytest.approx(0.55)
     assert warmup_cosine(110, **kw) == pytest.approx(0.1)
+
+
+def test_every_policy_preset_with_a_router_is_routed():
+    from selvla.model.config import POLICY_PRESETS
+    from selvla.train.config import ROUTED_POLICIES
+
+    routed = {name for name, policy in POLICY_PRESETS.items() if policy.has_router}
+    assert set(ROUTED_POLICIES) == routed
+    # the hand-written list this replaced: deriving it changed nothing
+    assert set(ROUTED_POLICIES) == {
+        "router_wrist_prompt",
+        "router_wrist_state",
+        "router_external_prompt",
+    }
+    for name, config in TRAIN_PRESETS.items():
+        if config.policy_config().has_router:
+            assert config.policy in ROUTED_POLICIES, name
+            assert config.routing_loss_weight > 0 or config.labels == "no_labels", name

@@ -1,12 +1,13 @@
 """Atomic file writes: a reader sees the old file or the new one, never half of either."""
 
-import json
 import os
 import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
+
+from selvla.core import strict_json
 
 
 @contextmanager
@@ -40,4 +41,5 @@ def write_text(path: str | os.PathLike[str], text: str) -> None:
 
 
 def write_json(path: str | os.PathLike[str], obj: Any) -> None:
-    write_text(path, json.dumps(obj, indent=2, sort_keys=False) + "\n")
+    """Write `obj` as strict JSON (`selvla.core.strict_json`: NaN becomes null)."""
+    write_text(path, strict_json.dumps(obj, indent=2) + "\n")

@@ -69,9 +69,11 @@ def write_results(name: str, payload: dict[str, Any]) -> Path:
 
 
 def format_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
-    """A plain-text table; floats printed with 3 significant digits."""
+    """A plain-text table; floats printed with 3 significant digits, None (undefined) as —."""
 
     def cell(value: Any) -> str:
+        if value is None:
+            return "—"
         return f"{value:.3g}" if isinstance(value, float) else str(value)
 
     cells = [list(map(str, header))] + [[cell(v) for v in row] for row in rows]

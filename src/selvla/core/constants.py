@@ -55,6 +55,47 @@ FRAME_INDEX = "frame_index"
 TIMESTAMP = "timestamp"
 INDEX = "index"
 
+# --- Env observation and info keys ---------------------------------------------------------------
+# The sim env's own dicts, named as LeRobot's gym-aloha names them; the batch contract above is
+# what the loader and the rollout build from them.
+
+ENV_OBS_PIXELS = "pixels"
+"""Observation key of the rendered views: view → uint8[S, S, 3]."""
+
+ENV_OBS_AGENT_POS = "agent_pos"
+"""Observation key of the robot state: float32[STATE_DIM], 6 joint angles + gripper command."""
+
+INFO_TASK = "task"
+"""Info key of the task's prompt (str)."""
+
+INFO_PHASE = "phase"
+"""Info key of the current phase's name, one of `PHASES`."""
+
+INFO_PHASE_INDEX = "phase_index"
+"""Info key of the current phase as an index into `PHASES` (int)."""
+
+INFO_STAGE_INDEX = "stage_index"
+"""Info key of the scripted expert's stage index within the task (int)."""
+
+INFO_ORACLE_CAMERAS = "oracle_cameras"
+"""Info key of the oracle camera labels of the phase: float32[K-1] in `ROUTED_VIEWS` order."""
+
+INFO_SUBTASK_SUCCESS = "subtask_success"
+"""Info key of sub-task success: {sub-task name: bool}."""
+
+INFO_IS_SUCCESS = "is_success"
+"""Info key of whole-task success: every sub-task succeeded (bool)."""
+
+INFO_PHYSICS_DIVERGED = "physics_diverged"
+"""Info key present (True) only on the step where the physics diverged; the step truncates."""
+
+ENV_IDS = {
+    "battery_sorting": "selvla/BatterySorting-v0",
+    "wire_selection": "selvla/WireSelection-v0",
+    "valve_operation": "selvla/ValveOperation-v0",
+}
+"""Gymnasium id of each sim task; `import selvla` registers them (gym-aloha's convention)."""
+
 
 def image_key(view: str) -> str:
     """Feature name of a camera view: `observation.images.<view>`."""

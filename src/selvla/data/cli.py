@@ -1,8 +1,8 @@
 """`selvla data info PATH` and `selvla data view PATH --episode N --out FILE.mp4`."""
 
 import argparse
-import json
 
+from selvla.core import strict_json
 from selvla.data.reader import DatasetReader
 from selvla.data.summary import format_summary, summary
 from selvla.data.viewer import render_episode
@@ -23,7 +23,10 @@ def main(argv: list[str]) -> int:
 
     if args.command == "info":
         description = summary(DatasetReader(args.path, cache_dir=None))
-        print(json.dumps(description, indent=2) if args.json else format_summary(description))
+        if args.json:
+            print(strict_json.dumps(description, indent=2))
+        else:
+            print(format_summary(description))
     else:
         out = render_episode(DatasetReader(args.path), args.episode, args.out, tile=args.tile)
         print(f"wrote {out}")

@@ -146,7 +146,7 @@ def _finished_collection(root: Path) -> dict[str, Any] | None:
     """The recorded plan of a finished dataset at `root`, {} if it has none, None if unfinished."""
     if not (root / layout.INFO_PATH).is_file() or (root / layout.PROGRESS_FILE).exists():
         return None
-    path = root / "meta" / "selvla_collection.json"
+    path = root / layout.COLLECTION_PATH
     if not path.is_file():
         return {}
     recorded = json.loads(path.read_text())

@@ -41,6 +41,8 @@ BYTES_PER_MB = 1024 * 1024
 
 INFO_PATH = "meta/info.json"
 STATS_PATH = "meta/stats.json"
+COLLECTION_PATH = "meta/selvla_collection.json"
+"""SelVLA's own record of the collection plan that made the dataset (LeRobot ignores it)."""
 TASKS_PATH = "meta/tasks.parquet"
 EPISODES_DIR = "meta/episodes"
 CHUNK_FILE = "chunk-{chunk_index:03d}/file-{file_index:03d}"

@@ -153,7 +153,7 @@ class DatasetReader:
     @cached_property
     def collection(self) -> dict[str, Any] | None:
         """The plan `selvla collect` recorded, or None for a dataset written elsewhere."""
-        path = self.root / "meta" / "selvla_collection.json"
+        path = self.root / layout.COLLECTION_PATH
         return _read_json(path) if path.is_file() else None
 
     @cached_property

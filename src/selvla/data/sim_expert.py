@@ -5,12 +5,12 @@ current task keeps that out of every episode (the same seed still gives the same
 is the one place the data part touches `selvla.sim`, and only through its public API.
 """
 
-import importlib
 from collections.abc import Sequence
 from typing import Any
 
 from selvla.core.constants import VIEWS
 from selvla.core.episode import Episode
+from selvla.sim import make_env, run_expert
 
 
 class SimExpert:
@@ -23,17 +23,13 @@ class SimExpert:
     def __call__(
         self, task: str, seed: int, image_size: int = 64, views: Sequence[str] = VIEWS
     ) -> Episode:
-        sim = importlib.import_module("selvla.sim")
         views = tuple(views)
-        make_env = getattr(sim, "make_env", None)
-        if make_env is None:  # a simulator without envs: one fresh run per episode
-            return sim.run_expert(task, seed, image_size=image_size, views=views)
         key = (task, image_size, views)
         if key != self._key:
             self.close()
             self._env = make_env(task, image_size=image_size, views=views).unwrapped
             self._key = key
-        return sim.run_expert(task, seed, env=self._env)
+        return run_expert(task, seed, env=self._env)
 
     def close(self) -> None:
         if self._env is not None:

@@ -231,7 +231,7 @@ class DatasetWriter:
             dataset_stats[key] = stats.aggregate([s[key] for s in per_episode])
         atomic.write_json(root / layout.STATS_PATH, stats.to_json(dataset_stats))
         if collection is not None:
-            atomic.write_json(root / "meta" / "selvla_collection.json", collection)
+            atomic.write_json(root / layout.COLLECTION_PATH, collection)
         total_frames = int(sum(r.length for r in self.episodes))
         info = layout.build_info(
             features,

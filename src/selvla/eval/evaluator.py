@@ -8,7 +8,7 @@ Owns the evaluation folder layout:
     OUT/timelines_<task>.npz           the logged arrays behind the plot
 
 Knows the sim only through `selvla.sim` (`make_env`, `get_task_spec`) and the policy only
-through its narrow interface.
+as an `InferencePolicy`.
 """
 
 import time
@@ -23,8 +23,9 @@ import numpy as np
 from selvla.core import atomic
 from selvla.core.constants import PHASES
 from selvla.core.errors import InvalidValueError, check_name
+from selvla.core.inference import InferencePolicy
 from selvla.eval.report import summarize, summarize_task, to_markdown
-from selvla.eval.rollout import EVAL_SEED_START, Episode, RolloutConfig, rollout_task
+from selvla.eval.rollout import EVAL_SEED_START, RolloutConfig, TrialResult, rollout_task
 from selvla.eval.timeline import TimelineEpisode, plot_timelines
 from selvla.eval.video import annotate, write_video
 
@@ -49,7 +50,7 @@ class Evaluator:
             self.tasks = tuple(check_name("task", t, TASK_NAMES) for t in self.tasks)
         self.out_dir = Path(self.out_dir)
 
-    def run(self, policy: Any, meta: dict[str, Any] | None = None) -> dict[str, Any]:
+    def run(self, policy: InferencePolicy, meta: dict[str, Any] | None = None) -> dict[str, Any]:
         assert self.make_env is not None and self.task_spec is not None
         per_task: dict[str, dict[str, Any]] = {}
         for task in self.tasks:
@@ -79,50 +80,53 @@ class Evaluator:
         atomic.write_text(self.out_dir / "results.md", to_markdown(results))
         return results
 
-    def _write_task_files(self, task: str, episodes: list[Episode]) -> list[str]:
-        files: list[str] = []
+    def _write_task_files(self, task: str, episodes: list[TrialResult]) -> list[str]:
+        """The timeline plot and arrays of the first trials, then their videos; returns the file
+        names written."""
         logged = [e for e in episodes[: self.rollout.timeline_trials] if len(e.oracle)]
-        if logged:
-            arrays: list[TimelineEpisode] = [
-                {"weights": e.weights, "oracle": e.oracle, "phase": e.phase, "seed": e.seed}
-                for e in logged
-            ]
-            path = plot_timelines(
-                arrays, self.out_dir / f"timeline_{task}.png", title=f"{task}: router vs oracle"
-            )
-            files.append(path.name)
-            npz = self.out_dir / f"timelines_{task}.npz"
-            with atomic.atomic_path(npz) as tmp, open(tmp, "wb") as f:
-                # allow_pickle is numpy's default, spelled out so that the type checker does not
-                # match the array names below against that bool parameter.
-                np.savez_compressed(
-                    f,
-                    allow_pickle=True,
-                    **{
-                        f"{key}_{a['seed']}": value
-                        for a in arrays
-                        for key, value in (
-                            ("weights", a["weights"]),
-                            ("oracle", a["oracle"]),
-                            ("phase", a["phase"]),
-                        )
-                    },
-                )
-            files.append(npz.name)
+        files = self._write_timelines(task, logged) if logged else []
         for episode in episodes[: self.rollout.record_trials]:
-            if not episode.frames:
-                continue
-            frames = []
-            for t, views in enumerate(episode.frames):
-                done = [k for k, v in episode.subtask_success.items() if v]
-                text = f"{task} seed {episode.seed} t={t} {PHASES[int(episode.phase[t])]}" + (
-                    f" | done: {', '.join(done)}" if t == len(episode.frames) - 1 else ""
-                )
-                weights = episode.weights[t] if np.isfinite(episode.weights[t]).all() else None
-                frames.append(annotate(views, weights, episode.oracle[t], text))
-            path = write_video(self.out_dir / f"video_{task}_{episode.seed}.mp4", frames)
-            files.append(path.name)
+            if episode.frames:
+                files.append(self._write_video(task, episode).name)
         return files
+
+    def _write_timelines(self, task: str, logged: list[TrialResult]) -> list[str]:
+        arrays: list[TimelineEpisode] = [
+            {"weights": e.weights, "oracle": e.oracle, "phase": e.phase, "seed": e.seed}
+            for e in logged
+        ]
+        path = plot_timelines(
+            arrays, self.out_dir / f"timeline_{task}.png", title=f"{task}: router vs oracle"
+        )
+        npz = self.out_dir / f"timelines_{task}.npz"
+        with atomic.atomic_path(npz) as tmp, open(tmp, "wb") as f:
+            # allow_pickle is numpy's default, spelled out so that the type checker does not
+            # match the array names below against that bool parameter.
+            np.savez_compressed(
+                f,
+                allow_pickle=True,
+                **{
+                    f"{key}_{a['seed']}": value
+                    for a in arrays
+                    for key, value in (
+                        ("weights", a["weights"]),
+                        ("oracle", a["oracle"]),
+                        ("phase", a["phase"]),
+                    )
+                },
+            )
+        return [path.name, npz.name]
+
+    def _write_video(self, task: str, episode: TrialResult) -> Path:
+        frames = []
+        for t, views in enumerate(episode.frames):
+            done = [k for k, v in episode.subtask_success.items() if v]
+            text = f"{task} seed {episode.seed} t={t} {PHASES[int(episode.phase[t])]}" + (
+                f" | done: {', '.join(done)}" if t == len(episode.frames) - 1 else ""
+            )
+            weights = episode.weights[t] if np.isfinite(episode.weights[t]).all() else None
+            frames.append(annotate(views, weights, episode.oracle[t], text))
+        return write_video(self.out_dir / f"video_{task}_{episode.seed}.mp4", frames)
 
 
 def evaluate_run(
@@ -142,7 +146,7 @@ def evaluate_run(
     """
     from selvla.model import Policy
     from selvla.sim import TASK_NAMES
-    from selvla.train.trainer import POLICY_DIR, read_run
+    from selvla.train.run_folder import POLICY_DIR, read_run
 
     run = Path(run_dir)
     record = read_run(run)

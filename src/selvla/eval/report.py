@@ -10,26 +10,27 @@ from typing import Any
 import numpy as np
 
 from selvla.core.errors import InvalidValueError
-from selvla.eval.rollout import Episode
+from selvla.eval.rollout import TrialResult
 from selvla.eval.wilson import rate_with_interval
 
 
-def weight_agreement(weights: np.ndarray, oracle: np.ndarray) -> dict[str, float]:
+def weight_agreement(weights: np.ndarray, oracle: np.ndarray) -> dict[str, float | None]:
     """How router weights [N, K-1] match oracle labels [N, K-1], over the N steps.
 
     top1_in_oracle: the view with the largest weight is one the oracle marks active (steps
-    where the oracle marks none are skipped). mae: mean |w − label| over views and steps.
+    where the oracle marks none are skipped; None when it marks none at any step). mae: mean
+    |w − label| over views and steps.
     """
     active = oracle.sum(axis=1) > 0
     top1 = oracle[np.arange(len(oracle)), weights.argmax(axis=1)] > 0.5
     return {
-        "top1_in_oracle": float(top1[active].mean()) if active.any() else float("nan"),
+        "top1_in_oracle": float(top1[active].mean()) if active.any() else None,
         "mae": float(np.abs(weights - oracle).mean()),
         "steps": len(weights),
     }
 
 
-def router_agreement(episodes: list[Episode]) -> dict[str, float] | None:
+def router_agreement(episodes: list[TrialResult]) -> dict[str, float | None] | None:
     """`weight_agreement` over every logged step of the routed episodes; None without a router."""
     routed = [e for e in episodes if len(e.weights) and np.isfinite(e.weights).all()]
     if not routed:
@@ -39,7 +40,9 @@ def router_agreement(episodes: list[Episode]) -> dict[str, float] | None:
     )
 
 
-def summarize_task(task: str, subtasks: tuple[str, ...], episodes: list[Episode]) -> dict[str, Any]:
+def summarize_task(
+    task: str, subtasks: tuple[str, ...], episodes: list[TrialResult]
+) -> dict[str, Any]:
     """Success of every sub-task (Wilson 95%), the long-horizon chain P(1..k), router agreement.
 
     Every episode must report every sub-task of the task's spec: a missing name is a mismatch
@@ -120,5 +123,6 @@ def to_markdown(results: dict[str, Any], title: str = "Closed-loop evaluation") 
         lines += ["", "| task | router top-1 in oracle | router MAE vs oracle | logged steps |"]
         lines.append("|---|---|---|---|")
         for task, r in routed.items():
-            lines.append(f"| {task} | {r['top1_in_oracle']:.2f} | {r['mae']:.2f} | {r['steps']} |")
+            top1 = "—" if r["top1_in_oracle"] is None else f"{r['top1_in_oracle']:.2f}"
+            lines.append(f"| {task} | {top1} | {r['mae']:.2f} | {r['steps']} |")
     return "\n".join(lines) + "\n"

@@ -2,14 +2,14 @@
 
 Owns the loop: reset envs with evaluation seeds, batch observations into the loader's batch
 contract, ask the policy for a chunk, execute its first `execute_steps` actions, log router
-weights against `info["oracle_cameras"]`, collect sub-task success when an episode ends. Knows
-the policy only through `predict_action_chunk` / `reset`, and the sim only through `make_env`.
+weights against the oracle camera labels of `info`, collect sub-task success when a trial ends.
+Knows the policy only as an `InferencePolicy`, and the sim only through `make_env`.
 """
 
 import functools
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -20,6 +20,12 @@ from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv
 from tqdm.auto import tqdm
 
 from selvla.core.constants import (
+    ENV_OBS_AGENT_POS,
+    ENV_OBS_PIXELS,
+    INFO_ORACLE_CAMERAS,
+    INFO_PHASE_INDEX,
+    INFO_SUBTASK_SUCCESS,
+    INFO_TASK,
     OBS_STATE,
     ROUTED_VIEWS,
     TASK,
@@ -27,6 +33,7 @@ from selvla.core.constants import (
     image_mask_key,
 )
 from selvla.core.errors import InvalidValueError
+from selvla.core.inference import InferencePolicy
 
 EVAL_SEED_START = 100_000
 """Evaluation seeds start here; `selvla collect` seeds start at 0, so the two never meet."""
@@ -68,7 +75,7 @@ class RolloutConfig:
 
 
 @dataclass
-class Episode:
+class TrialResult:
     """What one trial produced. Arrays are per control step."""
 
     seed: int
@@ -81,15 +88,63 @@ class Episode:
 
 
 @dataclass
-class _Slot:
-    trial: int | None = None
-    queue: deque = field(default_factory=deque)
+class _Trial:
+    """The trial one env runs: the actions it has queued and what it has logged so far."""
+
+    index: int
+    seed: int
+    filmed: bool
+    queue: deque[np.ndarray] = field(default_factory=deque)
     weights: np.ndarray | None = None
-    log_w: list = field(default_factory=list)
-    log_o: list = field(default_factory=list)
-    log_p: list = field(default_factory=list)
-    frames: list = field(default_factory=list)
-    steps: int = 0
+    """[V-1] router weights of the chunk being executed; None without a router."""
+    logged_weights: list[np.ndarray] = field(default_factory=list)
+    logged_oracle: list[np.ndarray] = field(default_factory=list)
+    logged_phase: list[int] = field(default_factory=list)
+    frames: list[dict[str, np.ndarray]] = field(default_factory=list)
+
+    @property
+    def steps(self) -> int:
+        return len(self.logged_phase)
+
+    def plan(self, actions: np.ndarray, weights: np.ndarray | None) -> None:
+        """Queue the actions [execute_steps, A] to execute next, chosen with `weights`."""
+        self.queue.extend(actions)
+        self.weights = weights
+
+    def record(
+        self, obs: dict[str, Any], info: dict[str, Any], row: int, views: Iterable[str]
+    ) -> None:
+        """Log the step that env `row` of the vector env has just taken."""
+        # Every trial logs its router weights (they score the router's agreement); only the
+        # first `timeline_trials` are plotted and the first `record_trials` filmed.
+        weights = np.full(len(ROUTED_VIEWS), np.nan) if self.weights is None else self.weights
+        self.logged_weights.append(np.asarray(weights, dtype=np.float32))
+        self.logged_oracle.append(np.asarray(info[INFO_ORACLE_CAMERAS][row], dtype=np.float32))
+        self.logged_phase.append(int(info[INFO_PHASE_INDEX][row]))
+        if self.filmed:
+            self.frames.append({v: obs[ENV_OBS_PIXELS][v][row].copy() for v in views})
+
+    def finish(self, info: dict[str, Any], row: int) -> TrialResult:
+        """The result of the trial, whose last step `info` (row `row`) reports."""
+        success = _row(info, INFO_SUBTASK_SUCCESS, row)
+        return TrialResult(
+            seed=self.seed,
+            subtask_success={name: bool(ok) for name, ok in success.items()},
+            steps=self.steps,
+            weights=np.array(self.logged_weights, np.float32).reshape(-1, len(ROUTED_VIEWS)),
+            oracle=np.array(self.logged_oracle, np.float32).reshape(-1, len(ROUTED_VIEWS)),
+            phase=np.array(self.logged_phase, dtype=np.int64),
+            frames=self.frames,
+        )
+
+
+def _row(info: dict[str, Any], key: str, row: int) -> Any:
+    """Env `row`'s value of `info[key]`; the vector env stacks dict values key by key (with a
+    `_key` mask beside each)."""
+    value = info[key]
+    if isinstance(value, dict):
+        return {k: _row(value, k, row) for k in value if not k.startswith("_")}
+    return value[row]
 
 
 def obs_to_batch(
@@ -97,24 +152,18 @@ def obs_to_batch(
 ) -> dict[str, Any]:
     """Vector-env observations of envs `rows` → the data loader's batch contract.
 
-    obs["pixels"][view]: uint8 [E, H, W, 3], obs["agent_pos"]: float32 [E, 7] →
-    {image_key(v): uint8 [B, H, W, 3], image_mask_key(v): bool [B], OBS_STATE: float32 [B, 7],
+    obs[ENV_OBS_PIXELS][view]: uint8 [E, S, S, 3], obs[ENV_OBS_AGENT_POS]: float32 [E, 7] →
+    {image_key(v): uint8 [B, S, S, 3], image_mask_key(v): bool [B], OBS_STATE: float32 [B, 7],
     TASK: list[str] of length B}.
     """
     batch: dict[str, Any] = {}
     for view in views:
-        batch[image_key(view)] = torch.from_numpy(np.ascontiguousarray(obs["pixels"][view][rows]))
+        pixels = obs[ENV_OBS_PIXELS][view][rows]
+        batch[image_key(view)] = torch.from_numpy(np.ascontiguousarray(pixels))
         batch[image_mask_key(view)] = torch.ones(len(rows), dtype=torch.bool)
-    batch[OBS_STATE] = torch.from_numpy(np.asarray(obs["agent_pos"][rows], dtype=np.float32))
+    batch[OBS_STATE] = torch.from_numpy(np.asarray(obs[ENV_OBS_AGENT_POS][rows], dtype=np.float32))
     batch[TASK] = [prompts[r] for r in rows]
     return batch
-
-
-def _item(info: dict[str, Any], key: str, i: int) -> Any:
-    value = info[key]
-    if isinstance(value, dict):
-        return {k: _item(value, k, i) for k in value if not k.startswith("_")}
-    return value[i]
 
 
 def make_vector_env(
@@ -129,9 +178,118 @@ def make_vector_env(
     )
 
 
+def _action_bounds(task: str, envs: gym.vector.VectorEnv) -> tuple[np.ndarray, np.ndarray]:
+    space = envs.single_action_space
+    if not isinstance(space, gym.spaces.Box):
+        raise InvalidValueError(
+            f"task {task!r} has action space {space}; expected a Box (joint targets)"
+        )
+    return space.low, space.high
+
+
+class _VectorRollout:
+    """One `rollout_task` in progress: the trial each env runs (None: idle, no trial left to
+    start), the latest observations and prompts, and the results so far."""
+
+    def __init__(
+        self, envs: SyncVectorEnv | AsyncVectorEnv, config: RolloutConfig, cap: int, task: str
+    ) -> None:
+        self.envs, self.config, self.cap = envs, config, cap
+        self.low, self.high = _action_bounds(task, envs)
+        self.seeds = [config.seed_start + i for i in range(config.trials)]
+        self.started_trials = 0
+        self.trials: list[_Trial | None] = []
+        self.results: dict[int, TrialResult] = {}
+        self.obs: dict[str, Any] = {}
+        self.prompts: list[str] = []
+
+    @property
+    def running(self) -> bool:
+        return any(trial is not None for trial in self.trials)
+
+    def start(self, prompt: str) -> None:
+        """Start the first trial in every env."""
+        self.trials = [self._next_trial() for _ in range(self.envs.num_envs)]
+        self.prompts = [prompt] * self.envs.num_envs
+        seeds: list[int | None] = [None if t is None else t.seed for t in self.trials]
+        self.obs, info = self.envs.reset(seed=seeds)
+        self._read_prompts(info, range(self.envs.num_envs))
+
+    def plan(self, policy: InferencePolicy) -> None:
+        """Ask the policy for a chunk for every trial whose queue has run out."""
+        rows = [i for i, t in enumerate(self.trials) if t is not None and not t.queue]
+        if not rows:
+            return
+        batch = obs_to_batch(self.obs, rows, self.prompts, self.config.views)
+        actions, weights = policy.predict_action_chunk(batch)
+        chunks = actions.detach().cpu().numpy().astype(np.float32)
+        for j, i in enumerate(rows):
+            trial = self.trials[i]
+            assert trial is not None
+            chosen = None if weights is None else weights[j].detach().cpu().numpy()
+            trial.plan(chunks[j, : self.config.execute_steps], chosen)
+
+    def step(self) -> int:
+        """Execute one queued action in every env, log it, finish the trials that ended and start
+        the next ones. Returns how many trials finished."""
+        self.obs, _, terminated, truncated, info = self.envs.step(self._next_actions())
+        ended = np.logical_or(terminated, truncated)
+        reset = np.zeros(len(self.trials), dtype=bool)
+        seeds: list[int | None] = [None] * len(self.trials)
+        finished = 0
+        for i, trial in enumerate(self.trials):
+            if trial is None:
+                # An idle env still has to be reset when it ends: the vector env refuses to
+                # step a finished env with autoreset disabled.
+                reset[i] = bool(ended[i])
+                continue
+            trial.record(self.obs, info, i, self.config.views)
+            if ended[i] or trial.steps >= self.cap:
+                self.results[trial.index] = trial.finish(info, i)
+                finished += 1
+                reset[i] = True
+                following = self._next_trial()
+                self.trials[i] = following
+                seeds[i] = None if following is None else following.seed
+        if reset.any():
+            self.obs, reset_info = self.envs.reset(seed=seeds, options={"reset_mask": reset})
+            self._read_prompts(reset_info, np.flatnonzero(reset))
+        return finished
+
+    def ordered_results(self) -> list[TrialResult]:
+        return [self.results[i] for i in range(self.config.trials)]
+
+    def _next_trial(self) -> _Trial | None:
+        if self.started_trials == self.config.trials:
+            return None
+        index = self.started_trials
+        self.started_trials += 1
+        filmed = index < self.config.record_trials
+        return _Trial(index=index, seed=self.seeds[index], filmed=filmed)
+
+    def _next_actions(self) -> np.ndarray:
+        actions = np.stack(
+            [
+                trial.queue.popleft()
+                if trial is not None
+                # An idle env holds still; its output is ignored.
+                else np.asarray(self.obs[ENV_OBS_AGENT_POS][i], dtype=np.float32)
+                for i, trial in enumerate(self.trials)
+            ]
+        )
+        # A sampled chunk may leave the joint or gripper range slightly; the env rejects
+        # out-of-range actions, a real robot driver would clamp them the same way.
+        return np.clip(actions, self.low, self.high).astype(np.float32)
+
+    def _read_prompts(self, info: dict[str, Any], rows: Iterable[int]) -> None:
+        if INFO_TASK in info:
+            for row in rows:
+                self.prompts[row] = str(info[INFO_TASK][row])
+
+
 @torch.no_grad()
 def rollout_task(
-    policy: Any,
+    policy: InferencePolicy,
     task: str,
     config: RolloutConfig,
     *,
@@ -139,102 +297,25 @@ def rollout_task(
     max_steps: int,
     prompt: str,
     progress: bool = True,
-) -> tuple[list[Episode], float]:
-    """Run `config.trials` episodes of `task`; returns them in seed order and the seconds taken."""
+) -> tuple[list[TrialResult], float]:
+    """Run `config.trials` trials of `task`; returns them in seed order and the seconds taken.
+
+    Each trial ends when its env terminates or truncates, or after `max_steps` (capped by
+    `config.max_steps`); an env whose trial ends starts the next trial not yet started.
+    """
     started = time.perf_counter()
-    seeds = [config.seed_start + i for i in range(config.trials)]
-    num_envs = min(config.num_envs, config.trials)
-    envs = make_vector_env(task, config, num_envs, make_env)
-    action_space = envs.single_action_space
-    if not isinstance(action_space, gym.spaces.Box):
-        raise InvalidValueError(
-            f"task {task!r} has action space {action_space}; expected a Box (joint targets)"
-        )
-    low, high = action_space.low, action_space.high
-    cap = min(max_steps, config.max_steps or max_steps)
-    results: dict[int, Episode] = {}
-    slots = [_Slot(trial=i) for i in range(num_envs)]
-    next_trial = num_envs
-    prompts = [prompt] * num_envs
+    envs = make_vector_env(task, config, min(config.num_envs, config.trials), make_env)
     policy.reset()
     # The flow-matching noise comes from the global RNG: seed it so a rerun repeats the rollouts.
     torch.manual_seed(config.seed_start)
     bar = tqdm(total=config.trials, desc=f"eval {task}", disable=not progress, leave=False)
     try:
-        first_seeds: list[int | None] = list(seeds[:num_envs])
-        obs, info = envs.reset(seed=first_seeds)
-        if "task" in info:
-            prompts = [str(p) for p in info["task"]]
-        while any(s.trial is not None for s in slots):
-            need = [i for i, s in enumerate(slots) if s.trial is not None and not s.queue]
-            if need:
-                batch = obs_to_batch(obs, need, prompts, config.views)
-                actions, weights = policy.predict_action_chunk(batch)
-                actions = actions.detach().cpu().numpy().astype(np.float32)
-                for j, i in enumerate(need):
-                    slots[i].queue.extend(actions[j, : config.execute_steps])
-                    slots[i].weights = (
-                        None if weights is None else weights[j].detach().cpu().numpy()
-                    )
-            step_actions = np.stack(
-                [
-                    s.queue.popleft()
-                    if s.trial is not None
-                    # A finished env with no trial left holds still; its output is ignored.
-                    else np.asarray(obs["agent_pos"][i], dtype=np.float32)
-                    for i, s in enumerate(slots)
-                ]
-            )
-            # A sampled chunk may leave the joint or gripper range slightly; the env rejects
-            # out-of-range actions, a real robot driver would clamp them the same way.
-            step_actions = np.clip(step_actions, low, high).astype(np.float32)
-            obs, _, terminated, truncated, info = envs.step(step_actions)
-            reset_mask = np.zeros(num_envs, dtype=bool)
-            reset_seeds: list[int | None] = [None] * num_envs
-            for i, slot in enumerate(slots):
-                if slot.trial is None:
-                    # An idle env (no trial left) still has to be reset when it ends: the
-                    # vector env refuses to step a finished env with autoreset disabled.
-                    reset_mask[i] = bool(terminated[i] or truncated[i])
-                    continue
-                slot.steps += 1
-                # Every trial logs its router weights (they score the router's agreement);
-                # only the first `timeline_trials` are plotted and the first `record_trials` filmed.
-                w = slot.weights if slot.weights is not None else np.full(len(ROUTED_VIEWS), np.nan)
-                slot.log_w.append(np.asarray(w, dtype=np.float32))
-                slot.log_o.append(np.asarray(info["oracle_cameras"][i], dtype=np.float32))
-                slot.log_p.append(int(info["phase_index"][i]))
-                if slot.trial < config.record_trials:
-                    slot.frames.append({v: obs["pixels"][v][i].copy() for v in config.views})
-                if terminated[i] or truncated[i] or slot.steps >= cap:
-                    success = {k: bool(v) for k, v in _item(info, "subtask_success", i).items()}
-                    results[slot.trial] = Episode(
-                        seed=seeds[slot.trial],
-                        subtask_success=success,
-                        steps=slot.steps,
-                        weights=np.array(slot.log_w, dtype=np.float32).reshape(
-                            -1, len(ROUTED_VIEWS)
-                        ),
-                        oracle=np.array(slot.log_o, dtype=np.float32).reshape(
-                            -1, len(ROUTED_VIEWS)
-                        ),
-                        phase=np.array(slot.log_p, dtype=np.int64),
-                        frames=slot.frames,
-                    )
-                    bar.update(1)
-                    reset_mask[i] = True
-                    if next_trial < config.trials:
-                        slots[i] = _Slot(trial=next_trial)
-                        reset_seeds[i] = seeds[next_trial]
-                        next_trial += 1
-                    else:
-                        slots[i] = _Slot(trial=None)
-            if reset_mask.any():
-                obs, reset_info = envs.reset(seed=reset_seeds, options={"reset_mask": reset_mask})
-                if "task" in reset_info:
-                    for row in np.flatnonzero(reset_mask):
-                        prompts[row] = str(reset_info["task"][row])
+        rollout = _VectorRollout(envs, config, min(max_steps, config.max_steps or max_steps), task)
+        rollout.start(prompt)
+        while rollout.running:
+            rollout.plan(policy)
+            bar.update(rollout.step())
     finally:
         bar.close()
         envs.close()
-    return [results[i] for i in range(config.trials)], time.perf_counter() - started
+    return rollout.ordered_results(), time.perf_counter() - started

@@ -13,6 +13,8 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+from selvla.core import strict_json
+
 CacheKey = tuple[int, int, str, str]
 """(episode_index, chunk_index, prompt hash, model)."""
 
@@ -81,7 +83,7 @@ class ChunkCache:
     def append(self, record: dict[str, Any]) -> None:
         """Write one record durably (flush + fsync) before returning."""
         key = record_key(record)
-        line = json.dumps(record, ensure_ascii=False, sort_keys=False) + "\n"
+        line = strict_json.dumps(record, ensure_ascii=False) + "\n"
         with self._lock:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             with open(self.path, "a", encoding="utf-8") as f:

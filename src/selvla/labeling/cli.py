@@ -11,11 +11,11 @@ Thin: parse, build, call `selvla.labeling.commands`.
 """
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
 
+from selvla.core import strict_json
 from selvla.core.constants import VIEWS
 from selvla.core.errors import check_name
 
@@ -116,7 +116,7 @@ def _backend(args: argparse.Namespace) -> Any:
 
 
 def _print(result: dict[str, Any]) -> None:
-    print(json.dumps(result, indent=2, default=float))
+    print(strict_json.dumps(result, indent=2))
 
 
 def main(argv: list[str]) -> int:

@@ -146,7 +146,7 @@ def label_dataset(
         truth = {r.index: reader.column(PHASE, r.index) for r in results}
         frames = sum(len(t) for t in truth.values())
         hits = sum(int((truth[r.index] == r.phases).sum()) for r in results)
-        report["phase_frame_accuracy"] = hits / frames if frames else float("nan")
+        report["phase_frame_accuracy"] = hits / frames if frames else None
     for reference in ("oracle",):
         if reference in reader.label_sources and reference != source:
             reference_labels = dataset_labels(reader, reference)

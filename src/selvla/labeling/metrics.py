@@ -57,7 +57,8 @@ def compare_labels(
     Returns:
         a JSON-able dict: "cameras" {view: precision, recall, f1, support}, "frame_accuracy",
         "boundary_error_s" {mean, median, max, matched, missed}, "order_violations", "frames",
-        "episodes".
+        "episodes". A metric with nothing to measure (precision of a view never predicted
+        active, errors of no matched boundary) is None, written as JSON null.
     """
     missing = sorted(set(ref) - set(hyp))
     if missing:
@@ -89,20 +90,20 @@ def compare_labels(
     cameras = {}
     for v, view in enumerate(views):
         tp, fp, fn = (int(x) for x in counts[v])
-        precision = tp / (tp + fp) if tp + fp else float("nan")
-        recall = tp / (tp + fn) if tp + fn else float("nan")
-        f1 = 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else float("nan")
+        precision = tp / (tp + fp) if tp + fp else None
+        recall = tp / (tp + fn) if tp + fn else None
+        f1 = 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else None
         cameras[view] = {"precision": precision, "recall": recall, "f1": f1, "support": tp + fn}
     error = np.asarray(errors)
     return {
         "episodes": len(ref),
         "frames": frames,
-        "frame_accuracy": correct / frames if frames else float("nan"),
+        "frame_accuracy": correct / frames if frames else None,
         "cameras": cameras,
         "boundary_error_s": {
-            "mean": float(error.mean()) if errors else float("nan"),
-            "median": float(np.median(error)) if errors else float("nan"),
-            "max": float(error.max()) if errors else float("nan"),
+            "mean": float(error.mean()) if errors else None,
+            "median": float(np.median(error)) if errors else None,
+            "max": float(error.max()) if errors else None,
             "matched": len(errors),
             "missed": missed,
         },

@@ -26,8 +26,13 @@ from selvla.core.constants import FPS, OBS_STATE, PHASES
 from selvla.core.errors import InvalidValueError, SelvlaError, check_name
 from selvla.labeling.backend import BackendError, ChunkRequest, LabelBackend
 from selvla.labeling.cache import ChunkCache
-from selvla.labeling.chunking import ChunkConfig, ChunkInput, build_chunk_inputs, chunk_bounds
-from selvla.labeling.chunking import frame_to_chunk as assign_frames
+from selvla.labeling.chunking import (
+    ChunkConfig,
+    ChunkInput,
+    build_chunk_inputs,
+    chunk_bounds,
+    frame_to_chunk,
+)
 from selvla.labeling.decoding import decode_phases
 from selvla.labeling.prompt import HistoryEntry, PromptBuilder, prompt_hash
 from selvla.labeling.schema import AnswerError, ChunkAnswer, answer_schema, parse_answer
@@ -101,6 +106,23 @@ class LabelConfig:
         out = asdict(self)
         out["template_dir"] = str(self.template_dir) if self.template_dir else None
         return out
+
+
+@dataclass(frozen=True)
+class ChunkOutcome:
+    """What asking for one chunk gave.
+
+    Attributes:
+        answer: the valid answer, or None when every attempt failed.
+        error: why there is no answer (backend failure or the last invalid answer), else None.
+        cached: the answer came from the cache; the backend was not asked.
+        invalid: answers rejected as invalid (and re-asked with a correction).
+    """
+
+    answer: ChunkAnswer | None
+    error: str | None
+    cached: bool
+    invalid: int
 
 
 @dataclass
@@ -191,10 +213,8 @@ class ChunkLabeler:
             key=prompt_hash(system, user, chunk.images, schema),
         )
 
-    def answer(
-        self, request: ChunkRequest, workflow: Workflow
-    ) -> tuple[ChunkAnswer | None, str | None, bool, int]:
-        """(answer, error, from cache, invalid answers) for one request; records the attempt."""
+    def answer(self, request: ChunkRequest, workflow: Workflow) -> ChunkOutcome:
+        """The outcome of one request, from the cache or the backend; records the attempt."""
         chunk = request.chunk
         key = (chunk.episode_index, chunk.chunk_index, request.key, self.backend.model)
         cached = self.cache.get(key)
@@ -202,7 +222,7 @@ class ChunkLabeler:
             try:
                 images = self._images(chunk)
                 hit = parse_answer(json.dumps(cached["answer"]), workflow, images=images)
-                return hit, None, True, 0
+                return ChunkOutcome(hit, error=None, cached=True, invalid=0)
             except AnswerError:
                 pass  # a cache written for another workflow version: ask again
         responses: list[str] = []
@@ -247,7 +267,7 @@ class ChunkLabeler:
                 "time": time.time(),
             }
         )
-        return answer, error, False, invalid
+        return ChunkOutcome(answer, error, cached=False, invalid=invalid)
 
     def label_episode(self, source: EpisodeSource, meta: EpisodeMeta) -> EpisodeLabels:
         """Label every chunk of one episode in order, decode, and derive per-frame labels."""
@@ -275,20 +295,21 @@ class ChunkLabeler:
         counts = dict.fromkeys(("chunks", "cached", "asked", "invalid", "failed"), 0)
         for chunk in chunks:
             request = self.request(workflow, chunk, meta.prompt, history)
-            answer, error, cached, invalid = self.answer(request, workflow)
+            outcome = self.answer(request, workflow)
+            answer = outcome.answer
             counts["chunks"] += 1
-            counts["cached" if cached else "asked"] += 1
-            counts["invalid"] += invalid
+            counts["cached" if outcome.cached else "asked"] += 1
+            counts["invalid"] += outcome.invalid
             if answer is None:
                 counts["failed"] += 1
-                failures.append((chunk.chunk_index, error or "no answer"))
+                failures.append((chunk.chunk_index, outcome.error or "no answer"))
             answers.append(answer)
             phases.append(answer.phase if answer else None)
             summary = answer.summary if answer else "no valid answer for this clip"
             history.append(
                 HistoryEntry(chunk.chunk_index, chunk.start, chunk.end, phases[-1], summary)
             )
-        owner = assign_frames(meta.length, chunk_bounds(meta.length, self.config.chunking))
+        owner = frame_to_chunk(meta.length, chunk_bounds(meta.length, self.config.chunking))
         names = workflow.phase_names
         if self.config.per_image_phases:
             evidence = image_evidence(chunks, answers, owner)

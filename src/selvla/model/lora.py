@@ -7,12 +7,17 @@ the backbone and the action expert, freezes all base weights, and leaves the rou
 γ and the fusion projection fully trainable. Knows nothing of training loops.
 """
 
+from typing import TYPE_CHECKING
+
 import torch
 from peft import LoraConfig, inject_adapter_in_model
 from torch import nn
 
 from selvla.core.errors import CheckpointError, InvalidValueError
-from selvla.model.policy import Policy
+
+if TYPE_CHECKING:
+    # Annotations only: the policy imports this module to re-apply adapters when it loads.
+    from selvla.model.policy import Policy
 
 LORA_TARGETS = ("backbone", "action_expert")
 FULLY_TRAINED = ("router", "fusion")
@@ -27,8 +32,8 @@ def count_parameters(module: nn.Module, trainable_only: bool = False) -> int:
 
 
 def apply_lora(
-    policy: Policy, rank: int = 16, alpha: int | None = None, verbose: bool = True
-) -> Policy:
+    policy: "Policy", rank: int = 16, alpha: int | None = None, verbose: bool = True
+) -> "Policy":
     """Insert LoRA (rank `rank`, scale alpha / rank, alpha defaults to rank) in place.
 
     Every nn.Linear under `policy.backbone` and `policy.action_expert` gets an adapter; every
@@ -57,7 +62,7 @@ def apply_lora(
     return policy
 
 
-def load_base_weights(policy: Policy, base: Policy) -> dict[str, list[str]]:
+def load_base_weights(policy: "Policy", base: "Policy") -> dict[str, list[str]]:
     """Copy `base`'s weights into every tensor `policy` shares with it.
 
     Tensors under router / fusion / view embeddings of views the base never saw may be absent

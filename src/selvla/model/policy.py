@@ -26,6 +26,7 @@ from selvla.model.config import PolicyConfig
 from selvla.model.flow_matching import euler_sample, interpolate, sample_time
 from selvla.model.gated_fusion import GatedChannelFusion
 from selvla.model.image_encoder import ImageEncoder
+from selvla.model.lora import apply_lora
 from selvla.model.losses import binary_focal_loss, flow_matching_loss, router_accuracy
 from selvla.model.observation import Observation, parse_observation
 from selvla.model.prompt_tokenizer import HashedWordTokenizer, PromptEmbedding
@@ -300,8 +301,6 @@ class Policy(nn.Module):
             PolicyConfig.from_dict(meta["policy"]), Normalizer.from_config(meta["normalizer"])
         )
         if meta.get("lora"):
-            from selvla.model.lora import apply_lora  # lora imports policy; import lazily
-
             apply_lora(policy, verbose=False, **meta["lora"])
         state = load_file(str(weights_path))
         try:

@@ -2,8 +2,9 @@
 
 Public API (the contract the other parts code against):
 - `TASK_NAMES`, `get_task_spec(name) -> TaskSpec`
-- `make_env(task, image_size=64, views=VIEWS, **kw) -> gymnasium.Env` (also registered as
-  `selvla/BatterySorting-v0`, `selvla/WireSelection-v0`, `selvla/ValveOperation-v0`)
+- `make_env(task, image_size=64, views=VIEWS, **kw) -> gymnasium.Env` (`import selvla`
+  registers them as `selvla/BatterySorting-v0`, `selvla/WireSelection-v0`,
+  `selvla/ValveOperation-v0`: `ENV_IDS`)
 - `run_expert(task, seed, image_size=64, views=VIEWS) -> Episode`
 
 Knows nothing of datasets, models or training.
@@ -16,8 +17,7 @@ import os
 if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
     os.environ["MUJOCO_GL"] = "egl"
 
-import gymnasium
-
+from selvla.core.constants import ENV_IDS
 from selvla.sim.env import WorkCellEnv, make_env
 from selvla.sim.rollout import run_expert
 from selvla.sim.tasks import TASKS, task_spec
@@ -25,27 +25,12 @@ from selvla.sim.tasks.base import TaskSpec
 
 TASK_NAMES = tuple(TASKS)
 
-ENV_IDS = {
-    "battery_sorting": "selvla/BatterySorting-v0",
-    "wire_selection": "selvla/WireSelection-v0",
-    "valve_operation": "selvla/ValveOperation-v0",
-}
-
 
 def get_task_spec(name: str) -> TaskSpec:
     """The spec of a task (prompt, phases, oracle rule, sub-tasks); unknown names list the
     valid ones."""
     return task_spec(name)
 
-
-for _name in TASK_NAMES:
-    if ENV_IDS[_name] not in gymnasium.registry:
-        gymnasium.register(
-            id=ENV_IDS[_name],
-            entry_point="selvla.sim.env:WorkCellEnv",
-            kwargs={"task": _name},
-            disable_env_checker=True,
-        )
 
 __all__ = [
     "ENV_IDS",

@@ -1,8 +1,8 @@
 """`selvla sim render|tasks`: render an expert episode to MP4, or list the tasks."""
 
 import argparse
-import json
 
+from selvla.core import strict_json
 from selvla.core.constants import VIEWS
 from selvla.sim import TASK_NAMES, get_task_spec, run_expert
 from selvla.sim.env import check_image_size, check_views
@@ -35,7 +35,7 @@ def main(argv: list[str]) -> int:
                 "subtasks": list(spec.subtasks),
                 "max_steps": spec.max_steps,
             }
-        print(json.dumps(specs, indent=2))
+        print(strict_json.dumps(specs, indent=2))
         return 0
 
     get_task_spec(args.task)  # an unknown task fails before any work

@@ -2,7 +2,8 @@
 
 Owns the control loop (15 Hz control, 510 Hz physics), action validation, the observation
 (LeRobot style: `{"pixels": {view: uint8[H, W, 3]}, "agent_pos": float32[7]}`) and the `info`
-dict (prompt, phase, oracle labels, sub-task success). One `mujoco.Renderer` is switched between
+dict (prompt, phase, oracle labels, sub-task success); their keys are the `ENV_OBS_*` and
+`INFO_*` constants of `selvla.core.constants`. One `mujoco.Renderer` is switched between
 RGB, segmentation (thermal) and depth (tactile) so a step with four views stays cheap.
 
 Knows nothing of datasets or policies. The scripted expert lives inside as the phase tracker
@@ -19,7 +20,23 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from selvla.core.constants import ACTION_DIM, FPS, PHASES, STATE_DIM, VIEWS
+from selvla.core.constants import (
+    ACTION_DIM,
+    ENV_OBS_AGENT_POS,
+    ENV_OBS_PIXELS,
+    FPS,
+    INFO_IS_SUCCESS,
+    INFO_ORACLE_CAMERAS,
+    INFO_PHASE,
+    INFO_PHASE_INDEX,
+    INFO_PHYSICS_DIVERGED,
+    INFO_STAGE_INDEX,
+    INFO_SUBTASK_SUCCESS,
+    INFO_TASK,
+    PHASES,
+    STATE_DIM,
+    VIEWS,
+)
 from selvla.core.errors import InvalidValueError, check_name
 from selvla.sim import robot, workcell
 from selvla.sim.expert import ScriptedExpert
@@ -157,8 +174,8 @@ class WorkCellEnv(gym.Env):
         }
         self.observation_space = gym.spaces.Dict(
             {
-                "pixels": gym.spaces.Dict(pixels),
-                "agent_pos": gym.spaces.Box(-np.inf, np.inf, (STATE_DIM,), dtype=np.float32),
+                ENV_OBS_PIXELS: gym.spaces.Dict(pixels),
+                ENV_OBS_AGENT_POS: gym.spaces.Box(-np.inf, np.inf, (STATE_DIM,), dtype=np.float32),
             }
         )
         self.action_space = gym.spaces.Box(
@@ -218,7 +235,7 @@ class WorkCellEnv(gym.Env):
         reward = float(np.mean(list(success.values())))
         info = self._info(success)
         if diverged:
-            info["physics_diverged"] = True
+            info[INFO_PHYSICS_DIVERGED] = True
         return self._observation(), reward, terminated, truncated, info
 
     def render(self) -> np.ndarray | None:
@@ -250,18 +267,18 @@ class WorkCellEnv(gym.Env):
         # The command, not the measured opening: a measurement would leak the wire diameter.
         state[6] = self._gripper_command
         self._last_pixels = self._render_views(self.views)
-        return {"pixels": dict(self._last_pixels), "agent_pos": state}
+        return {ENV_OBS_PIXELS: dict(self._last_pixels), ENV_OBS_AGENT_POS: state}
 
     def _info(self, success: dict[str, bool]) -> dict[str, Any]:
         phase = self.expert.phase
         return {
-            "task": self.task_spec.prompt,
-            "phase": phase,
-            "phase_index": PHASES.index(phase),
-            "stage_index": self.expert.index,
-            "oracle_cameras": self.task_spec.oracle_labels(phase),
-            "subtask_success": dict(success),
-            "is_success": all(success.values()),
+            INFO_TASK: self.task_spec.prompt,
+            INFO_PHASE: phase,
+            INFO_PHASE_INDEX: PHASES.index(phase),
+            INFO_STAGE_INDEX: self.expert.index,
+            INFO_ORACLE_CAMERAS: self.task_spec.oracle_labels(phase),
+            INFO_SUBTASK_SUCCESS: dict(success),
+            INFO_IS_SUCCESS: all(success.values()),
         }
 
     def _gel_in_contact(self) -> bool:

@@ -6,7 +6,14 @@ oracle labels). Knows nothing of how datasets are stored.
 
 import numpy as np
 
-from selvla.core.constants import VIEWS
+from selvla.core.constants import (
+    ENV_OBS_AGENT_POS,
+    ENV_OBS_PIXELS,
+    INFO_ORACLE_CAMERAS,
+    INFO_PHASE_INDEX,
+    INFO_SUBTASK_SUCCESS,
+    VIEWS,
+)
 from selvla.core.episode import Episode
 from selvla.sim.env import WorkCellEnv
 
@@ -39,11 +46,11 @@ def run_expert(
         while True:
             command = env.expert_action()
             for view in env.views:
-                images[view].append(observation["pixels"][view])
-            state.append(observation["agent_pos"])
+                images[view].append(observation[ENV_OBS_PIXELS][view])
+            state.append(observation[ENV_OBS_AGENT_POS])
             action.append(command)
-            phase.append(info["phase_index"])
-            oracle.append(info["oracle_cameras"])
+            phase.append(info[INFO_PHASE_INDEX])
+            oracle.append(info[INFO_ORACLE_CAMERAS])
             observation, _, terminated, truncated, info = env.step(command)
             if terminated or truncated:
                 break
@@ -56,7 +63,7 @@ def run_expert(
             action=np.stack(action).astype(np.float32),
             phase=np.array(phase, dtype=np.int64),
             camera_labels={"oracle": np.stack(oracle).astype(np.float32)},
-            success={name: bool(ok) for name, ok in info["subtask_success"].items()},
+            success={name: bool(ok) for name, ok in info[INFO_SUBTASK_SUCCESS].items()},
         )
         episode.validate()
         return episode

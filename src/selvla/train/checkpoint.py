@@ -11,7 +11,6 @@ mid-write never leaves a half checkpoint that `--resume` would trust:
 Knows nothing of the policy's structure beyond `state_dict()`.
 """
 
-import json
 import os
 import random
 import shutil
@@ -23,7 +22,7 @@ import torch
 from safetensors.torch import load_file, save_file
 from torch import nn
 
-from selvla.core import atomic
+from selvla.core import atomic, strict_json
 from selvla.core.errors import CheckpointError
 from selvla.core.versioned import VERSION_KEY, read_versioned_json
 
@@ -70,7 +69,7 @@ def save(
     save_file(_tensors(model), str(tmp / "model.safetensors"))
     torch.save(training_state, tmp / "training_state.pt")
     meta = {VERSION_KEY: CHECKPOINT_FORMAT_VERSION, "step": step}
-    (tmp / "checkpoint.json").write_text(json.dumps(meta) + "\n")
+    (tmp / "checkpoint.json").write_text(strict_json.dumps(meta) + "\n")
     shutil.rmtree(final, ignore_errors=True)
     os.replace(tmp, final)
     atomic.write_text(root / LATEST, name + "\n")

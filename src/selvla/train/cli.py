@@ -1,12 +1,12 @@
-"""`selvla train`: parse, build the config, call `selvla.train.trainer.train`."""
+"""`selvla train`: parse, resolve the config (`run_folder.resolve_config`), call `train`."""
 
 import argparse
 import json
 from pathlib import Path
 
-from selvla.core.versioned import read_versioned_json
-from selvla.train.config import LABEL_PRESETS, TRAIN_PRESETS, TrainConfig, train_config
-from selvla.train.trainer import CONFIG_FILE, RUN_FORMAT_VERSION, train
+from selvla.train.config import LABEL_PRESETS, TRAIN_PRESETS
+from selvla.train.run_folder import resolve_config
+from selvla.train.trainer import train
 
 
 def parser() -> argparse.ArgumentParser:
@@ -60,20 +60,7 @@ def main(argv: list[str]) -> int:
     }
     if args.lora:
         overrides["lora"] = True
-    saved_path = Path(args.out) / CONFIG_FILE
-    saved = None
-    if args.resume and saved_path.exists():
-        record = read_versioned_json(saved_path, RUN_FORMAT_VERSION)
-        saved = TrainConfig.from_dict(record["train"])
-        # A resumed run keeps its length unless --steps says otherwise.
-        overrides.setdefault("steps", saved.steps)
-    if args.preset is not None:
-        config = train_config(args.preset, **overrides)
-    elif saved is not None:
-        # Any other override differing from the saved run is refused by `train`.
-        config = saved.replace(**overrides)
-    else:
-        raise SystemExit("selvla train: --preset is required (or --resume an existing --out)")
+    config = resolve_config(args.preset, overrides, Path(args.out), resume=args.resume)
     result = train(config, args.data, args.out, resume=args.resume, progress=not args.no_progress)
     shown = ", ".join(f"{k}={v:.4g}" for k, v in result.metrics.items())
     print(f"trained {result.steps} steps in {result.seconds:.0f} s → {result.run_dir}  ({shown})")

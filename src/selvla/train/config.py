@@ -35,8 +35,9 @@ LABEL_PRESETS: dict[str, LabelPreset] = {
 """The labeling study: λ = 0 (router learns from L_action only), the simulator's oracle rule,
 VLM labels (paper III-C) and oracle labels with injected noise."""
 
-ROUTED_POLICIES = ("router_wrist_prompt", "router_wrist_state", "router_external_prompt")
-"""Policy presets that have a router; only they read camera labels."""
+ROUTED_POLICIES = tuple(name for name, policy in POLICY_PRESETS.items() if policy.has_router)
+"""Policy presets that have a router; only they read camera labels. Derived from the presets, so
+that a new router preset cannot silently train with λ = 0."""
 
 TABLE1_POLICIES = (
     "rgb_only",

@@ -1,5 +1,5 @@
-"""The end-to-end pipeline as resumable, timed stages: collect → train (per preset) → evaluate
-(per preset and task), and the open-loop probe (held-out demonstrations, per preset).
+"""The end-to-end pipeline as resumable, timed stages: collect → label → train (per preset) →
+evaluate (per preset and task), and the open-loop probe (held-out demonstrations, per preset).
 `selvla demo` and `selvla bench table1` are thin layers over it.
 
 Owns the work-folder layout and the stage markers:
@@ -25,7 +25,18 @@ from typing import Any
 
 from selvla.core import atomic
 from selvla.core.bench import provenance
-from selvla.core.errors import InvalidValueError
+from selvla.core.errors import InvalidValueError, check_name
+from selvla.data.collect import CollectPlan, collect
+from selvla.data.dataset import Dataset
+from selvla.data.writer import WriterConfig
+from selvla.eval.evaluator import evaluate_run
+from selvla.eval.offline import HELDOUT_SEED_START, action_error_by_phase
+from selvla.labeling.commands import perturb_source
+from selvla.model import Policy
+from selvla.sim import TASK_NAMES, run_expert
+from selvla.train.checkpoint import latest
+from selvla.train.config import train_config
+from selvla.train.trainer import POLICY_DIR, train
 
 
 @dataclass(frozen=True)
@@ -61,10 +72,6 @@ class PipelineConfig:
     progress: bool = True
 
     def __post_init__(self) -> None:
-        from selvla.core.errors import check_name
-        from selvla.sim import TASK_NAMES
-        from selvla.train.config import train_config
-
         for task in self.tasks:
             check_name("task", task, TASK_NAMES)
         for preset in self.presets:
@@ -184,8 +191,6 @@ class Pipeline:
 
     def collect_heldout(self, episodes_per_task: int = HELDOUT_EPISODES) -> dict[str, Any]:
         """Demonstrations on unseen layouts for the open-loop probe (`selvla.eval.offline`)."""
-        from selvla.eval.offline import HELDOUT_SEED_START
-
         return self.stage(
             "collect_heldout",
             lambda: self._collect(
@@ -196,10 +201,6 @@ class Pipeline:
     def _collect(
         self, out: Path, tasks: tuple[str, ...], episodes_per_task: int, first_seed: int
     ) -> dict[str, Any]:
-        from selvla.data.collect import CollectPlan, collect
-        from selvla.data.writer import WriterConfig
-        from selvla.sim import run_expert
-
         size = self.config.image_size
         report = collect(
             out,
@@ -212,15 +213,10 @@ class Pipeline:
 
     def perturb_labels(self, flip: float = 0.1, shift_s: float = 0.5) -> dict[str, Any]:
         """Add the `noisy` label source (oracle labels with flipped bits and shifted phase
-        boundaries) for the labeling study, through the labeling part's `perturb` command."""
+        boundaries) for the labeling study, through the labeling part's `perturb_source`."""
 
         def work() -> dict[str, Any]:
-            from selvla.labeling.cli import main as label_main
-
-            argv = ["perturb", str(self.data), "--source", "oracle", "--out", "noisy"]
-            argv += ["--flip", str(flip), "--shift", str(shift_s), "--overwrite"]
-            if label_main(argv) != 0:
-                raise InvalidValueError("selvla label perturb failed; see its message above")
+            perturb_source(self.data, "oracle", "noisy", flip, shift_s, overwrite=True)
             return {"flip": flip, "shift_s": shift_s}
 
         return self.stage("label_noisy", work)
@@ -230,10 +226,6 @@ class Pipeline:
 
     def train(self, preset: str) -> dict[str, Any]:
         def work() -> dict[str, Any]:
-            from selvla.train.checkpoint import latest
-            from selvla.train.config import train_config
-            from selvla.train.trainer import train
-
             run = self.run_dir(preset)
             config = train_config(preset, **self.config.train_overrides)
             result = train(
@@ -249,8 +241,6 @@ class Pipeline:
 
     def evaluate(self, preset: str, task: str) -> dict[str, Any]:
         def work() -> dict[str, Any]:
-            from selvla.eval.evaluator import evaluate_run
-
             results = evaluate_run(
                 self.run_dir(preset),
                 (task,),
@@ -271,11 +261,6 @@ class Pipeline:
         """Open-loop action error of a trained preset on the held-out demonstrations."""
 
         def work() -> dict[str, Any]:
-            from selvla.data.dataset import Dataset
-            from selvla.eval.offline import action_error_by_phase
-            from selvla.model import Policy
-            from selvla.train.trainer import POLICY_DIR
-
             policy = Policy.from_pretrained(self.run_dir(preset) / POLICY_DIR).eval()
             dataset = Dataset(self.heldout, policy.config.views, policy.config.horizon)
             return action_error_by_phase(policy, dataset, stride=stride)

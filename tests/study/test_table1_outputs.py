@@ -1,19 +1,12 @@
-"""The study's writers (`benchmarks/bench_table1.py`) on a synthetic result: the table and the
+"""The study's report (`selvla.study.report`) on a synthetic result: the table and the
 long-horizon figure, without running the study."""
 
-import importlib.util
-from pathlib import Path
+import json
+
+import pytest
 
 from selvla.eval.wilson import rate_with_interval
-
-BENCH = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_table1.py"
-
-
-def _bench():
-    spec = importlib.util.spec_from_file_location("bench_table1", BENCH)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+from selvla.study import report
 
 
 def _task(k_first, k_second, n=50):
@@ -30,7 +23,6 @@ def _offline(error):
 
 
 def test_markdown_and_figure_from_a_synthetic_study(tmp_path):
-    bench = _bench()
     payload = {
         "reduced": True,
         "complete": True,
@@ -43,8 +35,8 @@ def test_markdown_and_figure_from_a_synthetic_study(tmp_path):
             "eval_seeds": "100000..100009 per task",
         },
         "presets": {
-            "rgb_only": bench.preset_summary({"a": _task(0, 0), "b": _task(2, 1)}),
-            "router_wrist_prompt": bench.preset_summary({"a": _task(9, 8), "b": _task(7, 7)}),
+            "rgb_only": report.preset_summary({"a": _task(0, 0), "b": _task(2, 1)}),
+            "router_wrist_prompt": report.preset_summary({"a": _task(9, 8), "b": _task(7, 7)}),
         },
         "offline": {
             "rgb_only": _offline(0.9),
@@ -56,7 +48,7 @@ def test_markdown_and_figure_from_a_synthetic_study(tmp_path):
     router = payload["presets"]["router_wrist_prompt"]["tasks"]
     router["a"]["router"] = {"top1_in_oracle": 0.5}
     payload["offline"]["router_wrist_prompt"]["tasks"]["a"]["router"] = {"top1_in_oracle": 0.75}
-    text = bench.to_markdown(payload)
+    text = report.to_markdown(payload)
     assert "| Router: Wrist + Prompt | 0.50 / 0.75 | — / — |" in text  # task b: no router logged
     assert "REDUCED" in text
     assert "| a | first | 0% (0/50)" in text
@@ -66,5 +58,30 @@ def test_markdown_and_figure_from_a_synthetic_study(tmp_path):
     assert "| a | grasping (12) | 0.25 | 1.00 | 0.900 | **0.400** |" in text  # best in bold
     stored = payload["presets"]["rgb_only"]["tasks"]["a"]["chain"][0]
     stored["ci95"][0] = 6.9e-18  # a 0/50 bound as the old Wilson code stored it
-    path = bench.plot_long_horizon(payload, tmp_path / "long_horizon.png")
+    path = report.plot_long_horizon(payload, tmp_path / "long_horizon.png")
     assert path.stat().st_size > 1000
+
+
+def test_table1_pairs_every_preset_with_static_fusion_by_seed(tmp_path):
+    class Folders:
+        def eval_dir(self, preset, task):
+            return tmp_path / preset / task
+
+    def write(preset, successes):
+        episodes = [
+            {"seed": 100000 + i, "subtask_success": {"a": s, "b": False}}
+            for i, s in enumerate(successes)
+        ]
+        (tmp_path / preset / "t").mkdir(parents=True)
+        (tmp_path / preset / "t" / "results.json").write_text(
+            json.dumps({"tasks": {"t": {"episodes": episodes}}})
+        )
+
+    write("static_multimodal", [True, False, False, False])
+    write("router_wrist_prompt", [True, True, True, False])
+    paired = report.paired_vs_static(
+        Folders(), ["static_multimodal", "router_wrist_prompt"], ("t",)
+    )
+    assert list(paired) == ["router_wrist_prompt"]
+    assert paired["router_wrist_prompt"]["mean"] == pytest.approx(0.25)  # 2 trials x 1/2 of 4
+    assert report.paired_vs_static(Folders(), ["router_wrist_prompt"], ("t",)) == {}

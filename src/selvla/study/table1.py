@@ -1,0 +1,162 @@
+"""Running the paper's Table I study in simulation: the budgets, the presets, and the order of
+the stages.
+
+Collects demonstrations of every task, trains every Table I preset (and, with the labeling
+study, the paper's router without labels and on noisy labels), evaluates each on unseen seeds,
+probes it open-loop on held-out demonstrations, and rewrites the report after every preset
+(`selvla.study.report`). One resumable call: every stage leaves a marker under the root, so
+calling again continues where it stopped. Anything below the full protocol is a planning run,
+labelled REDUCED in every output.
+"""
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from selvla.eval.offline import HELDOUT_SEED_START
+from selvla.eval.rollout import EVAL_SEED_START
+from selvla.sim import TASK_NAMES
+from selvla.study.pipeline import HELDOUT_EPISODES, Pipeline, PipelineConfig
+from selvla.study.report import paired_vs_static, preset_summary, write_outputs
+from selvla.train.config import TABLE1_POLICIES, train_config
+
+FULL: dict[str, Any] = {
+    "episodes": 50,
+    "trials": 50,
+    "steps": 10000,
+    "batch_size": 32,
+    "size": "cpu",
+    "image_size": 64,
+}
+"""Budget (measured on this 2-core machine when idle): collection ~2.5 s per episode (6 min),
+a `cpu`-size training step at batch 32 ~0.1-0.15 s (10000 steps: 17-25 min per preset), a
+300-step evaluation trial ~3 s (750 trials: ~40 min): about 2.5 h in all, inside 4 h. The demo
+needed ~64k training samples on 24 demonstrations before sub-tasks succeeded; 10000 x 32 is
+~320k samples on 150."""
+REDUCED = {"episodes": 8, "trials": 5, "steps": 300}
+LABELING_STUDY = ("router_wrist_prompt_no_labels", "router_wrist_prompt_noisy_labels")
+"""The paper's router without routing labels and on noisy labels."""
+
+
+def is_planning_run(
+    episodes: int,
+    trials: int,
+    steps: int,
+    tasks: Sequence[str],
+    model: dict[str, Any],
+) -> bool:
+    """Anything below the protocol, a subset of the tasks, or another model size, batch size
+    or image size (`model`) is a planning run, not Table I."""
+    return (
+        episodes < FULL["episodes"]
+        or trials < FULL["trials"]
+        or steps < FULL["steps"]
+        or set(tasks) != set(TASK_NAMES)
+        or any(model[k] != FULL[k] for k in ("size", "batch_size", "image_size"))
+    )
+
+
+def run_table1(
+    root: Path,
+    *,
+    reduced: bool = False,
+    episodes: int | None = None,
+    trials: int | None = None,
+    steps: int | None = None,
+    batch_size: int = FULL["batch_size"],
+    size: str = FULL["size"],
+    image_size: int = FULL["image_size"],
+    presets: Sequence[str] = TABLE1_POLICIES,
+    tasks: Sequence[str] | None = None,
+    labeling_study: bool = False,
+    num_envs: int = 1,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Run (or resume) the study under `root` and write its results; returns the payload of
+    `results/table1.json`. `reduced` picks the REDUCED budget for counts left as None."""
+    scale = REDUCED if reduced else FULL
+    episodes = episodes or scale["episodes"]
+    trials = trials or scale["trials"]
+    steps = steps or scale["steps"]
+    all_presets = tuple(presets) + (LABELING_STUDY if labeling_study else ())
+    all_tasks = tuple(tasks or TASK_NAMES)
+    model = {"size": size, "batch_size": batch_size, "image_size": image_size}
+    planning = is_planning_run(episodes, trials, steps, all_tasks, model)
+    config = PipelineConfig(
+        root=Path(root),
+        tasks=all_tasks,
+        episodes_per_task=episodes,
+        image_size=image_size,
+        presets=all_presets,
+        train_overrides={
+            "size": size,
+            "steps": steps,
+            "batch_size": batch_size,
+            "warmup_steps": min(200, steps // 10),
+            "checkpoint_every": max(1, min(500, steps // 4)),
+        },
+        trials=trials,
+        num_envs=num_envs,
+        record_trials=1,
+        progress=progress,
+    )
+    return run_stages(Pipeline(config), planning)
+
+
+def run_stages(pipeline: Pipeline, planning: bool) -> dict[str, Any]:
+    """Collect, label if a preset trains on noisy labels, then train, evaluate and probe each
+    preset, rewriting the (partial) report after each one."""
+    presets, tasks = pipeline.config.presets, pipeline.config.tasks
+    pipeline.claim()
+    pipeline.collect()
+    pipeline.collect_heldout()
+    if any(train_config(p).label_source == "noisy" for p in presets):
+        pipeline.perturb_labels()
+    table: dict[str, dict[str, Any]] = {}
+    offline: dict[str, dict[str, Any]] = {}
+    for preset in presets:
+        pipeline.train(preset)
+        table[preset] = {t: pipeline.evaluate(preset, t)["result"] for t in tasks}
+        offline[preset] = pipeline.offline(preset)["result"]
+        write_outputs(study_payload(pipeline, table, offline, planning, complete=False))
+    complete = set(TABLE1_POLICIES) <= set(table)
+    payload = study_payload(pipeline, table, offline, planning, complete=complete)
+    write_outputs(payload)
+    return payload
+
+
+def study_payload(
+    pipeline: Pipeline,
+    table: dict[str, dict[str, Any]],
+    offline: dict[str, dict[str, Any]],
+    planning: bool,
+    complete: bool,
+) -> dict[str, Any]:
+    """What `results/table1.json` holds: the protocol, every preset's summary, the open-loop
+    probe, the paired differences and the stage times."""
+    config = pipeline.config
+    return {
+        "reduced": planning,
+        "complete": complete,
+        "note": (
+            "REDUCED planning run: fewer demonstrations, trials and training steps than the "
+            "paper's protocol; not a reproduction of Table I."
+            if planning
+            else "Full protocol: 50 demonstrations per task, >= 50 trials per task."
+        ),
+        "protocol": {
+            "episodes_per_task": config.episodes_per_task,
+            "trials_per_task": config.trials,
+            "train": config.train_overrides,
+            "image_size": config.image_size,
+            "execute_steps": config.execute_steps,
+            "training_seeds": "0.. per task (collection, failed expert seeds skipped)",
+            "eval_seeds": f"{EVAL_SEED_START}..{EVAL_SEED_START + config.trials - 1} per task",
+            "heldout_seeds": f"{HELDOUT_SEED_START}.. per task, {HELDOUT_EPISODES} demonstrations",
+        },
+        "presets": {p: preset_summary(t) for p, t in table.items()},
+        "offline": offline,
+        "paired_vs_static": paired_vs_static(pipeline, list(table), config.tasks),
+        "stage_seconds": pipeline.times(),
+        "wall_clock_seconds": pipeline.wall_clock()["seconds"],
+    }

@@ -1,0 +1,93 @@
+"""The builders `train` uses by default: SelVLA's LeRobot dataset and `Policy`, and `--init-from`.
+
+The loop in `selvla.train.trainer` takes its dataset and policy from builder functions, so that
+the tests can train a stand-in; this module is where the real ones live, and the only part of
+`selvla.train` that knows `selvla.data`'s layout or `selvla.model`'s Policy.
+"""
+
+from pathlib import Path
+from typing import Any, cast
+
+from torch import nn
+
+from selvla.core.constants import ACTION, OBS_STATE, image_key
+from selvla.core.errors import DatasetError
+from selvla.data import Dataset, DatasetReader
+from selvla.data.normalizer import Normalizer
+from selvla.model import Policy, apply_lora, load_base_weights
+from selvla.train.config import TrainConfig
+from selvla.train.run_folder import check_base_run
+
+
+def check_dataset(config: TrainConfig, data_path: Path) -> dict[str, Any]:
+    """Fail before any work if the dataset is missing or lacks the requested label source.
+
+    Returns what the run folder records about the data (episodes, label sources, seeds).
+    """
+    if not data_path.exists():
+        raise DatasetError(f"dataset {data_path} does not exist; record one with `selvla collect`")
+    reader = DatasetReader(data_path)
+    policy_config = config.policy_config()
+    for view in policy_config.views:
+        if view not in reader.views:
+            raise DatasetError(
+                f"dataset {data_path} lacks view {view!r} that policy {config.policy!r} reads; "
+                f"it has: {', '.join(reader.views)}"
+            )
+        shape = reader.features[image_key(view)]["shape"]
+        if tuple(shape[:2]) != (policy_config.dims.image_size,) * 2:
+            raise DatasetError(
+                f"dataset {data_path} has {view} images of {shape[0]}x{shape[1]} px, model size "
+                f"{config.size!r} expects {policy_config.dims.image_size}x"
+                f"{policy_config.dims.image_size}; collect with --image-size "
+                f"{policy_config.dims.image_size} or choose another --size"
+            )
+    sources = list(reader.label_sources)
+    if config.label_source is not None and config.label_source not in sources:
+        raise DatasetError(
+            f"dataset {data_path} has no label source {config.label_source!r} "
+            f"(annotation.cameras.{config.label_source}) needed by labels={config.labels!r}; "
+            f"it has: {', '.join(sources) or 'none'}. Add it with `selvla label`, or train with "
+            "--labels no_labels"
+        )
+    episodes = list(reader.episodes)
+    return {
+        "path": str(data_path),
+        "episodes": len(episodes),
+        "label_sources": sources,
+        "tasks": sorted({e.task_name for e in episodes}),
+        "seeds": sorted({int(e.seed) for e in episodes}),
+    }
+
+
+def default_dataset(config: TrainConfig, data_path: Path) -> Any:
+    """The LeRobot dataset at `data_path`, cut to the views and horizon the policy reads."""
+    views = config.policy_config().views
+    return Dataset(data_path, views=views, horizon=config.horizon, labels=config.label_source)
+
+
+def default_policy(config: TrainConfig, stats: dict[str, Any]) -> nn.Module:
+    """A fresh `Policy` of `config`, normalising with the dataset's `stats`."""
+    normalizer = Normalizer.from_stats(stats, modes={OBS_STATE: "mean_std", ACTION: "quantile"})
+    return Policy(config.policy_config(), normalizer)
+
+
+def load_base_policy(policy: nn.Module, base_run: Path) -> dict[str, int]:
+    """Copy the weights `policy` shares with `base_run`'s policy (paper III-A: the routed
+    policy starts from the base VLA; router, gates and fusion start fresh)."""
+    base_dir = check_base_run(base_run)
+    # --init-from only makes sense for the real Policy (default_policy builds it).
+    report = load_base_weights(cast(Policy, policy), Policy.from_pretrained(base_dir))
+    return {key: len(names) for key, names in report.items()}
+
+
+def init_from_base(
+    policy: nn.Module, base_run: Path, *, lora_rank: int | None
+) -> tuple[nn.Module, dict[str, int]]:
+    """`policy` started from `base_run`'s weights, wrapped in LoRA adapters of `lora_rank` unless
+    that is None; and what `load_base_policy` copied."""
+    init_info = load_base_policy(policy, base_run)
+    if lora_rank is not None:
+        # LoRA targets the real Policy's backbone and action expert, as --init-from does.
+        policy = apply_lora(cast(Policy, policy), rank=lora_rank) or policy
+    return policy, init_info
