@@ -2,11 +2,11 @@
 
 import numpy as np
 import pytest
-from synthetic import make_episodes, write_dataset
 
 from selvla.core.constants import ACTION, OBS_STATE, PHASE, VIEWS, camera_label_key
 from selvla.data import DatasetReader, video
 from selvla.data.layout import CODECS
+from synthetic import make_episodes, write_dataset
 
 
 def test_arrays_round_trip_exactly(dataset_root, episodes):

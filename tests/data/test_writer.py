@@ -4,11 +4,11 @@ import json
 
 import numpy as np
 import pytest
-from synthetic import SIZE, make_episode, make_episodes, write_dataset
 
 from selvla.core.constants import OBS_STATE
 from selvla.core.errors import DatasetError, InvalidValueError
 from selvla.data import DatasetReader, DatasetWriter, WriterConfig, layout
+from synthetic import SIZE, make_episode, make_episodes, write_dataset
 
 CONFIG = WriterConfig(image_size=(SIZE, SIZE))
 
