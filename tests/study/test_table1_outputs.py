@@ -56,6 +56,10 @@ def test_markdown_and_figure_from_a_synthetic_study(tmp_path):
     assert "**17.0%**" in text  # task a of the router: (9 + 8) / 100
     assert "| **Δ vs w/ Multimodal, paired** | | — | +50.0 [+25.0, +75.0] |" in text
     assert "| a | grasping (12) | 0.25 | 1.00 | 0.900 | **0.400** |" in text  # best in bold
+    payload["offline"]["router_wrist_prompt"]["tasks"]["a"]["phases"]["grasping"][
+        "tool_tip_error_mm"
+    ] = 12.4  # a probe that measured the tool-tip error shows it beside the normalised one
+    assert "| 0.900 | **0.400** / 12 mm |" in report.to_markdown(payload)
     stored = payload["presets"]["rgb_only"]["tasks"]["a"]["chain"][0]
     stored["ci95"][0] = 6.9e-18  # a 0/50 bound as the old Wilson code stored it
     path = report.plot_long_horizon(payload, tmp_path / "long_horizon.png")

@@ -1,4 +1,5 @@
-"""What `selvla data info` prints: episodes, frames, views, label sources, per-task counts.
+"""What `selvla data info` prints: episodes, frames, views, label sources, per-task counts, and
+the scale the policy's normaliser gives each state and action dimension (floored or not).
 
 Reads only metadata and the data table (no video decoding), so it is instant on any size.
 """
@@ -7,7 +8,28 @@ from collections import Counter
 from typing import Any
 
 from selvla.core.constants import image_key
+from selvla.data.normalizer import scale_report
 from selvla.data.reader import DatasetReader
+
+
+def scales(reader: DatasetReader) -> list[dict[str, Any]]:
+    """`scale_report` of the dataset's stats under the policy's default modes and floors, one
+    JSON-able row per feature dimension, named as the dataset names it."""
+    rows = []
+    for row in scale_report(reader.stats):
+        names = reader.features.get(row.feature, {}).get("names") or []
+        name = names[row.dim] if row.dim < len(names) else str(row.dim)
+        rows.append(
+            {
+                "feature": row.feature,
+                "name": name,
+                "mode": row.mode,
+                "data_scale": row.data_scale,
+                "floor": row.floor,
+                "floored": row.floored,
+            }
+        )
+    return rows
 
 
 def summary(reader: DatasetReader) -> dict[str, Any]:
@@ -33,6 +55,7 @@ def summary(reader: DatasetReader) -> dict[str, Any]:
         "label_sources": list(reader.label_sources),
         "tasks": {task: {"episodes": per_task[task], "frames": frames[task]} for task in per_task},
         "prompts": reader.tasks,
+        "scales": scales(reader),
     }
 
 
@@ -54,4 +77,16 @@ def format_summary(info: dict[str, Any]) -> str:
         lines.append(
             f"  {task:<{width}}  {counts['episodes']:>5} episodes  {counts['frames']:>7} frames"
         )
+    lines.append(
+        "scales       policy normaliser, raw units (→ floor where the data spread is below it)"
+    )
+    features = dict.fromkeys(row["feature"] for row in info["scales"])
+    for feature in features:
+        rows = [row for row in info["scales"] if row["feature"] == feature]
+        cells = [
+            f"{row['name']} {row['data_scale']:.2g}"
+            + (f" → {row['floor']:g}" if row["floored"] else "")
+            for row in rows
+        ]
+        lines.append(f"  {feature} ({rows[0]['mode']}): " + ", ".join(cells))
     return "\n".join(lines)

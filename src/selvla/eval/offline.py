@@ -4,9 +4,14 @@ Closed-loop success compounds every error of a rollout, so near the floor it can
 policy that reads the thermal camera from one that guesses. This measures each policy's sampled
 action chunk against the expert's next H actions on unseen layouts, phase by phase: a sensor
 that decides only some phases shows up in those phases. Every policy gets the same noise.
+
+Normalised error weighs every joint by the inverse of its spread in the demonstrations, so it
+is also reported in physical units: per joint in rad, the gripper in command units, and the tool
+tip in mm through the arm's forward kinematics (`selvla.sim.kinematics`).
 """
 
 from collections import defaultdict
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -25,6 +30,7 @@ from selvla.core.errors import InvalidValueError
 from selvla.data.dataset import Dataset
 from selvla.eval.report import weight_agreement
 from selvla.model import Policy
+from selvla.sim.kinematics import ARM_DOF, tcp_position
 
 HELDOUT_SEED_START = 200_000
 """Held-out demonstrations start here: apart from training seeds (0..) and closed-loop
@@ -46,6 +52,76 @@ def chunk_error(
     return ((per_step * valid).sum(-1) / valid.sum(-1).clamp(min=1)).sqrt()
 
 
+def _rms_over_valid_steps(squared: torch.Tensor, is_pad: torch.Tensor) -> torch.Tensor:
+    """squared: [B, H, ...] squared errors; is_pad: [B, H] → [B, ...] RMS over valid steps."""
+    valid = (~is_pad).float().reshape(*is_pad.shape, *([1] * (squared.ndim - 2)))
+    return ((squared * valid).sum(1) / valid.sum(1).clamp(min=1)).sqrt()
+
+
+def joint_error(
+    predicted: torch.Tensor, target: torch.Tensor, is_pad: torch.Tensor
+) -> torch.Tensor:
+    """RMS over the valid steps of a chunk, per action dim, in raw units (rad for the joints,
+    command units for the gripper).
+
+    predicted, target: [B, H, A] raw actions; is_pad: [B, H] bool. Returns [B, A].
+    """
+    return _rms_over_valid_steps((predicted - target).pow(2), is_pad)
+
+
+def tool_tip_error_mm(
+    predicted: torch.Tensor, target: torch.Tensor, is_pad: torch.Tensor
+) -> torch.Tensor:
+    """RMS over the valid steps of a chunk of the distance, in mm, between the tool tips the
+    predicted and the expert's target joint angles put the arm at (forward kinematics).
+
+    predicted, target: [B, H, A] raw actions (the first 6 dims joint angles in rad);
+    is_pad: [B, H] bool. Returns [B].
+    """
+    tips = [
+        torch.from_numpy(tcp_position(actions[..., :ARM_DOF].double().numpy()))
+        for actions in (predicted, target)
+    ]
+    distance_mm = 1000.0 * (tips[0] - tips[1]).norm(dim=-1)
+    return _rms_over_valid_steps(distance_mm.pow(2), is_pad).float()
+
+
+_METRICS = ("frames", "error", "joint_error_rad", "gripper_error", "tool_tip_error_mm")
+
+
+@dataclass
+class _Frames:
+    """What the probe measured on the frames of one (task, phase)."""
+
+    errors: list[float] = field(default_factory=list)
+    joint_errors: list[np.ndarray] = field(default_factory=list)  # [A] raw units each
+    tip_errors_mm: list[float] = field(default_factory=list)
+    labels: list[np.ndarray] = field(default_factory=list)
+
+    def extend(self, other: "_Frames") -> None:
+        self.errors += other.errors
+        self.joint_errors += other.joint_errors
+        self.tip_errors_mm += other.tip_errors_mm
+        self.labels += other.labels
+
+    def summary(self) -> dict[str, Any]:
+        """Means over the frames: "frames", "error" (normalised), "joint_error_rad" [6],
+        "gripper_error" (command units), "tool_tip_error_mm"."""
+        if not self.errors:  # nothing measured (an empty dataset)
+            return dict.fromkeys(_METRICS, float("nan")) | {
+                "frames": 0,
+                "joint_error_rad": [float("nan")] * ARM_DOF,
+            }
+        joints = np.mean(self.joint_errors, axis=0)
+        return {
+            "frames": len(self.errors),
+            "error": float(np.mean(self.errors)),
+            "joint_error_rad": [float(v) for v in joints[:ARM_DOF]],
+            "gripper_error": float(joints[ARM_DOF]),
+            "tool_tip_error_mm": float(np.mean(self.tip_errors_mm)),
+        }
+
+
 @torch.no_grad()
 def action_error_by_phase(
     policy: Policy,
@@ -59,9 +135,12 @@ def action_error_by_phase(
 
     The dataset must load the policy's views and horizon, with camera labels (reported beside
     each phase as the share of its frames where each routed view is labelled active).
-    Returns {"tasks": {task: {"phases": {phase: {"frames", "error", "labels": {view: share}}},
-    "error", "frames", "router"}}, "error", "frames"}; "router" is `weight_agreement` of the
-    router's weights with the labels on these true phases (None without a router).
+    Returns {"tasks": {task: {"phases": {phase: {METRICS, "labels": {view: share}}}, METRICS,
+    "router"}}, METRICS}, where METRICS are the frame means of `_Frames.summary`: "frames",
+    "error" (`chunk_error`, normalised), "joint_error_rad" (`joint_error` of the 6 joints, rad),
+    "gripper_error" (command units) and "tool_tip_error_mm" (`tool_tip_error_mm`). "router" is
+    `weight_agreement` of the router's weights with the labels on these true phases (None
+    without a router).
     """
     if stride < 1:
         raise InvalidValueError(f"stride must be >= 1, got {stride}")
@@ -74,40 +153,51 @@ def action_error_by_phase(
     subset = torch.utils.data.Subset(dataset, range(0, len(dataset), stride))
     loader = torch.utils.data.DataLoader(subset, batch_size=batch_size, shuffle=False)
     generator = torch.Generator().manual_seed(seed)
-    errors: dict[tuple[str, str], list[float]] = defaultdict(list)
-    labels: dict[tuple[str, str], list[np.ndarray]] = defaultdict(list)
+    frames: dict[tuple[str, str], _Frames] = defaultdict(_Frames)
     # per task, per frame: (router weights [K-1], oracle labels [K-1])
     routed: dict[str, list[tuple[np.ndarray, np.ndarray]]] = defaultdict(list)
     for batch in loader:
-        target = batch[ACTION]
+        target, is_pad = batch[ACTION], batch[ACTION_IS_PAD]
         noise = torch.randn(target.shape, generator=generator)
         predicted, weights = policy.predict_action_chunk(batch, noise=noise.to(policy.device))
-        error = chunk_error(policy, predicted.cpu(), target, batch[ACTION_IS_PAD])
+        predicted = predicted.cpu()
+        error = chunk_error(policy, predicted, target, is_pad)
+        joints = joint_error(predicted, target, is_pad)
+        tips = tool_tip_error_mm(predicted, target, is_pad)
         for i, value in enumerate(error.tolist()):
             task = dataset.reader.episode(int(batch[EPISODE_INDEX][i])).task_name
-            key = (task, PHASES[int(batch[PHASE][i])])
-            errors[key].append(value)
-            labels[key].append(batch[CAMERA_LABELS][i].numpy())
+            entry = frames[(task, PHASES[int(batch[PHASE][i])])]
+            entry.errors.append(value)
+            entry.joint_errors.append(joints[i].numpy())
+            entry.tip_errors_mm.append(float(tips[i]))
+            entry.labels.append(batch[CAMERA_LABELS][i].numpy())
             if weights is not None:
                 routed[task].append((weights[i].cpu().numpy(), batch[CAMERA_LABELS][i].numpy()))
-    tasks = list(dict.fromkeys(task for task, _ in errors))
+    return _by_task(frames, routed)
+
+
+def _by_task(
+    frames: dict[tuple[str, str], _Frames], routed: dict[str, list[tuple[np.ndarray, np.ndarray]]]
+) -> dict[str, Any]:
+    """`action_error_by_phase`'s result from its per-(task, phase) frames."""
+    tasks = list(dict.fromkeys(task for task, _ in frames))
     result: dict[str, Any] = {}
+    everything = _Frames()
     for task in tasks:
-        phases = sorted((p for t, p in errors if t == task), key=PHASES.index)
+        phases = sorted((p for t, p in frames if t == task), key=PHASES.index)
         entry: dict[str, Any] = {"phases": {}}
+        whole = _Frames()
         for phase in phases:
-            values = errors[(task, phase)]
-            share = np.mean(labels[(task, phase)], axis=0)
-            entry["phases"][phase] = {
-                "frames": len(values),
-                "error": float(np.mean(values)),
+            measured = frames[(task, phase)]
+            share = np.mean(measured.labels, axis=0)
+            entry["phases"][phase] = measured.summary() | {
                 "labels": dict(zip(ROUTED_VIEWS, map(float, share), strict=True)),
             }
-        values = [v for phase in phases for v in errors[(task, phase)]]
-        entry.update(error=float(np.mean(values)), frames=len(values), router=None)
+            whole.extend(measured)
+        entry.update(whole.summary(), router=None)
         if routed[task]:
             logged, oracle = (np.stack(column) for column in zip(*routed[task], strict=True))
             entry["router"] = weight_agreement(logged, oracle)
         result[task] = entry
-    everything = [v for vs in errors.values() for v in vs]
-    return {"tasks": result, "error": float(np.mean(everything)), "frames": len(everything)}
+        everything.extend(whole)
+    return {"tasks": result} | everything.summary()

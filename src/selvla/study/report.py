@@ -189,9 +189,10 @@ def offline_markdown(offline: dict[str, Any], protocol: dict[str, Any]) -> list[
         "",
         "Open-loop action error on held-out demonstrations "
         f"({protocol.get('heldout_seeds', 'unseen seeds')}): RMS error of the sampled 16-step "
-        "chunk against the expert's, in normalised action units (lower is better; same noise "
-        "for every policy). `thermal` / `tactile`: share of the phase's frames where the "
-        "oracle marks that view active.",
+        "chunk against the expert's, in normalised action units, and (where the probe measured "
+        "it) the RMS tool-tip distance of the predicted joint targets from the expert's in mm "
+        "(lower is better; same noise for every policy). `thermal` / `tactile`: share of the "
+        "phase's frames where the oracle marks that view active.",
         "",
         "| task | phase | thermal | tactile | "
         + " | ".join(HEADERS.get(n, n) for n in names)
@@ -202,16 +203,24 @@ def offline_markdown(offline: dict[str, Any], protocol: dict[str, Any]) -> list[
     for task, entry in first.items():
         for phase, stats in entry["phases"].items():
             share = stats["labels"]
-            errors = [offline[n]["tasks"][task]["phases"][phase]["error"] for n in names]
-            best = min(errors)
-            cells = [f"**{e:.3f}**" if e == best else f"{e:.3f}" for e in errors]
+            entries = [offline[n]["tasks"][task]["phases"][phase] for n in names]
+            best = min(e["error"] for e in entries)
+            cells = [_probe_cell(e, bold=e["error"] == best) for e in entries]
             lines.append(
                 f"| {task} | {phase} ({stats['frames']}) | {share['thermal']:.2f} | "
                 f"{share['tactile']:.2f} | " + " | ".join(cells) + " |"
             )
-    cells = [f"**{offline[n]['error']:.3f}**" for n in names]
+    cells = [_probe_cell(offline[n], bold=True) for n in names]
     lines.append("| **all** | | | | " + " | ".join(cells) + " |")
     return lines
+
+
+def _probe_cell(entry: dict[str, Any], bold: bool) -> str:
+    """`0.081 / 12 mm`: normalised chunk error, then tool-tip error (probes before it was
+    measured have only the first)."""
+    error = f"**{entry['error']:.3f}**" if bold else f"{entry['error']:.3f}"
+    millimetres = entry.get("tool_tip_error_mm")
+    return error if millimetres is None else f"{error} / {millimetres:.0f} mm"
 
 
 def times_markdown(times: dict[str, float], wall: float | None) -> list[str]:

@@ -10,10 +10,10 @@ from typing import Any, cast
 
 from torch import nn
 
-from selvla.core.constants import ACTION, OBS_STATE, image_key
+from selvla.core.constants import image_key
 from selvla.core.errors import DatasetError
 from selvla.data import Dataset, DatasetReader
-from selvla.data.normalizer import Normalizer
+from selvla.data.normalizer import DEFAULT_MODES, Normalizer
 from selvla.model import Policy, apply_lora, load_base_weights
 from selvla.train.config import TrainConfig
 from selvla.train.run_folder import check_base_run
@@ -68,7 +68,7 @@ def default_dataset(config: TrainConfig, data_path: Path) -> Any:
 
 def default_policy(config: TrainConfig, stats: dict[str, Any]) -> nn.Module:
     """A fresh `Policy` of `config`, normalising with the dataset's `stats`."""
-    normalizer = Normalizer.from_stats(stats, modes={OBS_STATE: "mean_std", ACTION: "quantile"})
+    normalizer = Normalizer.from_stats(stats, modes=DEFAULT_MODES)
     return Policy(config.policy_config(), normalizer)
 
 
