@@ -4,15 +4,15 @@ processes."""
 
 import fcntl
 
+import numpy as np
 import pytest
-import torch
 
+from selvla.core import strict_json
 from selvla.core.errors import InvalidValueError
 from selvla.data.reader import DatasetReader
 from selvla.eval.offline import HELDOUT_SEED_START
+from selvla.eval.rollout import VALIDATION_SEED_START
 from selvla.study.pipeline import Pipeline, PipelineConfig
-
-torch.set_num_threads(1)
 
 
 def test_a_folder_made_with_other_settings_is_refused(tmp_path):
@@ -21,6 +21,42 @@ def test_a_folder_made_with_other_settings_is_refused(tmp_path):
     Pipeline(PipelineConfig(episodes_per_task=1, **common)).claim()
     with pytest.raises(InvalidValueError, match="episodes_per_task"):
         Pipeline(PipelineConfig(episodes_per_task=2, **common)).claim()
+    with pytest.raises(InvalidValueError, match=r"\(codec, eval_seed_start\)"):
+        config = dict(episodes_per_task=1, codec="h264", eval_seed_start=VALIDATION_SEED_START)
+        Pipeline(PipelineConfig(**config, **common)).claim()
+    with pytest.raises(InvalidValueError, match="h264-lossles"):
+        PipelineConfig(episodes_per_task=1, codec="h264-losless", **common)
+
+
+def test_pipelines_share_a_dataset_and_evaluate_on_validation_seeds(tmp_path):
+    shared = tmp_path / "shared_data"
+    common = dict(tasks=("battery_sorting",), episodes_per_task=1, image_size=32, trials=1)
+    common |= dict(presets=("rgb_only",), data_dir=shared, progress=False, max_steps=3)
+    train = {"size": "tiny", "steps": 2, "batch_size": 4, "warmup_steps": 0}
+    first = Pipeline(PipelineConfig(root=tmp_path / "a", train_overrides=train, **common))
+    first.collect()
+    # The default codec is lossless: the stored frames are the renders evaluation would see.
+    reader = DatasetReader(shared)
+    assert reader.features["observation.images.wrist"]["info"]["video.pix_fmt"] == "rgb24"
+    second = Pipeline(
+        PipelineConfig(
+            root=tmp_path / "b",
+            train_overrides={**train, "seed": 1},
+            eval_seed_start=VALIDATION_SEED_START,
+            **common,
+        )
+    )
+    assert second.collect()["result"]["episodes"] == 1  # the shared dataset, not a new one
+    assert not (tmp_path / "b" / "data").exists()
+    second.train("rgb_only")
+    second.evaluate("rgb_only", "battery_sorting")
+    results = second.eval_dir("rgb_only", "battery_sorting") / "results.json"
+    seeds = [e["seed"] for e in strict_json.loads(results.read_text())["tasks"][
+        "battery_sorting"]["episodes"]]  # fmt: skip
+    assert seeds == [VALIDATION_SEED_START]
+    np.testing.assert_array_equal(
+        DatasetReader(shared).column("observation.state", 0), reader.column("observation.state", 0)
+    )
 
 
 def test_open_loop_probe_scores_a_preset_on_unseen_layouts(tmp_path):

@@ -14,6 +14,13 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--trials", type=int, default=50, help="episodes per task")
     p.add_argument("--num-envs", type=int, default=1, help="parallel envs (subprocesses if > 1)")
     p.add_argument("--execute-steps", type=int, default=8, help="actions run per chunk")
+    p.add_argument(
+        "--temporal-ensemble",
+        type=float,
+        metavar="M",
+        help="ACT's temporal ensembling with weights exp(-M*i), oldest chunk i=0 (ACT: "
+        "--temporal-ensemble 0.01 --execute-steps 1, a query every step); default off",
+    )
     p.add_argument("--max-steps", type=int, help="episode cap (default: the task's)")
     p.add_argument("--seed-start", type=int, default=EVAL_SEED_START)
     p.add_argument("--videos", type=int, default=2, help="trials per task recorded as video")
@@ -35,6 +42,7 @@ def main(argv: list[str]) -> int:
         trials=args.trials,
         num_envs=args.num_envs,
         execute_steps=args.execute_steps,
+        temporal_ensemble=args.temporal_ensemble,
         max_steps=args.max_steps,
         seed_start=args.seed_start,
         record_trials=args.videos,

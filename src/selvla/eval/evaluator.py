@@ -142,7 +142,8 @@ def evaluate_run(
 
     Reads the run's resolved config for the image size and the training seeds, refuses
     evaluation seeds that overlap them, and writes into `out_dir` (default `RUN/eval`).
-    `rollout` holds `RolloutConfig` fields (trials, num_envs, execute_steps, ...).
+    `rollout` holds `RolloutConfig` fields (trials, num_envs, execute_steps,
+    temporal_ensemble, ...).
     """
     from selvla.model import Policy
     from selvla.sim import TASK_NAMES

@@ -1,17 +1,20 @@
-"""Closed-loop rollouts of a policy in vectorised sim envs, with receding-horizon execution.
+"""Closed-loop rollouts of a policy in vectorised sim envs, with receding-horizon execution
+or ACT's temporal ensembling.
 
 Owns the loop: reset envs with evaluation seeds, batch observations into the loader's batch
-contract, ask the policy for a chunk, execute its first `execute_steps` actions, log router
-weights against the oracle camera labels of `info`, collect sub-task success when a trial ends.
-Knows the policy only as an `InferencePolicy`, and the sim only through `make_env`.
+contract, ask the policy for a chunk, execute its first `execute_steps` actions (or the
+ensembled prediction for each step), log router weights against the oracle camera labels of
+`info`, collect sub-task success when a trial ends. Knows the policy only as an
+`InferencePolicy`, and the sim only through `make_env`.
 """
 
 import functools
+import math
 import time
 from collections import deque
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import gymnasium as gym
 import numpy as np
@@ -36,7 +39,94 @@ from selvla.core.errors import InvalidValueError
 from selvla.core.inference import InferencePolicy
 
 EVAL_SEED_START = 100_000
-"""Evaluation seeds start here; `selvla collect` seeds start at 0, so the two never meet."""
+"""Evaluation (test) seeds start here; `selvla collect` seeds start at 0, so the two never meet.
+A study reports on them; nothing is tuned on them."""
+
+VALIDATION_SEED_START = 300_000
+"""Validation seeds: recipes, levers and checkpoints are chosen on these, never on the test
+seeds (100000..) nor on the held-out demonstrations of the open-loop probe (200000..)."""
+
+
+class ChunkExecutor(Protocol):
+    """Turns the chunks predicted during one trial into the action of each control step."""
+
+    def due(self, step: int) -> bool:
+        """Whether the policy must be queried before control step `step` (0-based)."""
+        ...
+
+    def add(self, step: int, chunk: np.ndarray) -> None:
+        """Keep `chunk` [H, A], predicted from the observation before step `step`."""
+        ...
+
+    def action(self, step: int) -> np.ndarray:
+        """The action [A] to execute at step `step`."""
+        ...
+
+
+@dataclass
+class RecedingHorizon:
+    """Execute the first `execute_steps` actions of each chunk, then query again."""
+
+    execute_steps: int
+    queue: deque[np.ndarray] = field(default_factory=deque)
+
+    def due(self, step: int) -> bool:
+        return not self.queue
+
+    def add(self, step: int, chunk: np.ndarray) -> None:
+        self.queue.extend(chunk[: self.execute_steps])
+
+    def action(self, step: int) -> np.ndarray:
+        return self.queue.popleft()
+
+
+@dataclass
+class TemporalEnsemble:
+    """ACT's temporal ensembling (Zhao et al. 2023, Algorithm 2).
+
+    Every chunk predicted so far that covers step t (queried at step s ≤ t < s + H) predicts
+    a_t as chunk[t - s]. Ordered oldest first, i = 0, 1, ..., the executed action is
+
+        a_t = Σ_i w_i · a_t^(i) / Σ_i w_i,   w_i = exp(−m · i),
+
+    so w_0 is the weight of the OLDEST prediction, as in the paper ("w_0 is the weight for the
+    oldest action") and ACT's code. m > 0 weighs older predictions more (ACT: 0.01; a smaller
+    m takes in new observations faster), m = 0 is the plain mean, m < 0 weighs newer ones more.
+    A very large m executes the oldest prediction that still covers the step (queried up to
+    H - 1 steps earlier). The gripper dimension is averaged like the joints; the env thresholds
+    its command at 0.5 (a binary gripper): for 0/1 commands, a weighted majority.
+
+    The policy is queried every `every` steps (ACT: every step) and whenever no kept chunk
+    covers the step. Weights are computed from shifted exponents, so no m overflows.
+    """
+
+    coefficient: float
+    every: int = 1
+    chunks: deque[tuple[int, np.ndarray]] = field(default_factory=deque)
+    last_query: int | None = None
+
+    def due(self, step: int) -> bool:
+        if self.last_query is None or step - self.last_query >= self.every:
+            return True
+        # The newest chunk ends last: if it does not reach this step, none does.
+        start, chunk = self.chunks[-1]
+        return start + len(chunk) <= step
+
+    def add(self, step: int, chunk: np.ndarray) -> None:
+        self.chunks.append((step, chunk))
+        self.last_query = step
+
+    def action(self, step: int) -> np.ndarray:
+        self._drop_expired(step)
+        predictions = np.stack([chunk[step - start] for start, chunk in self.chunks])
+        exponents = -self.coefficient * np.arange(len(predictions), dtype=np.float64)
+        weights = np.exp(exponents - exponents.max())
+        return (weights @ predictions.astype(np.float64) / weights.sum()).astype(np.float32)
+
+    def _drop_expired(self, step: int) -> None:
+        # Chunks are kept in query order and have one length, so they expire oldest first.
+        while self.chunks and self.chunks[0][0] + len(self.chunks[0][1]) <= step:
+            self.chunks.popleft()
 
 
 @dataclass(frozen=True)
@@ -47,13 +137,17 @@ class RolloutConfig:
         trials: episodes per task, seeds `seed_start .. seed_start + trials - 1`.
         seed_start: first evaluation seed (≥ EVAL_SEED_START keeps eval off training seeds).
         num_envs: parallel envs; 1 runs in-process (SyncVectorEnv), more in subprocesses.
-        execute_steps: actions of each predicted chunk executed before replanning.
+        execute_steps: actions of each predicted chunk executed before replanning; with
+            `temporal_ensemble`, the policy is queried every `execute_steps` steps (1 = every
+            step, as ACT does).
         max_steps: episode cap in control steps; None = the task's own `max_steps`.
         image_size: side of the rendered images; must match the training data.
         views: the views rendered and handed to the policy.
         record_trials: the first this many trials keep every frame for videos.
         timeline_trials: the first this many trials are plotted (every trial logs its router
             weights, oracle labels and phase per step).
+        temporal_ensemble: ACT's temporal ensembling coefficient m (Zhao et al. 2023, 0.01
+            there), any finite value; None = off (receding horizon). See `TemporalEnsemble`.
     """
 
     trials: int = 50
@@ -65,6 +159,7 @@ class RolloutConfig:
     views: tuple[str, ...] = ("wrist", "external", "thermal", "tactile")
     record_trials: int = 2
     timeline_trials: int = 4
+    temporal_ensemble: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("trials", "num_envs", "execute_steps", "image_size"):
@@ -72,6 +167,19 @@ class RolloutConfig:
                 raise InvalidValueError(f"rollout {name}={getattr(self, name)}: expected >= 1")
         if self.seed_start < 0 or (self.max_steps is not None and self.max_steps < 1):
             raise InvalidValueError("rollout seed_start must be >= 0 and max_steps >= 1")
+        m = self.temporal_ensemble
+        finite = isinstance(m, int | float) and not isinstance(m, bool) and math.isfinite(m)
+        if m is not None and not finite:
+            raise InvalidValueError(
+                f"rollout temporal_ensemble={m!r}: expected a finite coefficient m (ACT uses "
+                "0.01; 0 weighs every chunk alike) or None for receding-horizon execution"
+            )
+
+    def chunk_executor(self) -> ChunkExecutor:
+        """A fresh executor for one trial, as this config chooses."""
+        if self.temporal_ensemble is None:
+            return RecedingHorizon(self.execute_steps)
+        return TemporalEnsemble(self.temporal_ensemble, self.execute_steps)
 
 
 @dataclass
@@ -89,14 +197,16 @@ class TrialResult:
 
 @dataclass
 class _Trial:
-    """The trial one env runs: the actions it has queued and what it has logged so far."""
+    """The trial one env runs: the chunks it executes and what it has logged so far."""
 
     index: int
     seed: int
     filmed: bool
-    queue: deque[np.ndarray] = field(default_factory=deque)
+    executor: ChunkExecutor
     weights: np.ndarray | None = None
-    """[V-1] router weights of the chunk being executed; None without a router."""
+    """[V-1] router weights of the newest chunk; None without a router. Without ensembling that
+    chunk is the one being executed; with it, the executed action blends several chunks, and
+    the newest one's weights are logged (they saw the latest observation)."""
     logged_weights: list[np.ndarray] = field(default_factory=list)
     logged_oracle: list[np.ndarray] = field(default_factory=list)
     logged_phase: list[int] = field(default_factory=list)
@@ -106,10 +216,19 @@ class _Trial:
     def steps(self) -> int:
         return len(self.logged_phase)
 
-    def plan(self, actions: np.ndarray, weights: np.ndarray | None) -> None:
-        """Queue the actions [execute_steps, A] to execute next, chosen with `weights`."""
-        self.queue.extend(actions)
+    @property
+    def due(self) -> bool:
+        """Whether the policy must be queried before this trial's next step."""
+        return self.executor.due(self.steps)
+
+    def plan(self, chunk: np.ndarray, weights: np.ndarray | None) -> None:
+        """Hand the chunk [H, A] predicted for the next step, chosen with `weights`, to the
+        executor."""
+        self.executor.add(self.steps, chunk)
         self.weights = weights
+
+    def next_action(self) -> np.ndarray:
+        return self.executor.action(self.steps)
 
     def record(
         self, obs: dict[str, Any], info: dict[str, Any], row: int, views: Iterable[str]
@@ -216,8 +335,8 @@ class _VectorRollout:
         self._read_prompts(info, range(self.envs.num_envs))
 
     def plan(self, policy: InferencePolicy) -> None:
-        """Ask the policy for a chunk for every trial whose queue has run out."""
-        rows = [i for i, t in enumerate(self.trials) if t is not None and not t.queue]
+        """Ask the policy for a chunk for every trial whose executor is due for one."""
+        rows = [i for i, t in enumerate(self.trials) if t is not None and t.due]
         if not rows:
             return
         batch = obs_to_batch(self.obs, rows, self.prompts, self.config.views)
@@ -227,7 +346,7 @@ class _VectorRollout:
             trial = self.trials[i]
             assert trial is not None
             chosen = None if weights is None else weights[j].detach().cpu().numpy()
-            trial.plan(chunks[j, : self.config.execute_steps], chosen)
+            trial.plan(chunks[j], chosen)
 
     def step(self) -> int:
         """Execute one queued action in every env, log it, finish the trials that ended and start
@@ -265,12 +384,13 @@ class _VectorRollout:
         index = self.started_trials
         self.started_trials += 1
         filmed = index < self.config.record_trials
-        return _Trial(index=index, seed=self.seeds[index], filmed=filmed)
+        executor = self.config.chunk_executor()
+        return _Trial(index=index, seed=self.seeds[index], filmed=filmed, executor=executor)
 
     def _next_actions(self) -> np.ndarray:
         actions = np.stack(
             [
-                trial.queue.popleft()
+                trial.next_action()
                 if trial is not None
                 # An idle env holds still; its output is ignored.
                 else np.asarray(self.obs[ENV_OBS_AGENT_POS][i], dtype=np.float32)

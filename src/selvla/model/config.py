@@ -23,6 +23,8 @@ FUSIONS = ("sequence", "channel")
 ROUTER_INPUTS = ("none", "wrist_prompt", "wrist_state", "external_prompt")
 ROUTER_ACTIVATIONS = ("softmax", "sigmoid")
 ENCODER_KINDS = ("conv", "vit")
+CONV_STRIDES = (16, 8, 4)
+"""Downsampling the conv stem can do: a 4x4/4 patchify conv, then two 3x3 convs of stride 2 or 1."""
 
 
 @dataclass(frozen=True)
@@ -31,9 +33,13 @@ class ModelSize:
 
     Attributes:
         image_size: square input side in pixels; images of another size are rejected.
-        encoder: "conv" (a strided conv stem, tokens = (image_size / 16)^2) or "vit" (patch ViT).
+        encoder: "conv" (a strided conv stem, tokens = (image_size / conv_stride)^2) or "vit"
+            (patch ViT, tokens = (image_size / patch_size)^2).
         encoder_width / encoder_depth / encoder_heads / encoder_mlp / patch_size: ViT dims
             (the conv stem uses only encoder_width as its last channel count).
+        conv_stride: total downsampling of the conv stem, one of `CONV_STRIDES`: 16 (its two
+            3x3 convs have stride 2), 8 (the last keeps stride 1) or 4 (both keep stride 1).
+            Set per policy through `PolicyConfig.token_grid`, not in a named size.
         width: D, the backbone width every image and prompt token is projected to.
         depth: backbone layers; the action expert has as many (it reads one KV cache per layer).
         heads / kv_heads / head_dim: attention shape shared by backbone and expert (pi0 style).
@@ -62,6 +68,7 @@ class ModelSize:
     router_hidden: int
     prompt_tokens: int
     vocab_size: int
+    conv_stride: int = 16
 
     def __post_init__(self) -> None:
         check_name("encoder kind", self.encoder, ENCODER_KINDS)
@@ -70,20 +77,32 @@ class ModelSize:
                 raise InvalidValueError(f"model size {name}={getattr(self, name)} must be > 0")
         if self.heads % self.kv_heads:
             raise InvalidValueError(f"heads={self.heads} must be a multiple of kv_heads")
-        step = 16 if self.encoder == "conv" else self.patch_size
-        if self.image_size % step:
+        if self.conv_stride not in CONV_STRIDES:
             raise InvalidValueError(
-                f"image_size={self.image_size} must be a multiple of {step} for a "
+                f"conv_stride={self.conv_stride} must be one of {list(CONV_STRIDES)}"
+            )
+        if self.image_size % self.stride:
+            raise InvalidValueError(
+                f"image_size={self.image_size} must be a multiple of {self.stride} for a "
                 f"{self.encoder} encoder"
             )
         if self.prompt_tokens < 2 or self.vocab_size < 3:
             raise InvalidValueError("prompt_tokens must be >= 2 and vocab_size >= 3")
 
     @property
+    def stride(self) -> int:
+        """Pixels per token side: `conv_stride` for the conv stem, `patch_size` for the ViT."""
+        return self.conv_stride if self.encoder == "conv" else self.patch_size
+
+    @property
+    def token_grid(self) -> int:
+        """Tokens per image side."""
+        return self.image_size // self.stride
+
+    @property
     def tokens_per_view(self) -> int:
         """N: image tokens one view contributes."""
-        step = 16 if self.encoder == "conv" else self.patch_size
-        return (self.image_size // step) ** 2
+        return self.token_grid**2
 
 
 SIZES = {
@@ -135,6 +154,14 @@ class PolicyConfig:
         flow_steps: Euler steps at inference (pi0: 10).
         time_beta: (a, b) of the Beta distribution flow-matching times are drawn from.
         state_dim / action_dim: robot dimensions.
+        token_grid: image tokens per side of one view (N = token_grid^2); 0 keeps the model
+            size's own (image_size / 16 for the conv stem: 4x4 at 64 px). The conv stem also
+            gives image_size / 8 (8x8 = 64 tokens at 64 px) and image_size / 4; a ViT only its
+            own (change its patch_size instead). The backbone's prefix grows with N.
+        random_shift: pad in pixels of the random-shift augmentation (DrQ, Diffusion Policy),
+            applied to every view in `compute_loss` while the module is in training mode, never
+            at inference; 0 disables it. At most image_size / 4. About image_size / 16 (4 at
+            64 px, ±6 % of the frame, DrQ's ±4 px at 84 px) is the usual strength.
     """
 
     name: str = "router_wrist_prompt"
@@ -154,6 +181,8 @@ class PolicyConfig:
     time_beta: tuple[float, float] = (1.5, 1.0)
     state_dim: int = STATE_DIM
     action_dim: int = ACTION_DIM
+    token_grid: int = 0
+    random_shift: int = 0
 
     def __post_init__(self) -> None:
         check_name("model size", self.size, SIZES)
@@ -184,10 +213,39 @@ class PolicyConfig:
             raise InvalidValueError("horizon and flow_steps must be >= 1")
         if len(self.time_beta) != 2 or min(self.time_beta) <= 0:
             raise InvalidValueError(f"time_beta={self.time_beta} must be two positive numbers")
+        self._check_token_grid()
+        image_size = SIZES[self.size].image_size
+        if not isinstance(self.random_shift, int) or not 0 <= self.random_shift <= image_size // 4:
+            raise InvalidValueError(
+                f"random_shift={self.random_shift!r} must be an int in [0, {image_size // 4}] "
+                f"(pixels of padding at {image_size} px; 0 disables it)"
+            )
+
+    def _check_token_grid(self) -> None:
+        base = SIZES[self.size]
+        if not isinstance(self.token_grid, int):
+            raise InvalidValueError(f"token_grid={self.token_grid!r} must be an int")
+        if self.token_grid in (0, base.token_grid):
+            return
+        if base.encoder != "conv":
+            raise InvalidValueError(
+                f"token_grid={self.token_grid}: the {self.size!r} size's ViT gives a "
+                f"{base.token_grid}x{base.token_grid} grid only (its patch_size sets it)"
+            )
+        grids = [base.image_size // s for s in CONV_STRIDES if base.image_size % s == 0]
+        if self.token_grid not in grids:
+            raise InvalidValueError(
+                f"token_grid={self.token_grid}: a {base.image_size} px conv encoder gives one of "
+                f"{grids} tokens per side (0 = the size's own, {base.token_grid})"
+            )
 
     @property
     def dims(self) -> ModelSize:
-        return SIZES[self.size]
+        """The model size, with `token_grid` applied to the conv stem's stride."""
+        base = SIZES[self.size]
+        if self.token_grid in (0, base.token_grid):
+            return base
+        return dataclasses.replace(base, conv_stride=base.image_size // self.token_grid)
 
     @property
     def routed_views(self) -> tuple[str, ...]:

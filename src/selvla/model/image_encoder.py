@@ -16,22 +16,26 @@ from selvla.model.transformer import ViTBlock
 class ConvStem(nn.Module):
     """64 px → 4x4 tokens: a 4x4/4 patchify conv, then two 3x3/2 convs.
 
-    Cheap on a CPU (about 4 MFLOP per 64 px image at the "cpu" size) yet sees every pixel.
+    Cheap on a CPU (about 4 MFLOP per 64 px image at the "cpu" size) yet sees every pixel. A
+    finer grid (`stride` 8 or 4) keeps the last one or both 3x3 convs at stride 1: the same
+    weight shapes, more tokens; the last conv, now at the finer grid, costs 4x (or 16x) more.
     """
 
-    def __init__(self, width: int) -> None:
+    def __init__(self, width: int, stride: int = 16) -> None:
         super().__init__()
         hidden = max(width // 2, 8)
+        # Stride 1 goes to the last conv first: it is the cheaper place to keep resolution.
+        middle, last = {16: (2, 2), 8: (2, 1), 4: (1, 1)}[stride]
         self.layers = nn.Sequential(
             nn.Conv2d(3, hidden // 2, kernel_size=4, stride=4),
             nn.GELU(),
-            nn.Conv2d(hidden // 2, hidden, kernel_size=3, stride=2, padding=1),
+            nn.Conv2d(hidden // 2, hidden, kernel_size=3, stride=middle, padding=1),
             nn.GELU(),
-            nn.Conv2d(hidden, width, kernel_size=3, stride=2, padding=1),
+            nn.Conv2d(hidden, width, kernel_size=3, stride=last, padding=1),
         )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """x: [B, 3, H, W] float → [B, (H/16)*(W/16), C]."""
+        """x: [B, 3, H, W] float → [B, (H/stride)*(W/stride), C]."""
         return self.layers(x).flatten(2).transpose(1, 2)
 
 
@@ -62,7 +66,9 @@ class ImageEncoder(nn.Module):
     def __init__(self, dims: ModelSize, views: tuple[str, ...]) -> None:
         super().__init__()
         self.trunk: nn.Module = (
-            ConvStem(dims.encoder_width) if dims.encoder == "conv" else PatchViT(dims)
+            ConvStem(dims.encoder_width, dims.conv_stride)
+            if dims.encoder == "conv"
+            else PatchViT(dims)
         )
         self.project = nn.Linear(dims.encoder_width, dims.width)
         self.norm = nn.LayerNorm(dims.width)

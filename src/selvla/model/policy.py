@@ -20,6 +20,7 @@ from selvla.core.errors import CheckpointError, InvalidValueError
 from selvla.core.versioned import VERSION_KEY, read_versioned_json
 from selvla.data.normalizer import Normalizer
 from selvla.model.action_expert import ActionExpert
+from selvla.model.augmentation import RandomShift
 from selvla.model.backbone import Backbone, KVCache
 from selvla.model.camera_router import CameraRouter
 from selvla.model.config import PolicyConfig
@@ -66,6 +67,8 @@ class Policy(nn.Module):
         self.config = config
         self.normalizer = normalizer
         self.tokenizer = HashedWordTokenizer(dims.vocab_size, dims.prompt_tokens)
+        self.augmentation = RandomShift(config.random_shift)
+        """Training-mode only; no parameters, so checkpoints do not depend on it."""
         self.image_encoder = ImageEncoder(dims, config.views)
         self.prompt_embedding = PromptEmbedding(dims.vocab_size, dims.prompt_tokens, dims.width)
         self.state_proj = nn.Linear(config.state_dim, dims.width)
@@ -202,9 +205,13 @@ class Policy(nn.Module):
         batch: images [B, S, S, 3] uint8 per view, state [B, 7], action [B, H, 7],
         action_is_pad [B, H], task list[str], and camera labels [B, K-1] when the router is
         supervised (routing_loss_weight > 0). Returns (L_action + λ·L_routing, float metrics).
+        In training mode every view is randomly shifted first when `random_shift` > 0; in eval
+        mode (a validation loss) the images are used as they are.
         """
         cfg = self.config
         obs = parse_observation(batch, cfg, self.device, training=True)
+        if self.training and cfg.random_shift > 0:
+            obs.images = {view: self.augmentation(x) for view, x in obs.images.items()}
         if cfg.has_router and cfg.routing_loss_weight > 0 and obs.camera_labels is None:
             raise InvalidValueError(
                 f"routing_loss_weight={cfg.routing_loss_weight} needs camera labels in the batch "

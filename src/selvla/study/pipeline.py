@@ -4,9 +4,11 @@ evaluate (per preset and task), and the open-loop probe (held-out demonstrations
 
 Owns the work-folder layout and the stage markers:
 
-    ROOT/data/                         the collected dataset (its own resume: `collect`)
+    ROOT/data/                         the collected dataset (its own resume: `collect`), or
+                                       `data_dir` when pipelines share one
     ROOT/heldout/                      demonstrations on unseen layouts (open-loop probe)
-    ROOT/runs/<preset>/                training run folders (their own resume: `--resume`)
+    ROOT/runs/<preset>/                training run folders (their own resume: `--resume`), or
+                                       `runs_dir`/<preset> when pipelines share them
     ROOT/eval/<preset>/<task>/         evaluation outputs per preset and task
     ROOT/stages/<stage>.json           written when a stage finishes: seconds + its result
 
@@ -28,9 +30,11 @@ from selvla.core.bench import provenance
 from selvla.core.errors import InvalidValueError, check_name
 from selvla.data.collect import CollectPlan, collect
 from selvla.data.dataset import Dataset
+from selvla.data.layout import check_codec
 from selvla.data.writer import WriterConfig
 from selvla.eval.evaluator import evaluate_run
 from selvla.eval.offline import HELDOUT_SEED_START, action_error_by_phase
+from selvla.eval.rollout import EVAL_SEED_START, RolloutConfig
 from selvla.labeling.commands import perturb_source
 from selvla.model import Policy
 from selvla.sim import TASK_NAMES, run_expert
@@ -52,9 +56,21 @@ class PipelineConfig:
         train_overrides: `TrainConfig` fields applied to every preset (steps, size, ...).
         trials: evaluation episodes per task.
         num_envs: parallel eval envs.
-        execute_steps: actions executed per predicted chunk.
+        execute_steps: actions executed per predicted chunk (with `temporal_ensemble`: steps
+            between policy queries).
+        temporal_ensemble: ACT's temporal ensembling coefficient m for evaluation
+            (`RolloutConfig.temporal_ensemble`); None = receding-horizon execution.
         record_trials: trials per task recorded as video.
         max_steps: evaluation episode cap; None = each task's own (tests shorten it).
+        eval_seed_start: first closed-loop seed of every task: `EVAL_SEED_START` (the test
+            seeds) for a study, `VALIDATION_SEED_START` to choose recipes and checkpoints.
+        codec: video codec of the collected datasets (`selvla.data.layout.CODECS`). Lossless by
+            default: evaluation feeds the policy raw renders, and h264 training frames differed
+            from them by 3.4-4.5 grey levels on average (p99 18-41) on the RGB views.
+        data_dir: the training dataset's folder; None = ROOT/data. Pipelines that differ only
+            in what they train share one (the competence arms).
+        runs_dir: the folder of the training runs; None = ROOT/runs. Pipelines that differ only
+            in how they evaluate share one (train in one of them only).
         progress: show progress bars.
     """
 
@@ -67,8 +83,13 @@ class PipelineConfig:
     trials: int = 50
     num_envs: int = 1
     execute_steps: int = 8
+    temporal_ensemble: float | None = None
     record_trials: int = 1
     max_steps: int | None = None
+    eval_seed_start: int = EVAL_SEED_START
+    codec: str = "h264-lossless"
+    data_dir: Path | None = None
+    runs_dir: Path | None = None
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -84,6 +105,9 @@ class PipelineConfig:
                 )
         if self.episodes_per_task < 1 or self.trials < 1:
             raise InvalidValueError("episodes_per_task and trials must be >= 1")
+        check_codec(self.codec)
+        # Refuse a bad coefficient now, not after every preset has trained.
+        RolloutConfig(execute_steps=self.execute_steps, temporal_ensemble=self.temporal_ensemble)
 
 
 HELDOUT_EPISODES = 10
@@ -96,7 +120,7 @@ class Pipeline:
     def __init__(self, config: PipelineConfig) -> None:
         self.config = config
         self.root = Path(config.root)
-        self.data = self.root / "data"
+        self.data = self.root / "data" if config.data_dir is None else Path(config.data_dir)
         self.heldout = self.root / "heldout"
 
     def claim(self) -> None:
@@ -107,7 +131,8 @@ class Pipeline:
         if path.exists():
             theirs = json.loads(path.read_text())
             if theirs != mine:
-                diff = sorted(k for k in mine if theirs.get(k) != mine[k])
+                keys = mine.keys() | theirs.keys()
+                diff = sorted(k for k in keys if theirs.get(k) != mine.get(k))
                 raise InvalidValueError(
                     f"{self.root} holds a pipeline run with other settings ({', '.join(diff)}); "
                     "rerun with those settings to resume it, or choose another folder"
@@ -117,7 +142,7 @@ class Pipeline:
 
     def _describe(self) -> dict[str, Any]:
         c = self.config
-        return {
+        described = {
             "tasks": list(c.tasks),
             "episodes_per_task": c.episodes_per_task,
             "image_size": c.image_size,
@@ -125,7 +150,15 @@ class Pipeline:
             "trials": c.trials,
             "execute_steps": c.execute_steps,
             "max_steps": c.max_steps,
+            "eval_seed_start": c.eval_seed_start,
+            "codec": c.codec,
+            "data_dir": None if c.data_dir is None else str(c.data_dir),
+            "runs_dir": None if c.runs_dir is None else str(c.runs_dir),
         }
+        # Only when set, so that roots claimed before the field existed still resume.
+        if c.temporal_ensemble is not None:
+            described["temporal_ensemble"] = c.temporal_ensemble
+        return described
 
     def stage(self, name: str, work: Callable[[], Any]) -> dict[str, Any]:
         """Run `work` unless stage `name` already finished; returns its marker record
@@ -206,7 +239,7 @@ class Pipeline:
             out,
             CollectPlan(tasks, episodes_per_task, first_seed=first_seed),
             run_expert,
-            WriterConfig(image_size=(size, size)),
+            WriterConfig(image_size=(size, size), codec=self.config.codec),
             progress=self.config.progress,
         )
         return {"episodes": report.episodes, "frames": report.frames}
@@ -222,7 +255,8 @@ class Pipeline:
         return self.stage("label_noisy", work)
 
     def run_dir(self, preset: str) -> Path:
-        return self.root / "runs" / preset
+        runs = self.root / "runs" if self.config.runs_dir is None else Path(self.config.runs_dir)
+        return runs / preset
 
     def train(self, preset: str) -> dict[str, Any]:
         def work() -> dict[str, Any]:
@@ -247,8 +281,10 @@ class Pipeline:
                 out_dir=self.eval_dir(preset, task),
                 progress=self.config.progress,
                 trials=self.config.trials,
+                seed_start=self.config.eval_seed_start,
                 num_envs=self.config.num_envs,
                 execute_steps=self.config.execute_steps,
+                temporal_ensemble=self.config.temporal_ensemble,
                 record_trials=self.config.record_trials,
                 max_steps=self.config.max_steps,
             )

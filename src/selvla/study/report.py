@@ -42,6 +42,17 @@ def preset_summary(per_task: dict[str, Any]) -> dict[str, Any]:
     return {"tasks": summary["tasks"], **summary["overall"]}
 
 
+def trial_scores(pipeline: Pipeline, preset: str, tasks: tuple[str, ...]) -> dict[str, float]:
+    """ "task/seed" → the share of that trial's sub-tasks done, from each task's results.json."""
+    scores = {}
+    for task in tasks:
+        results = json.loads((pipeline.eval_dir(preset, task) / "results.json").read_text())
+        for episode in results["tasks"][task]["episodes"]:
+            done = list(episode["subtask_success"].values())
+            scores[f"{task}/{episode['seed']}"] = sum(done) / len(done)
+    return scores
+
+
 def paired_vs_static(
     pipeline: Pipeline, presets: list[str], tasks: tuple[str, ...]
 ) -> dict[str, dict[str, Any]]:
@@ -49,18 +60,12 @@ def paired_vs_static(
     (every preset is evaluated on the same seeds), with a bootstrap 95% interval."""
     if BASELINE not in presets:
         return {}
-
-    def per_trial(preset: str) -> dict[str, float]:
-        scores = {}
-        for task in tasks:
-            results = json.loads((pipeline.eval_dir(preset, task) / "results.json").read_text())
-            for episode in results["tasks"][task]["episodes"]:
-                done = list(episode["subtask_success"].values())
-                scores[f"{task}/{episode['seed']}"] = sum(done) / len(done)
-        return scores
-
-    baseline = per_trial(BASELINE)
-    return {p: paired_difference(per_trial(p), baseline) for p in presets if p != BASELINE}
+    baseline = trial_scores(pipeline, BASELINE, tasks)
+    return {
+        p: paired_difference(trial_scores(pipeline, p, tasks), baseline)
+        for p in presets
+        if p != BASELINE
+    }
 
 
 def write_outputs(payload: dict[str, Any]) -> None:

@@ -1,0 +1,64 @@
+"""`selvla bench competence`: the learner levers of issue 11, one at a time against the recipe.
+
+Trains and evaluates every arm of `selvla.study.competence.ARMS` closed-loop on the validation
+seeds and writes `results/competence.{json,md}`; `--test-arm ARM` measures the arm chosen from
+that table once on the test seeds instead (written to `results/competence_test.{json,md}`).
+Resumable by stage under `--root`; invocations with disjoint `--arms` may share a root.
+"""
+
+import argparse
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+from selvla.core import atomic
+from selvla.core.bench import project_root, write_results
+from selvla.study import competence
+
+TRIALS = 20
+"""Validation trials per task: an arm 10 points better than the recipe on 60 paired trials is
+outside the bootstrap interval's noise only when trials agree; more trials cost ~3 s each."""
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="selvla bench competence", description=__doc__)
+    p.add_argument("--root", default="runs/competence", help="work folder (data, arms, markers)")
+    p.add_argument("--arms", nargs="+", default=list(competence.ARMS), help="arms to run")
+    p.add_argument("--test-arm", help="measure this arm once on the test seeds")
+    p.add_argument("--trials", type=int, default=TRIALS, help="closed-loop trials per task")
+    p.add_argument("--episodes", type=int, help="recipe's demonstrations per task (default 50)")
+    p.add_argument("--steps", type=int, help="recipe's training steps (default 10000)")
+    p.add_argument("--preset", default=competence.Recipe.preset, help="the preset measured")
+    p.add_argument("--tasks", nargs="+", help="default: every task")
+    p.add_argument("--no-progress", action="store_true")
+    return p
+
+
+def main(argv: list[str]) -> int:
+    args = parser().parse_args(argv)
+    full = competence.Recipe(preset=args.preset)
+    recipe = replace(full, episodes_per_task=args.episodes or full.episodes_per_task)
+    if args.steps:
+        steps = {"steps": args.steps, "checkpoint_every": min(500, args.steps)}
+        recipe = replace(recipe, train={**recipe.train, **steps})
+    tasks = competence.check_tasks(args.tasks)
+    reduced = recipe != full or args.trials < TRIALS or len(tasks) < len(competence.TASK_NAMES)
+    test = args.test_arm is not None
+    setups = competence.arm_setups(
+        Path(args.root),
+        [args.test_arm] if test else args.arms,
+        recipe,
+        args.trials,
+        tasks,
+        test=test,
+        progress=not args.no_progress,
+    )
+    results = competence.run_arms(setups)
+    seeds = competence.seed_range(args.trials, test=test)
+    payload = competence.competence_payload(setups, results, recipe, seeds, reduced)
+    name = "competence_test" if test else "competence"
+    write_results(name, payload)
+    markdown = competence.competence_markdown(payload)
+    atomic.write_text(project_root() / "results" / f"{name}.md", markdown)
+    print(markdown, file=sys.stderr)
+    return 0

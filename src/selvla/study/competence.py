@@ -1,0 +1,308 @@
+"""The competence ablation: which learner levers make a policy good enough at the tasks for
+perception to decide the study (issue 11).
+
+Every arm is the current recipe with one lever changed, trained and evaluated closed-loop on the
+validation seeds (`VALIDATION_SEED_START`..), never on the test seeds, and paired trial by trial
+with the recipe (the same layouts), with a bootstrap 95% interval. Arms that differ from the
+recipe only in how the policy is executed (execution steps, temporal ensembling) evaluate the
+recipe's trained policy instead of training their own; arms that differ only in what they train
+share the recipe's dataset. Every arm is a `Pipeline` under ROOT/arms/<arm>, so the whole ablation
+resumes by stage, and invocations with disjoint `--arms` can share one root, one per core.
+
+The final recipe is then measured once on the test seeds (`test_arm`): which arm that is, is
+chosen by a person from the validation table, and the results say so.
+"""
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from selvla.core.errors import check_name
+from selvla.eval.paired import paired_difference
+from selvla.eval.report import format_rate
+from selvla.eval.rollout import EVAL_SEED_START, VALIDATION_SEED_START
+from selvla.sim import TASK_NAMES
+from selvla.study.pipeline import Pipeline, PipelineConfig
+from selvla.study.report import preset_summary, trial_scores
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """The recipe every arm changes one thing of.
+
+    Attributes:
+        preset: the training preset measured (`selvla.train.TRAIN_PRESETS`).
+        episodes_per_task: demonstrations per task.
+        train: `TrainConfig` overrides (size, steps, batch size, schedule).
+        execute_steps: actions executed per predicted chunk.
+        codec: video codec of the dataset (`selvla.data.layout.CODECS`).
+        image_size: rendered image side.
+        max_steps: evaluation episode cap; None = each task's own (tests shorten it).
+    """
+
+    preset: str = "router_wrist_prompt"
+    episodes_per_task: int = 50
+    train: dict[str, Any] = field(
+        default_factory=lambda: {
+            "size": "cpu",
+            "steps": 10_000,
+            "batch_size": 32,
+            "warmup_steps": 200,
+            "checkpoint_every": 500,
+        }
+    )
+    execute_steps: int = 8
+    codec: str = "h264-lossless"
+    image_size: int = 64
+    max_steps: int | None = None
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "preset": self.preset,
+            "episodes_per_task": self.episodes_per_task,
+            "train": self.train,
+            "execute_steps": self.execute_steps,
+            "codec": self.codec,
+            "image_size": self.image_size,
+        }
+
+
+@dataclass(frozen=True)
+class Arm:
+    """One lever, as what it changes in the recipe.
+
+    Attributes:
+        about: what the lever is, for the report.
+        train: `TrainConfig` overrides on top of the recipe's (`policy_overrides` included).
+        rollout: closed-loop execution overrides (`execute_steps`, `temporal_ensemble`).
+        episodes_per_task: demonstrations per task; None = the recipe's.
+        codec: the dataset's codec; None = the recipe's.
+    """
+
+    about: str
+    train: dict[str, Any] = field(default_factory=dict)
+    rollout: dict[str, Any] = field(default_factory=dict)
+    episodes_per_task: int | None = None
+    codec: str | None = None
+
+
+BASELINE_ARM = "recipe"
+ARMS = {
+    BASELINE_ARM: Arm("the current recipe, unchanged"),
+    "h264": Arm("training frames stored as h264 (the old default), not losslessly", codec="h264"),
+    "random_shift": Arm(
+        "random-shift augmentation on every view (pad 4 px, random 64 px crop), training only",
+        train={"policy_overrides": {"random_shift": 4}},
+    ),
+    "execute_4": Arm("4 executed steps per chunk instead of 8", rollout={"execute_steps": 4}),
+    "temporal_ensemble": Arm(
+        "ACT's temporal ensembling (m = 0.01), the policy queried every step",
+        rollout={"temporal_ensemble": 0.01, "execute_steps": 1},
+    ),
+    "tokens_8x8": Arm(
+        "8x8 = 64 tokens per 64 px view instead of 4x4 (about half the training speed)",
+        train={"policy_overrides": {"token_grid": 8}},
+    ),
+    "steps_20k": Arm("20,000 training steps instead of 10,000", train={"steps": 20_000}),
+    "demos_100": Arm("100 demonstrations per task instead of 50", episodes_per_task=100),
+}
+"""The levers measured; each changes one thing of the recipe."""
+
+
+@dataclass(frozen=True)
+class ArmSetup:
+    """Where and how one arm runs: its pipeline and whose trained policy it evaluates."""
+
+    name: str
+    pipeline: Pipeline
+    trains: bool
+
+
+def arm_setups(
+    root: Path,
+    names: Sequence[str],
+    recipe: Recipe,
+    trials: int,
+    tasks: tuple[str, ...],
+    *,
+    test: bool = False,
+    progress: bool = True,
+) -> list[ArmSetup]:
+    """The pipelines of arms `names`, on validation seeds under ROOT/arms/<arm>, or with
+    `test` on the test seeds under ROOT/test/<arm> (evaluating the run validated before).
+
+    Arms with the same data share ROOT/data/<episodes>_<codec>; an arm with the same data and
+    training as an arm before it in `ARMS` evaluates that arm's run, whichever arms this call
+    runs, so an arm's policy is the same in every invocation."""
+    owners = _run_owners(recipe)
+    setups = []
+    for name in names:
+        arm = ARMS[check_name("arm", name, ARMS)]
+        episodes = arm.episodes_per_task or recipe.episodes_per_task
+        codec = arm.codec or recipe.codec
+        config = PipelineConfig(
+            root=root / ("test" if test else "arms") / name,
+            tasks=tasks,
+            episodes_per_task=episodes,
+            image_size=recipe.image_size,
+            presets=(recipe.preset,),
+            train_overrides=_merged(recipe.train, arm.train),
+            trials=trials,
+            execute_steps=arm.rollout.get("execute_steps", recipe.execute_steps),
+            temporal_ensemble=arm.rollout.get("temporal_ensemble"),
+            eval_seed_start=EVAL_SEED_START if test else VALIDATION_SEED_START,
+            codec=codec,
+            data_dir=root / "data" / f"{episodes}_{codec}",
+            runs_dir=root / "arms" / owners[name] / "runs",
+            max_steps=recipe.max_steps,
+            progress=progress,
+        )
+        trains = owners[name] == name and not test
+        setups.append(ArmSetup(name, Pipeline(config), trains=trains))
+    return setups
+
+
+def _run_owners(recipe: Recipe) -> dict[str, str]:
+    """Arm → the first arm in `ARMS` with the same data and training (whose run it uses)."""
+    first_with: dict[str, str] = {}
+    owners = {}
+    for name, arm in ARMS.items():
+        data = (arm.episodes_per_task or recipe.episodes_per_task, arm.codec or recipe.codec)
+        key = repr((data, sorted(_merged(recipe.train, arm.train).items())))
+        owners[name] = first_with.setdefault(key, name)
+    return owners
+
+
+def _merged(base: dict[str, Any], change: dict[str, Any]) -> dict[str, Any]:
+    """`base` with `change` applied; `policy_overrides` dicts are merged, not replaced."""
+    merged = {**base, **change}
+    if "policy_overrides" in base and "policy_overrides" in change:
+        merged["policy_overrides"] = {**base["policy_overrides"], **change["policy_overrides"]}
+    return merged
+
+
+def run_arms(setups: list[ArmSetup]) -> dict[str, dict[str, Any]]:
+    """Collect, train (arms that own their run) and evaluate every arm; {arm: {task: summary}}.
+
+    Datasets are collected first, then runs trained, then arms evaluated, so that an arm that
+    evaluates another's run finds it trained when both are in `setups`."""
+    for setup in setups:
+        setup.pipeline.claim()
+        setup.pipeline.collect()
+    for setup in setups:
+        if setup.trains:
+            setup.pipeline.train(setup.pipeline.config.presets[0])
+    results = {}
+    for setup in setups:
+        pipeline, preset = setup.pipeline, setup.pipeline.config.presets[0]
+        results[setup.name] = {
+            task: pipeline.evaluate(preset, task)["result"] for task in pipeline.config.tasks
+        }
+    return results
+
+
+def paired_vs_recipe(setups: list[ArmSetup]) -> dict[str, dict[str, Any]]:
+    """Each arm's average sub-task success minus the recipe's, paired by seed, with a
+    bootstrap 95% interval; empty when the recipe is not among `setups`."""
+    by_name = {s.name: s for s in setups}
+    if BASELINE_ARM not in by_name:
+        return {}
+
+    def scores(setup: ArmSetup) -> dict[str, float]:
+        pipeline = setup.pipeline
+        return trial_scores(pipeline, pipeline.config.presets[0], pipeline.config.tasks)
+
+    baseline = scores(by_name[BASELINE_ARM])
+    return {
+        s.name: paired_difference(scores(s), baseline) for s in setups if s.name != BASELINE_ARM
+    }
+
+
+def competence_payload(
+    setups: list[ArmSetup],
+    results: dict[str, dict[str, Any]],
+    recipe: Recipe,
+    seeds: str,
+    reduced: bool,
+) -> dict[str, Any]:
+    """`results/competence.json`: each arm in `results/table1.json`'s layout
+    (`presets.<arm>.tasks.<task>.average`, sub-tasks with intervals), the paired differences,
+    what each arm changes, the seeds, and the stage times. `reduced`: a smaller budget than
+    the recipe's (fewer steps, demonstrations, trials or tasks), said in every output."""
+    first = setups[0].pipeline.config
+    return {
+        "reduced": reduced,
+        "recipe": recipe.describe(),
+        "seeds": seeds,
+        "trials_per_task": first.trials,
+        "arms": {s.name: _describe_arm(ARMS[s.name], s) for s in setups},
+        "presets": {name: preset_summary(per_task) for name, per_task in results.items()},
+        "paired_vs_recipe": paired_vs_recipe(setups),
+        "stage_seconds": {
+            f"{s.name}/{stage}": seconds
+            for s in setups
+            for stage, seconds in s.pipeline.times().items()
+        },
+    }
+
+
+def _describe_arm(arm: Arm, setup: ArmSetup) -> dict[str, Any]:
+    return {
+        "about": arm.about,
+        "train": arm.train,
+        "rollout": arm.rollout,
+        "episodes_per_task": arm.episodes_per_task,
+        "codec": arm.codec,
+        "trained_its_own_policy": setup.trains,
+    }
+
+
+def competence_markdown(payload: dict[str, Any]) -> str:
+    """The ablation table: per arm and task, average sub-task success; the paired Δ."""
+    presets, paired = payload["presets"], payload["paired_vs_recipe"]
+    tasks = list(next(iter(presets.values()))["tasks"])
+    lines = ["# Competence ablation: one lever at a time against the current recipe", ""]
+    if payload["reduced"]:
+        lines += ["> **REDUCED budget: a planning run, not the ablation's protocol.**", ""]
+    lines += [
+        f"Closed loop on {payload['seeds']} ({payload['trials_per_task']} trials per task, the "
+        f"same layouts for every arm). Recipe: `{payload['recipe']}`. Cells: average sub-task "
+        "success; the task's all-sub-tasks rate (k/n) and Wilson 95% interval below it. Δ: "
+        "average sub-task success minus the recipe's, in points, paired by seed, bootstrap "
+        "95% interval.",
+        "",
+        "| arm | what it changes | " + " | ".join(tasks) + " | average | Δ vs recipe |",
+        "|---|---|" + "---|" * (len(tasks) + 2),
+    ]
+    for name, summary in presets.items():
+        cells = [
+            f"{100 * summary['tasks'][t]['average']:.0f}%<br>"
+            f"{format_rate(summary['tasks'][t]['task_success'], sep='<br>')}"
+            for t in tasks
+        ]
+        delta = paired.get(name)
+        shown = "—" if delta is None else _points(delta)
+        about = payload["arms"][name]["about"]
+        lines.append(
+            f"| {name} | {about} | " + " | ".join(cells) + f" | {100 * summary['average']:.1f}%"
+            f" | {shown} |"
+        )
+    lines.append("")
+    return "\n".join(lines)
+
+
+def _points(delta: dict[str, Any]) -> str:
+    low, high = (100 * x for x in delta["ci95"])
+    return f"{100 * delta['mean']:+.1f} [{low:+.1f}, {high:+.1f}]"
+
+
+def seed_range(trials: int, *, test: bool) -> str:
+    """How the report names the seeds: validation or test, and the range."""
+    start = EVAL_SEED_START if test else VALIDATION_SEED_START
+    kind = "the test seeds" if test else "validation seeds"
+    return f"{kind} {start}..{start + trials - 1} per task"
+
+
+def check_tasks(tasks: Sequence[str] | None) -> tuple[str, ...]:
+    return tuple(check_name("task", t, TASK_NAMES) for t in (tasks or TASK_NAMES))

@@ -1,0 +1,76 @@
+"""The image encoder's token grid: the default 4x4 at 64 px, and the finer 8x8 option."""
+
+import pytest
+import torch
+
+from selvla.core.constants import ACTION, CAMERA_LABELS
+from selvla.core.errors import InvalidValueError
+from selvla.model import SIZES, Policy, PolicyConfig, policy_config
+from selvla.model.image_encoder import ImageEncoder
+from selvla.model.profiling import count_chunk_flops, meta_batch, meta_policy, synthetic_batch
+
+
+def obs_of(batch):
+    return {k: v for k, v in batch.items() if k not in (ACTION, CAMERA_LABELS)}
+
+
+@pytest.mark.parametrize(("grid", "tokens"), [(0, 16), (4, 16), (8, 64), (16, 256)])
+def test_a_64px_view_gives_the_grid_of_tokens(grid, tokens, generator):
+    config = policy_config("router_wrist_prompt", token_grid=grid)
+    assert config.dims.tokens_per_view == tokens
+    encoder = ImageEncoder(config.dims, config.views)
+    pixels = torch.randint(0, 256, (2, 64, 64, 3), dtype=torch.uint8, generator=generator)
+    assert encoder(pixels, "wrist").shape == (2, tokens, SIZES["cpu"].width)
+
+
+def test_the_default_grid_is_the_sizes_own():
+    assert PolicyConfig().dims is SIZES["cpu"]
+    assert policy_config("rgb_only", token_grid=4).dims is SIZES["cpu"]
+
+
+@pytest.mark.parametrize("grid", [3, 32, 8.0])
+def test_a_grid_the_stem_cannot_make_is_rejected(grid):
+    with pytest.raises(InvalidValueError, match="token_grid"):
+        policy_config("rgb_only", token_grid=grid)
+
+
+def test_a_vit_keeps_its_own_grid():
+    assert policy_config("rgb_only", size="pi0", token_grid=16).dims is SIZES["pi0"]
+    with pytest.raises(InvalidValueError, match="patch_size"):
+        policy_config("rgb_only", size="pi0", token_grid=8)
+
+
+@pytest.mark.parametrize("name", ["rgb_only", "static_multimodal", "router_wrist_prompt"])
+def test_a_finer_grid_trains_a_step_and_round_trips(name, normalizer, generator, tmp_path):
+    torch.manual_seed(0)
+    config = policy_config(name, size="tiny", horizon=4, token_grid=4)  # tiny default: 2x2
+    policy = Policy(config, normalizer)
+    views = len(config.views) if config.fusion == "sequence" else 1
+    assert policy.num_prefix_tokens == views * 16 + config.dims.prompt_tokens + 1
+    batch = synthetic_batch(config, 3, generator=generator)
+    optimizer = torch.optim.AdamW(policy.parameters(), lr=1e-3)
+    loss, _ = policy.train().compute_loss(batch)
+    loss.backward()
+    optimizer.step()
+    assert torch.isfinite(loss)
+    assert torch.isfinite(policy.compute_loss(batch)[0])
+    policy.save_pretrained(tmp_path)
+    loaded = Policy.from_pretrained(tmp_path).eval()
+    assert loaded.config == config
+    noise = torch.randn(3, config.horizon, config.action_dim, generator=generator)
+    a, _ = policy.eval().predict_action_chunk(obs_of(batch), noise=noise)
+    b, _ = loaded.predict_action_chunk(obs_of(batch), noise=noise)
+    assert torch.equal(a, b)
+
+
+def test_profiling_counts_the_finer_grid(normalizer):
+    flops = {}
+    for grid in (2, 4):
+        config = policy_config("router_wrist_prompt", size="tiny", horizon=4, token_grid=grid)
+        real = count_chunk_flops(
+            Policy(config, normalizer).eval(), obs_of(synthetic_batch(config, 1))
+        )
+        assert real == count_chunk_flops(meta_policy(config), obs_of(meta_batch(config)))
+        flops[grid] = real
+    for component in ("encoders", "router_gating", "backbone", "action_expert"):
+        assert flops[4][component] > flops[2][component], component

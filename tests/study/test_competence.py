@@ -1,0 +1,62 @@
+"""The competence ablation at toy scale: arms share what they can, are paired with the recipe
+on validation seeds, and the test seeds are only touched by `test=True`."""
+
+import pytest
+
+from selvla.core.errors import InvalidValueError
+from selvla.eval.rollout import EVAL_SEED_START, VALIDATION_SEED_START
+from selvla.study import competence
+
+TINY = competence.Recipe(
+    preset="rgb_only",
+    episodes_per_task=1,
+    train={"size": "tiny", "steps": 2, "batch_size": 4, "warmup_steps": 0},
+    image_size=32,
+    max_steps=4,
+)
+TASKS = ("battery_sorting",)
+
+
+def test_arms_share_data_and_runs_only_where_nothing_they_train_differs(tmp_path):
+    names = ["execute_4", "recipe", "h264", "random_shift"]
+    setups = {s.name: s for s in competence.arm_setups(tmp_path, names, TINY, 2, TASKS)}
+    config = {name: s.pipeline.config for name, s in setups.items()}
+    # Executing differently reuses the recipe's run, whichever order the arms come in.
+    assert config["execute_4"].runs_dir == config["recipe"].runs_dir
+    assert not setups["execute_4"].trains and setups["recipe"].trains
+    assert config["execute_4"].execute_steps == 4
+    # Training differently trains its own run; another codec is another dataset.
+    assert config["random_shift"].runs_dir != config["recipe"].runs_dir
+    assert config["random_shift"].data_dir == config["recipe"].data_dir
+    assert config["h264"].data_dir != config["recipe"].data_dir
+    assert config["random_shift"].train_overrides["policy_overrides"] == {"random_shift": 4}
+    assert {c.eval_seed_start for c in config.values()} == {VALIDATION_SEED_START}
+
+
+def test_the_test_seeds_only_with_test_and_never_retrained(tmp_path):
+    (setup,) = competence.arm_setups(tmp_path, ["random_shift"], TINY, 2, TASKS, test=True)
+    assert setup.pipeline.config.eval_seed_start == EVAL_SEED_START
+    assert not setup.trains  # the run chosen on validation seeds is the one measured
+    assert setup.pipeline.config.runs_dir == tmp_path / "arms" / "random_shift" / "runs"
+    assert "test seeds" in competence.seed_range(2, test=True)
+
+
+def test_an_unknown_arm_names_the_closest(tmp_path):
+    with pytest.raises(InvalidValueError, match="random_shift"):
+        competence.arm_setups(tmp_path, ["random_shif"], TINY, 2, TASKS)
+
+
+def test_a_tiny_ablation_pairs_every_arm_with_the_recipe(tmp_path):
+    setups = competence.arm_setups(tmp_path, ["recipe", "execute_4"], TINY, 2, TASKS)
+    results = competence.run_arms(setups)
+    seeds = competence.seed_range(2, test=False)
+    payload = competence.competence_payload(setups, results, TINY, seeds, reduced=True)
+    assert set(payload["presets"]) == {"recipe", "execute_4"}
+    task = payload["presets"]["recipe"]["tasks"]["battery_sorting"]
+    assert task["task_success"]["trials"] == 2
+    assert list(payload["paired_vs_recipe"]) == ["execute_4"]
+    assert payload["paired_vs_recipe"]["execute_4"]["trials"] == 2
+    assert payload["arms"]["execute_4"]["trained_its_own_policy"] is False
+    text = competence.competence_markdown(payload)
+    assert "REDUCED" in text and "validation seeds 300000..300001" in text
+    assert "| execute_4 | 4 executed steps per chunk instead of 8 |" in text
