@@ -10,6 +10,12 @@ Writes
   ≤ 0.65 (chance 0.5). If RGB can decide, the task is wrong: change the task, not the probe.
 - `results/sim_expert.json`: {task: {sub-task: success rate, "all": rate}} of the scripted expert
   over `--expert-seeds` seeds (target ≥ 0.95 for every sub-task).
+- `results/sim_tolerance.json` (`--parts tolerance`, not in the default parts): the expert with its
+  joint targets perturbed in normalised action units (`selvla.sim.tolerance`: iid σ 0.02, 0.05,
+  0.08 and 16-step held draws of σ 0.05), `--tolerance-seeds` seeds per cell from seed 50000:
+  {task: {"action_scale_rad": [6], "cells": {cell: {"sigma", "chunk", "rms_tool_mm",
+  "subtasks": {name: {successes, trials, rate, ci95}}, "all": {...}}}}}. Target (issue 11): ≥ 0.9
+  on every sub-task at iid σ 0.05 (≈ 2 cm RMS at the gripper).
 """
 
 import argparse
@@ -26,8 +32,17 @@ from tqdm import tqdm
 
 from selvla.core.bench import format_table, write_results
 from selvla.core.constants import PHASES, VIEWS
+from selvla.data.normalizer import JOINT_FLOOR_RAD
+from selvla.eval.wilson import rate_with_interval
 from selvla.sim import TASK_NAMES, get_task_spec, run_expert
 from selvla.sim.env import RGB_VIEWS, WorkCellEnv
+from selvla.sim.tolerance import (
+    PERTURBATIONS,
+    SCALE_SEEDS,
+    action_scale,
+    run_cell,
+    sweep_seeds,
+)
 
 TEST_SEED_OFFSET = 10_000
 """Held-out probe seeds start here, far from the training seeds."""
@@ -90,6 +105,65 @@ def bench_expert(seeds: int) -> dict:
         rows.append([task, "all", solved / seeds])
         rows.append([task, "median steps", float(statistics.median(lengths))])
     print(format_table(["task", "sub-task", "success"], rows))
+    return result
+
+
+# --- tolerance sweep -----------------------------------------------------------------------------
+def bench_tolerance(seeds: int, tasks: list[str]) -> dict:
+    result: dict = {
+        "seeds": sweep_seeds(seeds),
+        "scale_seeds": list(SCALE_SEEDS),
+        "scale_floor_rad": JOINT_FLOOR_RAD,
+        "perturbed": "the 6 joint targets; the gripper command is the expert's",
+    }
+    rows = []
+    for task in tasks:
+        env = WorkCellEnv(task, views=())
+        scale = action_scale(env, floor=JOINT_FLOOR_RAD)  # the policy normaliser's units
+        cells = {}
+        for perturbation in tqdm(PERTURBATIONS, desc=f"tolerance {task}", leave=False):
+            cell = run_cell(env, perturbation, result["seeds"], scale)
+            n = len(cell.outcomes)
+            subtasks = {
+                name: rate_with_interval(cell.successes(name), n) for name in env.task_spec.subtasks
+            }
+            cells[perturbation.name] = {
+                "sigma": perturbation.sigma,
+                "chunk": perturbation.chunk,
+                "rms_tool_mm": cell.rms_tool_mm,
+                "mean_steps": cell.steps / n,
+                "subtasks": subtasks,
+                "all": rate_with_interval(cell.complete(), n),
+            }
+            rates = [s["rate"] for s in subtasks.values()]
+            worst = min(subtasks.values(), key=lambda s: s["rate"])
+            rows.append(
+                [
+                    task,
+                    perturbation.name,
+                    cell.rms_tool_mm,
+                    min(rates),
+                    max(rates),
+                    f"[{worst['ci95'][0]:.2f}, {worst['ci95'][1]:.2f}]",
+                    " ".join(f"{s['rate']:.2f}" for s in subtasks.values()),
+                ]
+            )
+        env.close()
+        result[task] = {"action_scale_rad": scale.tolist(), "cells": cells}
+    print(
+        format_table(
+            [
+                "task",
+                "cell",
+                "RMS tool mm",
+                "min sub-task",
+                "max sub-task",
+                "worst 95% CI",
+                "per sub-task",
+            ],
+            rows,
+        )
+    )
     return result
 
 
@@ -205,7 +279,10 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--probe-size", type=int, default=64)
     parser.add_argument("--epochs", type=int, default=30)
     parser.add_argument("--expert-seeds", type=int, default=100)
-    parser.add_argument("--tasks", nargs="+", default=list(TASK_NAMES), help="probe tasks")
+    parser.add_argument("--tolerance-seeds", type=int, default=20, help="seeds per sweep cell")
+    parser.add_argument(
+        "--tasks", nargs="+", default=list(TASK_NAMES), help="probe and tolerance tasks"
+    )
     parser.add_argument("--no-write", action="store_true", help="print, write no results")
     parser.add_argument("--threads", type=int, default=2, help="torch threads for the probe")
     args = parser.parse_args(argv)
@@ -220,6 +297,8 @@ def main(argv: list[str]) -> int:
         write("sim_speed", bench_speed(args.sizes))
     if "expert" in parts:
         write("sim_expert", bench_expert(args.expert_seeds))
+    if "tolerance" in parts:
+        write("sim_tolerance", bench_tolerance(args.tolerance_seeds, args.tasks))
     if "probe" in parts:
         write(
             "modality_probe",

@@ -68,12 +68,28 @@ def test_subtasks_are_false_at_reset_and_info_follows_the_contract(env):
     assert not any(info["subtask_success"].values()) and info["is_success"] is False
 
 
-def test_gripper_state_reports_the_command(env):
+@pytest.mark.parametrize(("command", "state"), [(0.25, 0.0), (0.49, 0.0), (0.5, 1.0), (0.6, 1.0)])
+def test_gripper_state_reports_the_binary_command(env, command, state):
     env.reset(seed=0)
     action = env.expert_action()
-    action[6] = 0.25
+    action[6] = command
     observation, *_ = env.step(action)
-    assert observation["agent_pos"][6] == pytest.approx(0.25)
+    assert observation["agent_pos"][6] == state
+
+
+def test_any_closed_command_grips_the_same():
+    fingers = []
+    for command in (0.6, 1.0):
+        env = make_env("wire_selection", views=())
+        env.reset(seed=4)
+        while env.expert.phase != "lifting":
+            action = env.expert_action()
+            if action[6] > 0:
+                action[6] = command
+            env.step(action)
+        fingers.append(env.data.qpos[env._finger_qpos].copy())
+        env.close()
+    np.testing.assert_array_equal(fingers[0], fingers[1])
 
 
 @pytest.mark.parametrize(

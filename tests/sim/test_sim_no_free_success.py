@@ -13,9 +13,10 @@ from selvla.sim.tasks.valve_operation import OPEN_ENOUGH
 
 SEEDS = (100000, 100001, 100002)
 
-KNOCKING_SEEDS = (100002, 100009, 100010)
+KNOCKING_SEEDS = (100002, 100010, 100021)
 """Seeds whose uniform-random rollout (rng seeded with the env seed) ends with the hot lever
-knocked past OPEN_ENOUGH without a grip: the case the predicate must not count."""
+knocked past OPEN_ENOUGH without a grip: the case the predicate must not count. (Re-picked when
+the gripper became binary: 12 of seeds 100000..100059 knock it, none scores a sub-task.)"""
 
 
 def _rollout(env, seed, policy):
@@ -72,8 +73,10 @@ def test_the_expert_opening_the_wrong_valve_scores_no_valve_subtask():
             break
     task = env.task
     assert env.data.qpos[task._hinge[task.hot]] >= OPEN_ENOUGH  # it did turn a valve
-    # Score the final state against the true hot side.
+    # Score the final state against the true hot side (its events were latched for the wrong
+    # valve, so they are forgotten).
     task.hot, task.other = task.other, task.hot
+    task.reset_score()
     assert task.subtask_success(env.model, env.data) == {
         "hot_valve_open": False,
         "other_valve_closed": False,

@@ -33,6 +33,8 @@ def main(argv: list[str]) -> int:
                 "phases": list(spec.phases),
                 "oracle": {phase: list(views) for phase, views in spec.oracle},
                 "subtasks": list(spec.subtasks),
+                # An event is latched when it happens, an outcome read at the episode's end.
+                "subtask_kinds": {name: spec.subtask_kind(name) for name in spec.subtasks},
                 "max_steps": spec.max_steps,
             }
         print(strict_json.dumps(specs, indent=2))

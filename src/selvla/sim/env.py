@@ -3,8 +3,12 @@
 Owns the control loop (15 Hz control, 510 Hz physics), action validation, the observation
 (LeRobot style: `{"pixels": {view: uint8[H, W, 3]}, "agent_pos": float32[7]}`) and the `info`
 dict (prompt, phase, oracle labels, sub-task success); their keys are the `ENV_OBS_*` and
-`INFO_*` constants of `selvla.core.constants`. One `mujoco.Renderer` is switched between
-RGB, segmentation (thermal) and depth (tactile) so a step with four views stays cheap.
+`INFO_*` constants of `selvla.core.constants`. Sub-task success is scored as on the real cell
+(`TaskSpec.events`: an event latched when it happens, an outcome read now), and an episode
+terminates once all are achieved. The gripper is binary (`robot.binary_gripper`: a command
+≥ 0.5 closes it at full force) and the state reports the binary value. One `mujoco.Renderer`
+is switched between RGB, segmentation (thermal) and depth (tactile) so a step with four views
+stays cheap.
 
 Knows nothing of datasets or policies. The scripted expert lives inside as the phase tracker
 (`expert_action()` asks it for the expert's action); under another policy its phase is an
@@ -213,14 +217,15 @@ class WorkCellEnv(gym.Env):
         self.expert.reset(model, data)
         self._gripper_command = 0.0
         self._steps = 0
-        return self._observation(), self._info(self.task.subtask_success(model, data))
+        self.task.reset_score()
+        return self._observation(), self._info(self.task.score(model, data))
 
     def step(self, action: Any) -> tuple[dict[str, Any], float, bool, bool, dict[str, Any]]:
         action = check_action(action)
         model, data = self.model, self.data
         data.ctrl[:6] = action[:6]
-        data.ctrl[6:8] = robot.gripper_target(action[6])
-        self._gripper_command = float(action[6])
+        self._gripper_command = robot.binary_gripper(action[6])
+        data.ctrl[6:8] = robot.gripper_target(self._gripper_command)
         for _ in range(workcell.SUBSTEPS):
             mujoco.mj_step(model, data)
         diverged = not np.isfinite(data.qpos).all() or bool(
@@ -229,7 +234,9 @@ class WorkCellEnv(gym.Env):
         self.task.after_step(model, data)
         self.expert.observe(model, data)
         self._steps += 1
-        success = self.task.subtask_success(model, data)
+        # Events are latched, outcomes read now (TaskSpec.events): the episode ends once every
+        # sub-task is achieved, as an evaluator on the real cell would stop it.
+        success = self.task.score(model, data)
         terminated = all(success.values())
         truncated = self._steps >= self.max_steps or diverged
         reward = float(np.mean(list(success.values())))
@@ -264,7 +271,8 @@ class WorkCellEnv(gym.Env):
     def _observation(self) -> dict[str, Any]:
         state = np.empty(STATE_DIM, dtype=np.float32)
         state[:6] = self.data.qpos[self._arm_qpos]
-        # The command, not the measured opening: a measurement would leak the wire diameter.
+        # The binary command, not the measured opening: a measurement would leak the wire
+        # diameter. The expert's demonstrations record the same 0 or 1.
         state[6] = self._gripper_command
         self._last_pixels = self._render_views(self.views)
         return {ENV_OBS_PIXELS: dict(self._last_pixels), ENV_OBS_AGENT_POS: state}

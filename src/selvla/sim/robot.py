@@ -165,9 +165,23 @@ def _descends(model, body: int, ancestor: int) -> bool:
     return False
 
 
-def gripper_target(command: float) -> float:
-    """Finger actuator target (m) for a gripper command in [0, 1] (0 = open, 1 = closed)."""
-    return FINGER_OPEN + (FINGER_SQUEEZE - FINGER_OPEN) * float(command)
+GRIPPER_THRESHOLD = 0.5
+"""A gripper command at or above this closes the gripper, below it opens it."""
+
+
+def binary_gripper(command: float) -> float:
+    """The gripper's binary state, 1.0 (closed) or 0.0 (open), for a command in [0, 1].
+
+    The gripper is binary as a real parallel gripper's open/close signal is: a closed command
+    squeezes at full force whatever its value (a continuous command set the grip force, and a
+    policy's 0.75 dropped the wire every time), and the state reports this binary value, so a
+    demonstration and a closed-loop rollout mean the same by it."""
+    return 1.0 if float(command) >= GRIPPER_THRESHOLD else 0.0
+
+
+def gripper_target(closed: float) -> float:
+    """Finger actuator target (m) for the binary gripper state (0 = open, 1 = closed)."""
+    return FINGER_OPEN + (FINGER_SQUEEZE - FINGER_OPEN) * binary_gripper(closed)
 
 
 def standalone_xml() -> str:

@@ -46,6 +46,10 @@ class TaskSpec:
             sensor in it, and the expert's motion in it does not depend on the variable.
         deciding_view: the auxiliary view that decides the hidden variable in `probe_phase`.
         hidden: what the hidden variable is, in words.
+        events: the sub-tasks scored as events, latched once they happen (the button held for
+            1.3 s); every other sub-task is an outcome, read at the episode's end (a battery in
+            the bin), so undoing it before the end loses it. An evaluator on the real cell
+            scores the same way: it sees the button held, and checks the bin afterwards.
     """
 
     name: str
@@ -57,6 +61,7 @@ class TaskSpec:
     probe_phase: str
     deciding_view: str
     hidden: str
+    events: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         for phase in self.phases:
@@ -72,6 +77,14 @@ class TaskSpec:
         check_name("deciding view", self.deciding_view, ROUTED_VIEWS)
         if self.max_steps <= 0:
             raise InvalidValueError(f"task {self.name}: max_steps must be > 0")
+        for event in self.events:
+            check_name(f"event sub-task of task {self.name}", event, self.subtasks)
+
+    def subtask_kind(self, subtask: str) -> str:
+        """How `subtask` is scored: "event" (latched when it happens) or "outcome" (read at
+        the end)."""
+        check_name(f"sub-task of task {self.name}", subtask, self.subtasks)
+        return "event" if subtask in self.events else "outcome"
 
     def informative_views(self, phase: str) -> tuple[str, ...]:
         """The routed views the oracle rule marks informative in `phase`."""
@@ -125,6 +138,7 @@ class Task:
 
     def __init__(self) -> None:
         self.hidden_value = 0
+        self._happened: set[str] = set()
 
     def objects_xml(self) -> str:
         """Worldbody XML of the task's objects."""
@@ -152,8 +166,24 @@ class Task:
         return temperature
 
     def subtask_success(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, bool]:
-        """Sub-task name → achieved, from the current state."""
+        """Sub-task name → whether it holds now, from the current state (events not latched;
+        `score` latches them)."""
         raise NotImplementedError
+
+    def reset_score(self) -> None:
+        """Forget the events of the previous episode (the env calls it at reset)."""
+        self._happened = set()
+
+    def happened(self, subtask: str) -> bool:
+        """Whether the event `subtask` has held at some scored step of this episode."""
+        return subtask in self._happened
+
+    def score(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, bool]:
+        """Sub-task name → success so far: an event once it has held at any step, an outcome if
+        it holds now. Call once per step, after `after_step`."""
+        now = self.subtask_success(model, data)
+        self._happened |= {name for name in self.spec.events if now[name]}
+        return {name: now[name] or name in self._happened for name in self.spec.subtasks}
 
     def after_step(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         """Update per-step bookkeeping (e.g. how long a button has been held)."""

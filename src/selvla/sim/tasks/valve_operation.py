@@ -4,11 +4,14 @@ open and hold down the front button.
 Two hoses run into two identical valves; one hose, at random, is hot. The expert first moves to
 an inspection pose centred between the valves (the same whatever side is hot), so the thermal
 camera decides during `approaching`; only then does it go to the hot side, grip the lever
-(tactile) and turn it a quarter turn, and finally press and hold the button in front.
+(tactile) and turn it open (the tool turns 18 % past a quarter turn, since the lever slips in the
+grip), and finally press and hold the button in front.
 
-Success asks for deliberate work: a valve counts as opened only if it is open now and was turned
+Success asks for deliberate work: a valve counts as opened only if it was open and had been turned
 most of the way while both fingers held its lever (a knocked lever swings open too), and the
 other valve counts as left closed only once the hot one is opened and the button is held.
+Opening the valve and holding the button are events (latched when they happen); the other valve
+left closed is an outcome, read at the end.
 """
 
 import math
@@ -16,15 +19,30 @@ import math
 import mujoco
 import numpy as np
 
-from selvla.sim.tasks.base import Stage, Task, TaskSpec, body_geoms, draw_hidden, touching
+from selvla.sim.tasks.base import (
+    Stage,
+    Task,
+    TaskSpec,
+    body_geoms,
+    body_yaw,
+    draw_hidden,
+    touching,
+)
 
 VALVES = ("valve_left", "valve_right")
 HOT_HOSE_C, HOT_FITTING_C = 68.0, 48.0
 FITTING_TOP = 0.06
 LEVER_Z = 0.085
 OPEN_ANGLE = 0.5 * math.pi
+"""A quarter turn: the lever across the hose, fully open."""
 OPEN_ENOUGH, CLOSED_ENOUGH = 1.2, 0.3
 """A valve counts as open past 1.2 rad (69°) and as closed below 0.3 rad (17°)."""
+
+EXPERT_TURN = 1.18 * OPEN_ANGLE
+"""Tool yaw (rad, 1.85) the expert turns while gripping the lever. The lever slips ~0.35 rad in
+the force-limited grip, so a quarter turn of the tool left it at 1.23 rad, 2 % past OPEN_ENOUGH
+(a turn 5 % short failed every time); this one leaves it at ~1.47 rad, 22 % past it and still
+short of the hinge's stop (1.75 rad)."""
 
 TURNED_IN_GRIP = 1.0
 """Rotation (rad) of a lever that must happen while both fingers hold it for the valve to count
@@ -34,6 +52,10 @@ it open, and untrained policies did so on most episodes of a 30-step REDUCED stu
 BUTTON_TOP = 0.042
 BUTTON_TRAVEL = 0.01
 PRESSED_DEPTH = 0.006
+EXPERT_PRESS = 0.014
+"""How far (m) below the cap's top the expert aims the pads' lower edge: 4 mm past the cap's
+10 mm travel (it aimed 9 mm, and reached 9.6), so that the cap bottoms out even with the tool a few
+millimetres high. Pushed by the arm's position servo, the soft travel limit yields to ~11.8 mm."""
 HOLD_STEPS = 20
 """Control steps (1.3 s) the button must stay pressed to count as held."""
 
@@ -65,6 +87,7 @@ SPEC = TaskSpec(
     probe_phase="approaching",
     deciding_view="thermal",
     hidden="whether the left hose is the hot one",
+    events=("hot_valve_open", "button_held"),
 )
 
 
@@ -178,11 +201,11 @@ class ValveOperation(Task):
         hot_open = self._opened(data, self.hot)
         return {
             "hot_valve_open": hot_open,
-            # Judged when the operation ends (button held) and only after the hot valve was
-            # opened: closed at reset, or left closed by a policy that never turns any valve, is
-            # no achievement.
-            "other_valve_closed": held
-            and hot_open
+            # An outcome, but one that counts only once the operation is done (the hot valve
+            # opened and the button held, now or earlier): closed at reset, or left closed by a
+            # policy that never turns any valve, is no achievement.
+            "other_valve_closed": (held or self.happened("button_held"))
+            and (hot_open or self.happened("hot_valve_open"))
             and bool(data.qpos[self._hinge[self.other]] <= CLOSED_ENOUGH),
             "button_held": held,
         }
@@ -205,18 +228,21 @@ class ValveOperation(Task):
             position, yaw = self._lever(data, self.hot)
             return [*position[:2], 0.15], yaw
 
+        # Towards and onto the button the tool keeps its yaw (the round cap takes any): turning
+        # back to yaw 0 after EXPERT_TURN, the nearest half turn is ±π, past j6's limit.
         def above_button(model, data):
-            return [*data.body("button").xpos[:2], 0.12], 0.0
+            return [*data.body("button").xpos[:2], 0.12], body_yaw(data, "link6")
 
         def press(model, data):
-            # The pads' lower edge sits 15 mm under the tcp; push the cap 9 mm down.
-            return [*data.body("button").xpos[:2], BUTTON_TOP - 0.009 + 0.015], 0.0
+            # The pads' lower edge sits 15 mm under the tcp.
+            position = [*data.body("button").xpos[:2], BUTTON_TOP - EXPERT_PRESS + 0.015]
+            return position, body_yaw(data, "link6")
 
         return [
             Stage("approaching", inspect, 0.0, steps=24),
             Stage("adjusting", lever, 0.0, clearance=0.15),
             Stage("grasping", None, 1.0, steps=10),
-            Stage("rotating", lever, 1.0, steps=18, turn=OPEN_ANGLE),
+            Stage("rotating", lever, 1.0, steps=18, turn=EXPERT_TURN),
             Stage("releasing", None, 0.0, steps=6),
             Stage("lifting", above_lever, 0.0),
             Stage("transporting", above_button, 1.0),
