@@ -235,13 +235,18 @@ class Pipeline:
         self, out: Path, tasks: tuple[str, ...], episodes_per_task: int, first_seed: int
     ) -> dict[str, Any]:
         size = self.config.image_size
-        report = collect(
-            out,
-            CollectPlan(tasks, episodes_per_task, first_seed=first_seed),
-            run_expert,
-            WriterConfig(image_size=(size, size), codec=self.config.codec),
-            progress=self.config.progress,
-        )
+        out.parent.mkdir(parents=True, exist_ok=True)
+        # A dataset may be shared (`data_dir`): a second pipeline waits for the first to finish
+        # collecting it, then finds it complete, instead of writing into it at the same time.
+        with open(out.with_name(f".{out.name}.lock"), "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            report = collect(
+                out,
+                CollectPlan(tasks, episodes_per_task, first_seed=first_seed),
+                run_expert,
+                WriterConfig(image_size=(size, size), codec=self.config.codec),
+                progress=self.config.progress,
+            )
         return {"episodes": report.episodes, "frames": report.frames}
 
     def perturb_labels(self, flip: float = 0.1, shift_s: float = 0.5) -> dict[str, Any]:
