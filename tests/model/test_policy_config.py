@@ -10,7 +10,7 @@ from selvla.model.config import POLICY_PRESETS, SIZES, PolicyConfig, policy_conf
 def test_every_preset_is_valid_and_named_after_its_key():
     assert set(POLICY_PRESETS) == {
         "rgb_only", "static_multimodal", "channel_concat",
-        "router_wrist_prompt", "router_wrist_state", "router_external_prompt",
+        "router_wrist_prompt", "router_wrist_state", "router_external_prompt", "privileged",
     }  # fmt: skip
     for name, config in POLICY_PRESETS.items():
         assert config.name == name

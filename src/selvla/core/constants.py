@@ -41,6 +41,11 @@ LABEL_SOURCES = ("oracle", "vlm", "noisy")
 OBS_IMAGE_PREFIX = "observation.images."
 OBS_IMAGE_MASK_PREFIX = "observation.image_mask."
 OBS_STATE = "observation.state"
+OBS_PRIVILEGED = "observation.privileged"
+"""float32[1]: the task's hidden variable (0 or 1: which battery is hot, which wire is thick,
+which valve's hose is hot), recorded from the simulator for the skill ceiling only (the
+`privileged` preset: what perfect perception would give). Never a real sensor; no policy that is
+to be compared with the study's may read it."""
 ACTION = "action"
 ACTION_IS_PAD = "action_is_pad"
 TASK = "task"
@@ -79,6 +84,10 @@ INFO_STAGE_INDEX = "stage_index"
 
 INFO_ORACLE_CAMERAS = "oracle_cameras"
 """Info key of the oracle camera labels of the phase: float32[K-1] in `ROUTED_VIEWS` order."""
+
+INFO_HIDDEN_VALUE = "hidden_value"
+"""Info key of the episode's hidden variable, 0 or 1 (int); privileged: it feeds
+`OBS_PRIVILEGED` and nothing else."""
 
 INFO_SUBTASK_SUCCESS = "subtask_success"
 """Info key of sub-task success: {sub-task name: bool}."""

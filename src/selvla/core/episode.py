@@ -26,6 +26,9 @@ class Episode:
         phase: (T,) int64 indices into `selvla.core.constants.PHASES`.
         camera_labels: label source → (T, len(ROUTED_VIEWS)) float32 in {0, 1}.
         success: sub-task name → whether the episode achieved it.
+        privileged: (T, 1) float32, the task's hidden variable (0 or 1) per frame, or None.
+            Recorded by the simulator for the skill ceiling only (`OBS_PRIVILEGED`); real
+            data has none.
     """
 
     task: str
@@ -37,6 +40,7 @@ class Episode:
     phase: np.ndarray
     camera_labels: dict[str, np.ndarray] = field(default_factory=dict)
     success: dict[str, bool] = field(default_factory=dict)
+    privileged: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.state)
@@ -49,6 +53,8 @@ class Episode:
             "action": (self.action, (n, ACTION_DIM), np.float32),
             "phase": (self.phase, (n,), np.int64),
         }
+        if self.privileged is not None:
+            expect["privileged"] = (self.privileged, (n, 1), np.float32)
         for source, labels in self.camera_labels.items():
             expect[f"camera_labels[{source!r}]"] = (labels, (n, len(ROUTED_VIEWS)), np.float32)
         for name, (array, shape, dtype) in expect.items():
@@ -67,5 +73,7 @@ class Episode:
                 raise InvalidValueError(
                     f"episode images[{view!r}]: expected uint8, got {frames.dtype}"
                 )
+        if self.privileged is not None and not np.isin(self.privileged, (0.0, 1.0)).all():
+            raise InvalidValueError("episode privileged: the hidden variable must be 0 or 1")
         if n and (self.phase.min() < 0 or self.phase.max() >= len(PHASES)):
             raise InvalidValueError(f"episode phase: indices must lie in [0, {len(PHASES)})")

@@ -32,7 +32,8 @@ class InferencePolicy(Protocol):
 
         obs: `image_key(view)` uint8 [B, S, S, 3] and `image_mask_key(view)` bool [B] for every
         view the policy consumes, `OBS_STATE` float32 [B, STATE_DIM] in raw units, `TASK` a
-        list of B prompts.
+        list of B prompts; in simulation also `OBS_PRIVILEGED` float32 [B, 1], the hidden
+        variable, which only the privileged skill-ceiling policy reads (others ignore it).
         Returns (actions [B, H, A] float32 in raw units, router weights [B, K-1] in
         `ROUTED_VIEWS` order, or None for a policy without a router).
         """

@@ -19,6 +19,7 @@ from selvla.core.constants import (
     CAMERA_LABELS,
     EPISODE_INDEX,
     FRAME_INDEX,
+    OBS_PRIVILEGED,
     OBS_STATE,
     PHASE,
     TASK,
@@ -55,7 +56,8 @@ class Dataset(torch.utils.data.Dataset):
 
     One sample (B is added by the default collate):
         image_key(view): uint8[H_img, W_img, 3]; image_mask_key(view): bool[] (False = missing,
-        image zeroed); observation.state: float32[7]; action: float32[H, 7];
+        image zeroed); observation.state: float32[7]; observation.privileged: float32[1] (the
+        simulator's hidden variable, when the dataset records it); action: float32[H, 7];
         action_is_pad: bool[H]; task: str; annotation.cameras: float32[3] (when labels);
         annotation.phase, episode_index, frame_index: int64[].
     """
@@ -81,6 +83,9 @@ class Dataset(torch.utils.data.Dataset):
         n = reader.num_frames
 
         self._state = self._float_column(OBS_STATE, n)
+        self._privileged = (
+            self._float_column(OBS_PRIVILEGED, n).reshape(n, 1) if reader.has_privileged else None
+        )
         self._action = self._float_column(ACTION, n)
         self._phase = reader.column(PHASE).astype(np.int64)
         self._episode = reader.column(EPISODE_INDEX).astype(np.int64)
@@ -139,6 +144,8 @@ class Dataset(torch.utils.data.Dataset):
             sample[image_mask_key(view)] = torch.tensor(available)
         chunk = self._chunks[row]
         sample[OBS_STATE] = torch.from_numpy(self._state[row].copy())
+        if self._privileged is not None:
+            sample[OBS_PRIVILEGED] = torch.from_numpy(self._privileged[row].copy())
         sample[ACTION] = torch.from_numpy(self._action[chunk])
         sample[ACTION_IS_PAD] = torch.from_numpy(self._is_pad[row].copy())
         sample[TASK] = self._prompts[row]

@@ -16,6 +16,7 @@ from selvla.core.constants import (
     EPISODE_INDEX,
     FRAME_INDEX,
     INDEX,
+    OBS_PRIVILEGED,
     OBS_STATE,
     PHASE,
     ROUTED_VIEWS,
@@ -133,17 +134,26 @@ def label_feature() -> dict[str, Any]:
     return {"dtype": "float32", "shape": [len(ROUTED_VIEWS)], "names": list(ROUTED_VIEWS)}
 
 
+def privileged_feature() -> dict[str, Any]:
+    """`observation.privileged`: the simulator's hidden variable, for the skill ceiling only."""
+    return {"dtype": "float32", "shape": [1], "names": ["hidden_value"]}
+
+
 def build_features(
     views: dict[str, tuple[int, int, int]],
     label_sources: tuple[str, ...],
     fps: int,
     codec: VideoCodec,
+    privileged: bool = False,
 ) -> dict[str, dict[str, Any]]:
-    """info.json `features`: cameras, state, action, phase, camera labels, bookkeeping columns."""
+    """info.json `features`: cameras, state, the privileged hidden variable (when `privileged`),
+    action, phase, camera labels, bookkeeping columns."""
     features: dict[str, dict[str, Any]] = {
         image_key(view): video_feature(shape, fps, codec) for view, shape in views.items()
     }
     features[OBS_STATE] = {"dtype": "float32", "shape": [STATE_DIM], "names": JOINT_NAMES}
+    if privileged:
+        features[OBS_PRIVILEGED] = privileged_feature()
     features[ACTION] = {"dtype": "float32", "shape": [ACTION_DIM], "names": JOINT_NAMES}
     features[PHASE] = {"dtype": "int64", "shape": [1], "names": None}
     for source in label_sources:

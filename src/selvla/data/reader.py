@@ -23,6 +23,7 @@ from selvla.core.constants import (
     EPISODE_INDEX,
     INDEX,
     OBS_IMAGE_PREFIX,
+    OBS_PRIVILEGED,
     image_key,
 )
 from selvla.core.errors import DatasetError, check_name
@@ -131,6 +132,12 @@ class DatasetReader:
             for key in self.features
             if key.startswith(CAMERA_LABEL_PREFIX)
         )
+
+    @property
+    def has_privileged(self) -> bool:
+        """Whether the frames carry `observation.privileged`, the simulator's hidden variable
+        (recorded by collections since the skill-ceiling preset; absent in older ones)."""
+        return OBS_PRIVILEGED in self.features
 
     @property
     def num_frames(self) -> int:

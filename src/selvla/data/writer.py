@@ -11,6 +11,10 @@ Consecutive episodes share a data file, and per camera a video file, until the n
 past the config's size limit; then the writer rolls over to the next file, and after
 `chunks_size` files to the next chunk folder, as LeRobot does.
 
+`observation.privileged` (the simulator's hidden variable, for the skill ceiling only) is a
+feature exactly when every episode carries it (`Episode.privileged`); a dataset whose episodes
+lack it, or only some of them (an older collection resumed), is written without it.
+
 Knows nothing of the simulator (it takes `selvla.core.episode.Episode`) or of torch.
 """
 
@@ -34,6 +38,7 @@ from selvla.core.constants import (
     FPS,
     FRAME_INDEX,
     INDEX,
+    OBS_PRIVILEGED,
     OBS_STATE,
     PHASE,
     TASK_INDEX,
@@ -47,6 +52,8 @@ from selvla.core.errors import DatasetError, InvalidValueError
 from selvla.data import layout, stats, tables, video
 
 STAGED_ARRAYS = ("state", "action", "phase")
+STAGED_PRIVILEGED = "privileged"
+"""Staged only when the episode carries it (`Episode.privileged`)."""
 LOCK_FILE = ".selvla_lock"
 
 
@@ -173,6 +180,8 @@ class DatasetWriter:
         stem = self.staging / f"episode-{index:06d}"
         arrays = {name: getattr(episode, name) for name in STAGED_ARRAYS}
         arrays |= {f"labels.{s}": episode.camera_labels[s] for s in self.config.label_sources}
+        if episode.privileged is not None:
+            arrays[STAGED_PRIVILEGED] = episode.privileged
         with atomic.atomic_path(stem.with_suffix(".npz")) as tmp, open(tmp, "wb") as f:
             np.savez(f, **arrays)
         image_stats = {}
@@ -205,13 +214,15 @@ class DatasetWriter:
         root, config = self.root, self.config
         staged = [self._load_staged(r.episode_index) for r in self.episodes]
         tasks = list(dict.fromkeys(r.prompt for r in self.episodes))
+        privileged = all(STAGED_PRIVILEGED in s for s in staged)
         features = layout.build_features(
             {v: (*config.image_size, 3) for v in config.views},
             config.label_sources,
             config.fps,
             self._codec,
+            privileged=privileged,
         )
-        columns = self._data_columns(staged, tasks)
+        columns = self._data_columns(staged, tasks, privileged)
         data_files = self._write_data(tables.data_table(columns, features))
         videos = {image_key(view): self._write_videos(view) for view in config.views}
 
@@ -412,7 +423,7 @@ class DatasetWriter:
             )
 
     def _data_columns(
-        self, staged: list[dict[str, np.ndarray]], tasks: list[str]
+        self, staged: list[dict[str, np.ndarray]], tasks: list[str], privileged: bool
     ) -> dict[str, np.ndarray]:
         lengths = [r.length for r in self.episodes]
         task_of = {task: i for i, task in enumerate(tasks)}
@@ -422,6 +433,8 @@ class DatasetWriter:
             ACTION: np.concatenate([s["action"] for s in staged]),
             PHASE: np.concatenate([s["phase"] for s in staged]).astype(np.int64),
         }
+        if privileged:
+            columns[OBS_PRIVILEGED] = np.concatenate([s[STAGED_PRIVILEGED] for s in staged])
         for source in self.config.label_sources:
             columns[camera_label_key(source)] = np.concatenate(
                 [s[f"labels.{source}"] for s in staged]

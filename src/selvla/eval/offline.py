@@ -22,6 +22,7 @@ from selvla.core.constants import (
     ACTION_IS_PAD,
     CAMERA_LABELS,
     EPISODE_INDEX,
+    OBS_PRIVILEGED,
     PHASE,
     PHASES,
     ROUTED_VIEWS,
@@ -134,7 +135,8 @@ def action_error_by_phase(
     """Mean chunk error (`chunk_error`) of `policy` on every `stride`-th frame of `dataset`.
 
     The dataset must load the policy's views and horizon, with camera labels (reported beside
-    each phase as the share of its frames where each routed view is labelled active).
+    each phase as the share of its frames where each routed view is labelled active), and,
+    for a privileged policy, record the hidden variable (its samples then carry it).
     Returns {"tasks": {task: {"phases": {phase: {METRICS, "labels": {view: share}}}, METRICS,
     "router"}}, METRICS}, where METRICS are the frame means of `_Frames.summary`: "frames",
     "error" (`chunk_error`, normalised), "joint_error_rad" (`joint_error` of the 6 joints, rad),
@@ -150,6 +152,11 @@ def action_error_by_phase(
         )
     if dataset.labels is None:
         raise InvalidValueError("load the dataset with a label source (labels=...)")
+    if policy.config.privileged and not dataset.reader.has_privileged:
+        raise InvalidValueError(
+            f"{dataset.reader.root}: no {OBS_PRIVILEGED!r} feature (the task's hidden variable) "
+            "for the privileged policy; re-collect the held-out set with `selvla collect`"
+        )
     subset = torch.utils.data.Subset(dataset, range(0, len(dataset), stride))
     loader = torch.utils.data.DataLoader(subset, batch_size=batch_size, shuffle=False)
     generator = torch.Generator().manual_seed(seed)

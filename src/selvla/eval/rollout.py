@@ -25,10 +25,12 @@ from tqdm.auto import tqdm
 from selvla.core.constants import (
     ENV_OBS_AGENT_POS,
     ENV_OBS_PIXELS,
+    INFO_HIDDEN_VALUE,
     INFO_ORACLE_CAMERAS,
     INFO_PHASE_INDEX,
     INFO_SUBTASK_SUCCESS,
     INFO_TASK,
+    OBS_PRIVILEGED,
     OBS_STATE,
     ROUTED_VIEWS,
     TASK,
@@ -267,13 +269,19 @@ def _row(info: dict[str, Any], key: str, row: int) -> Any:
 
 
 def obs_to_batch(
-    obs: dict[str, Any], rows: list[int], prompts: list[str], views: tuple[str, ...]
+    obs: dict[str, Any],
+    rows: list[int],
+    prompts: list[str],
+    views: tuple[str, ...],
+    hidden: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """Vector-env observations of envs `rows` → the data loader's batch contract.
 
     obs[ENV_OBS_PIXELS][view]: uint8 [E, S, S, 3], obs[ENV_OBS_AGENT_POS]: float32 [E, 7] →
     {image_key(v): uint8 [B, S, S, 3], image_mask_key(v): bool [B], OBS_STATE: float32 [B, 7],
-    TASK: list[str] of length B}.
+    TASK: list[str] of length B}. With `hidden` (float [E], each env's hidden variable from its
+    info, NaN where unknown) and every row's known, also OBS_PRIVILEGED: float32 [B, 1], which
+    only a privileged policy reads; without it a privileged policy says the key is missing.
     """
     batch: dict[str, Any] = {}
     for view in views:
@@ -282,6 +290,8 @@ def obs_to_batch(
         batch[image_mask_key(view)] = torch.ones(len(rows), dtype=torch.bool)
     batch[OBS_STATE] = torch.from_numpy(np.asarray(obs[ENV_OBS_AGENT_POS][rows], dtype=np.float32))
     batch[TASK] = [prompts[r] for r in rows]
+    if hidden is not None and not np.isnan(hidden[rows]).any():
+        batch[OBS_PRIVILEGED] = torch.from_numpy(hidden[rows].astype(np.float32)[:, None])
     return batch
 
 
@@ -308,7 +318,7 @@ def _action_bounds(task: str, envs: gym.vector.VectorEnv) -> tuple[np.ndarray, n
 
 class _VectorRollout:
     """One `rollout_task` in progress: the trial each env runs (None: idle, no trial left to
-    start), the latest observations and prompts, and the results so far."""
+    start), the latest observations, prompts and hidden variables, and the results so far."""
 
     def __init__(
         self, envs: SyncVectorEnv | AsyncVectorEnv, config: RolloutConfig, cap: int, task: str
@@ -321,6 +331,9 @@ class _VectorRollout:
         self.results: dict[int, TrialResult] = {}
         self.obs: dict[str, Any] = {}
         self.prompts: list[str] = []
+        self.hidden = np.full(envs.num_envs, np.nan, dtype=np.float32)
+        """Each env's hidden variable as its latest info reports it (NaN: not reported), for
+        the privileged skill-ceiling policy only."""
 
     @property
     def running(self) -> bool:
@@ -333,13 +346,14 @@ class _VectorRollout:
         seeds: list[int | None] = [None if t is None else t.seed for t in self.trials]
         self.obs, info = self.envs.reset(seed=seeds)
         self._read_prompts(info, range(self.envs.num_envs))
+        self._read_hidden(info, range(self.envs.num_envs))
 
     def plan(self, policy: InferencePolicy) -> None:
         """Ask the policy for a chunk for every trial whose executor is due for one."""
         rows = [i for i, t in enumerate(self.trials) if t is not None and t.due]
         if not rows:
             return
-        batch = obs_to_batch(self.obs, rows, self.prompts, self.config.views)
+        batch = obs_to_batch(self.obs, rows, self.prompts, self.config.views, self.hidden)
         actions, weights = policy.predict_action_chunk(batch)
         chunks = actions.detach().cpu().numpy().astype(np.float32)
         for j, i in enumerate(rows):
@@ -352,6 +366,7 @@ class _VectorRollout:
         """Execute one queued action in every env, log it, finish the trials that ended and start
         the next ones. Returns how many trials finished."""
         self.obs, _, terminated, truncated, info = self.envs.step(self._next_actions())
+        self._read_hidden(info, range(self.envs.num_envs))
         ended = np.logical_or(terminated, truncated)
         reset = np.zeros(len(self.trials), dtype=bool)
         seeds: list[int | None] = [None] * len(self.trials)
@@ -373,6 +388,8 @@ class _VectorRollout:
         if reset.any():
             self.obs, reset_info = self.envs.reset(seed=seeds, options={"reset_mask": reset})
             self._read_prompts(reset_info, np.flatnonzero(reset))
+            self.hidden[reset] = np.nan  # a new episode: only its own info may say
+            self._read_hidden(reset_info, np.flatnonzero(reset))
         return finished
 
     def ordered_results(self) -> list[TrialResult]:
@@ -405,6 +422,15 @@ class _VectorRollout:
         if INFO_TASK in info:
             for row in rows:
                 self.prompts[row] = str(info[INFO_TASK][row])
+
+    def _read_hidden(self, info: dict[str, Any], rows: Iterable[int]) -> None:
+        if INFO_HIDDEN_VALUE not in info:
+            return
+        # The vector env marks which envs' infos carried the key (`_key`).
+        present = info.get("_" + INFO_HIDDEN_VALUE)
+        for row in rows:
+            if present is None or present[row]:
+                self.hidden[row] = float(info[INFO_HIDDEN_VALUE][row])
 
 
 @torch.no_grad()

@@ -10,6 +10,8 @@ Presets (each ablation changes one thing relative to its neighbour):
     router_wrist_prompt    the paper: router on wrist tokens + prompt, gated channel fusion
     router_wrist_state     router ablation: wrist tokens + robot state
     router_external_prompt router ablation: external tokens + prompt
+    privileged             rgb_only + the simulator's hidden variable in the state token: the
+                           skill ceiling (what perfect perception would give at this skill)
 """
 
 import dataclasses
@@ -162,6 +164,9 @@ class PolicyConfig:
             applied to every view in `compute_loss` while the module is in training mode, never
             at inference; 0 disables it. At most image_size / 4. About image_size / 16 (4 at
             64 px, ±6 % of the frame, DrQ's ±4 px at 84 px) is the usual strength.
+        privileged: also read `observation.privileged` (float32[B, 1], the task's hidden
+            variable, 0 or 1), mapped to ±1 and embedded into the state token. The skill
+            ceiling only: a simulator's ground truth, never a real sensor.
     """
 
     name: str = "router_wrist_prompt"
@@ -183,6 +188,7 @@ class PolicyConfig:
     action_dim: int = ACTION_DIM
     token_grid: int = 0
     random_shift: int = 0
+    privileged: bool = False
 
     def __post_init__(self) -> None:
         check_name("model size", self.size, SIZES)
@@ -214,6 +220,8 @@ class PolicyConfig:
         if len(self.time_beta) != 2 or min(self.time_beta) <= 0:
             raise InvalidValueError(f"time_beta={self.time_beta} must be two positive numbers")
         self._check_token_grid()
+        if not isinstance(self.privileged, bool):
+            raise InvalidValueError(f"privileged={self.privileged!r} must be True or False")
         image_size = SIZES[self.size].image_size
         if not isinstance(self.random_shift, int) or not 0 <= self.random_shift <= image_size // 4:
             raise InvalidValueError(
@@ -288,6 +296,9 @@ POLICY_PRESETS: dict[str, PolicyConfig] = {
         _BASE, name="router_external_prompt", router="external_prompt"
     ),
 }
+POLICY_PRESETS["privileged"] = dataclasses.replace(
+    POLICY_PRESETS["rgb_only"], name="privileged", privileged=True
+)
 assert _BASE.routed_views == ROUTED_VIEWS  # the router's weight order is the labels' order
 
 

@@ -16,6 +16,7 @@ from selvla.core.constants import (
     ACTION,
     ACTION_IS_PAD,
     CAMERA_LABELS,
+    OBS_PRIVILEGED,
     OBS_STATE,
     ROUTED_VIEWS,
     TASK,
@@ -38,6 +39,8 @@ class Observation:
         actions: [B, H, A] float32 raw, or None at inference.
         action_is_pad: [B, H] bool, or None.
         camera_labels: [B, K-1] float32 in the config's routed-view order, or None.
+        privileged: [B, 1] float32 in {0, 1}, the task's hidden variable, read only for a
+            privileged policy (the skill ceiling); None otherwise.
     """
 
     images: dict[str, torch.Tensor]
@@ -47,6 +50,7 @@ class Observation:
     actions: torch.Tensor | None = None
     action_is_pad: torch.Tensor | None = None
     camera_labels: torch.Tensor | None = None
+    privileged: torch.Tensor | None = None
 
     @property
     def batch_size(self) -> int:
@@ -110,14 +114,29 @@ def _prompts(batch: Mapping[str, Any], size: int) -> list[str]:
     return list(prompts)
 
 
+def _privileged(batch: Mapping[str, Any], size: int) -> torch.Tensor:
+    if OBS_PRIVILEGED not in batch:
+        present = ", ".join(sorted(map(str, batch))) or "none"
+        raise InvalidValueError(
+            f"model input lacks {OBS_PRIVILEGED!r} (float32[B, 1], the task's hidden variable), "
+            f"which a privileged policy reads; keys present: {present}"
+        )
+    x = _tensor(batch, OBS_PRIVILEGED)
+    _check_shape(OBS_PRIVILEGED, x, (size, 1), "float32")
+    if x.device.type != "meta" and not bool(((x == 0) | (x == 1)).all()):
+        raise InvalidValueError(f"model input {OBS_PRIVILEGED!r}: expected values 0 or 1")
+    return x
+
+
 def parse_observation(
     batch: Mapping[str, Any], config: PolicyConfig, device: torch.device, training: bool = False
 ) -> Observation:
     """Check a batch dict of the data contract and move it to `device`.
 
     Images must be uint8 [B, S, S, 3] with S = the config's image size; masks, when present,
-    bool [B]. With `training`, `action` [B, H, A] is required and `action_is_pad` [B, H] and
-    the camera labels [B, K-1] are read when present.
+    bool [B]. A privileged policy also reads `observation.privileged` float32 [B, 1] (0 or 1);
+    any other policy ignores it. With `training`, `action` [B, H, A] is required and
+    `action_is_pad` [B, H] and the camera labels [B, K-1] are read when present.
     """
     if not isinstance(batch, Mapping):
         raise InvalidValueError(
@@ -146,6 +165,8 @@ def parse_observation(
         else:
             masks[view] = torch.ones(size, dtype=torch.bool, device=device)
     obs = Observation(images, masks, state.to(device, torch.float32), _prompts(batch, size))
+    if config.privileged:
+        obs.privileged = _privileged(batch, size).to(device, torch.float32)
     if training:
         actions = _tensor(batch, ACTION)
         _check_shape(ACTION, actions, (size, config.horizon, config.action_dim), "float32")

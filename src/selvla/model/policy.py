@@ -80,6 +80,10 @@ class Policy(nn.Module):
             else None
         )
         self.router = CameraRouter(config) if config.has_router else None
+        # Built last, so the other modules draw the same initial weights as rgb_only's. Its own
+        # embedding rather than a wider state projection keeps state_proj rgb_only's shape.
+        self.privileged_proj = nn.Linear(1, dims.width, bias=False) if config.privileged else None
+        """The skill ceiling's hidden-variable embedding, added to the state token."""
         self.lora: dict[str, Any] | None = None
         """Set by `apply_lora`; recorded in checkpoints so that loading re-applies it."""
 
@@ -173,6 +177,9 @@ class Policy(nn.Module):
     ) -> Prefix:
         """Encode the views, fuse them, embed prompt and state, and run the backbone.
 
+        A privileged policy adds `privileged_proj(±1)` (the hidden variable, 0 → −1, 1 → +1) to
+        the state token [B, D]: the token count and everything else stay rgb_only's.
+
         skip_threshold: routed views with a weight below it get weight 0. With `hard`, views
         whose weight is 0 (or whose sensor is missing) are not encoded at all; without it they
         are encoded and multiplied by 0, the soft path that hard skipping must reproduce.
@@ -192,7 +199,11 @@ class Policy(nn.Module):
             image_mask = torch.ones(images.shape[:2], dtype=torch.bool, device=images.device)
             if self.router is None:
                 weights = None  # fixed ones are not router output
-        tokens = torch.cat([images, prompt, self.state_proj(state)[:, None]], dim=1)
+        state_token = self.state_proj(state)
+        if self.privileged_proj is not None:
+            assert obs.privileged is not None  # parse_observation requires it
+            state_token = state_token + self.privileged_proj(2 * obs.privileged - 1)
+        tokens = torch.cat([images, prompt, state_token[:, None]], dim=1)
         state_mask = torch.ones((len(state), 1), dtype=torch.bool, device=state.device)
         mask = torch.cat([image_mask, prompt_mask, state_mask], dim=1)
         return Prefix(self.backbone(tokens, mask), mask, weights, logits, available)
@@ -203,8 +214,9 @@ class Policy(nn.Module):
         """Training loss of one batch of the data contract.
 
         batch: images [B, S, S, 3] uint8 per view, state [B, 7], action [B, H, 7],
-        action_is_pad [B, H], task list[str], and camera labels [B, K-1] when the router is
-        supervised (routing_loss_weight > 0). Returns (L_action + λ·L_routing, float metrics).
+        action_is_pad [B, H], task list[str], camera labels [B, K-1] when the router is
+        supervised (routing_loss_weight > 0), and observation.privileged [B, 1] for a
+        privileged policy. Returns (L_action + λ·L_routing, float metrics).
         In training mode every view is randomly shifted first when `random_shift` > 0; in eval
         mode (a validation loss) the images are used as they are.
         """

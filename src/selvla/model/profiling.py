@@ -21,6 +21,7 @@ from selvla.core.constants import (
     ACTION_DIM,
     ACTION_IS_PAD,
     CAMERA_LABELS,
+    OBS_PRIVILEGED,
     OBS_STATE,
     ROUTED_VIEWS,
     STATE_DIM,
@@ -61,7 +62,8 @@ def synthetic_batch(
 ) -> dict[str, Any]:
     """A batch of the data contract with random pixels, state, actions and one-hot labels.
 
-    `missing` views get an all-False image mask (and zeroed pixels, as the loader does).
+    `missing` views get an all-False image mask (and zeroed pixels, as the loader does); a
+    privileged policy also gets a random hidden variable.
     """
     s = config.dims.image_size
     out: dict[str, Any] = {}
@@ -79,6 +81,9 @@ def synthetic_batch(
     labels = torch.nn.functional.one_hot(hot, len(ROUTED_VIEWS)).float()
     out[CAMERA_LABELS] = labels.to(device)
     out[TASK] = [SAMPLE_PROMPT] * batch
+    if config.privileged:
+        hidden = torch.randint(0, 2, (batch, 1), generator=generator).float()
+        out[OBS_PRIVILEGED] = hidden.to(device)
     return out
 
 

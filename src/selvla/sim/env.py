@@ -2,8 +2,9 @@
 
 Owns the control loop (15 Hz control, 510 Hz physics), action validation, the observation
 (LeRobot style: `{"pixels": {view: uint8[H, W, 3]}, "agent_pos": float32[7]}`) and the `info`
-dict (prompt, phase, oracle labels, sub-task success); their keys are the `ENV_OBS_*` and
-`INFO_*` constants of `selvla.core.constants`. Sub-task success is scored as on the real cell
+dict (prompt, phase, oracle labels, sub-task success, and the hidden variable for the privileged
+skill ceiling only); their keys are the `ENV_OBS_*` and `INFO_*` constants of
+`selvla.core.constants`. Sub-task success is scored as on the real cell
 (`TaskSpec.events`: an event latched when it happens, an outcome read now), and an episode
 terminates once all are achieved. The gripper is binary (`robot.binary_gripper`: a command
 ≥ 0.5 closes it at full force) and the state reports the binary value. One `mujoco.Renderer`
@@ -29,6 +30,7 @@ from selvla.core.constants import (
     ENV_OBS_AGENT_POS,
     ENV_OBS_PIXELS,
     FPS,
+    INFO_HIDDEN_VALUE,
     INFO_IS_SUCCESS,
     INFO_ORACLE_CAMERAS,
     INFO_PHASE,
@@ -287,6 +289,8 @@ class WorkCellEnv(gym.Env):
             INFO_ORACLE_CAMERAS: self.task_spec.oracle_labels(phase),
             INFO_SUBTASK_SUCCESS: dict(success),
             INFO_IS_SUCCESS: all(success.values()),
+            # Privileged, for the skill ceiling's input only (`OBS_PRIVILEGED`).
+            INFO_HIDDEN_VALUE: int(self.task.hidden_value),
         }
 
     def _gel_in_contact(self) -> bool:

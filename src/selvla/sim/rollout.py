@@ -1,7 +1,8 @@
 """`run_expert`: one scripted demonstration recorded frame by frame as an `Episode`.
 
-Owns the recording loop (frame t = the observation the expert acted on, its action, phase and
-oracle labels). Knows nothing of how datasets are stored.
+Owns the recording loop (frame t = the observation the expert acted on, its action, phase,
+oracle labels and the task's hidden variable, which only the skill-ceiling preset reads).
+Knows nothing of how datasets are stored.
 """
 
 import numpy as np
@@ -9,6 +10,7 @@ import numpy as np
 from selvla.core.constants import (
     ENV_OBS_AGENT_POS,
     ENV_OBS_PIXELS,
+    INFO_HIDDEN_VALUE,
     INFO_ORACLE_CAMERAS,
     INFO_PHASE_INDEX,
     INFO_SUBTASK_SUCCESS,
@@ -35,14 +37,15 @@ def run_expert(
         env: an env to reuse (its task, size and views win); built and closed here if None.
     Returns:
         Episode with T frames: images view → uint8[T, H, W, 3], state/action float32[T, 7],
-        phase int64[T], camera_labels {"oracle": float32[T, 3]}, success per sub-task.
+        phase int64[T], camera_labels {"oracle": float32[T, 3]}, privileged float32[T, 1] (the
+        hidden variable of each frame's info), success per sub-task.
     """
     own = env is None
     env = WorkCellEnv(task, image_size=image_size, views=views) if env is None else env
     try:
         observation, info = env.reset(seed=int(seed))
         images: dict[str, list[np.ndarray]] = {view: [] for view in env.views}
-        state, action, phase, oracle = [], [], [], []
+        state, action, phase, oracle, hidden = [], [], [], [], []
         while True:
             command = env.expert_action()
             for view in env.views:
@@ -51,6 +54,7 @@ def run_expert(
             action.append(command)
             phase.append(info[INFO_PHASE_INDEX])
             oracle.append(info[INFO_ORACLE_CAMERAS])
+            hidden.append(info[INFO_HIDDEN_VALUE])
             observation, _, terminated, truncated, info = env.step(command)
             if terminated or truncated:
                 break
@@ -64,6 +68,7 @@ def run_expert(
             phase=np.array(phase, dtype=np.int64),
             camera_labels={"oracle": np.stack(oracle).astype(np.float32)},
             success={name: bool(ok) for name, ok in info[INFO_SUBTASK_SUCCESS].items()},
+            privileged=np.array(hidden, dtype=np.float32)[:, None],
         )
         episode.validate()
         return episode

@@ -10,7 +10,7 @@ from typing import Any, cast
 
 from torch import nn
 
-from selvla.core.constants import image_key
+from selvla.core.constants import OBS_PRIVILEGED, image_key
 from selvla.core.errors import DatasetError
 from selvla.data import Dataset, DatasetReader
 from selvla.data.normalizer import DEFAULT_MODES, Normalizer
@@ -20,7 +20,8 @@ from selvla.train.run_folder import check_base_run
 
 
 def check_dataset(config: TrainConfig, data_path: Path) -> dict[str, Any]:
-    """Fail before any work if the dataset is missing or lacks the requested label source.
+    """Fail before any work if the dataset is missing or lacks a view, the requested label
+    source or, for a privileged policy, the hidden variable (`observation.privileged`).
 
     Returns what the run folder records about the data (episodes, label sources, seeds).
     """
@@ -42,6 +43,12 @@ def check_dataset(config: TrainConfig, data_path: Path) -> dict[str, Any]:
                 f"{policy_config.dims.image_size}; collect with --image-size "
                 f"{policy_config.dims.image_size} or choose another --size"
             )
+    if policy_config.privileged and not reader.has_privileged:
+        raise DatasetError(
+            f"dataset {data_path} has no {OBS_PRIVILEGED!r} feature (the task's hidden "
+            f"variable) that policy {config.policy!r} reads (collections made before the "
+            "simulator recorded it lack it); re-collect it with `selvla collect`"
+        )
     sources = list(reader.label_sources)
     if config.label_source is not None and config.label_source not in sources:
         raise DatasetError(

@@ -202,6 +202,8 @@ def _preset(policy: str, labels: str = "oracle_labels") -> TrainConfig:
 TRAIN_PRESETS: dict[str, TrainConfig] = {
     **{name: _preset(name) for name in TABLE1_POLICIES},
     "channel_concat": _preset("channel_concat"),
+    # The skill ceiling: rgb_only plus the simulator's hidden variable (no labels, as rgb_only).
+    "privileged": _preset("privileged"),
     **{
         f"router_wrist_prompt_{labels}": _preset("router_wrist_prompt", labels)
         for labels in LABEL_PRESETS
@@ -213,7 +215,8 @@ TRAIN_PRESETS: dict[str, TrainConfig] = {
     ),
 }
 """Table I columns (router presets on oracle labels, the simulator's stand-in for the paper's
-human/VLM labels), `channel_concat` and the labeling study on the paper's router."""
+human/VLM labels), `channel_concat`, the `privileged` skill ceiling (rgb_only + the hidden
+variable) and the labeling study on the paper's router."""
 
 
 def train_config(name: str, **overrides: Any) -> TrainConfig:
