@@ -3,6 +3,7 @@
 Trains and evaluates every arm of `selvla.study.competence.ARMS` closed-loop on the validation
 seeds and writes `results/competence.{json,md}`; `--test-arm ARM` measures the arm chosen from
 that table once on the test seeds instead (written to `results/competence_test.{json,md}`).
+`--preset privileged` measures the skill ceiling (`results/competence_privileged*.{json,md}`).
 Resumable by stage under `--root`; invocations with disjoint `--arms` may share a root.
 """
 
@@ -56,7 +57,9 @@ def main(argv: list[str]) -> int:
     results = competence.run_arms(setups)
     seeds = competence.seed_range(args.trials, test=test)
     payload = competence.competence_payload(setups, results, recipe, seeds, reduced)
-    name = "competence_test" if test else "competence"
+    # Another preset (the privileged ceiling) writes its own file beside the recipe's.
+    name = "competence" if args.preset == competence.Recipe.preset else f"competence_{args.preset}"
+    name += "_test" if test else ""
     write_results(name, payload)
     markdown = competence.competence_markdown(payload)
     atomic.write_text(project_root() / "results" / f"{name}.md", markdown)

@@ -8,7 +8,7 @@ camera decides during `approaching`; only then does it go to the hot side, grip 
 grip), and finally press and hold the button in front.
 
 Success asks for deliberate work: a valve counts as opened only if it was open and had been turned
-most of the way while both fingers held its lever (a knocked lever swings open too), and the
+most of the way while the gripper held its lever (a knocked lever swings open too), and the
 other valve counts as left closed only once the hot one is opened and the button is held.
 Opening the valve and holding the button are events (latched when they happen); the other valve
 left closed is an outcome, read at the end.
@@ -45,9 +45,20 @@ the force-limited grip, so a quarter turn of the tool left it at 1.23 rad, 2 % p
 short of the hinge's stop (1.75 rad)."""
 
 TURNED_IN_GRIP = 1.0
-"""Rotation (rad) of a lever that must happen while both fingers hold it for the valve to count
-as deliberately opened. A free lever turns under any touch: an arm sweeping through it knocks
-it open, and untrained policies did so on most episodes of a 30-step REDUCED study."""
+"""Rotation (rad) of a lever that must happen in the grip (GRIP_HOLD_STEPS) for the valve to
+count as deliberately opened. A free lever turns under any touch: an arm sweeping through it
+knocks it open, and untrained policies did so on most episodes of a 30-step REDUCED study."""
+
+GRIP_HOLD_STEPS = 5
+"""Control steps (1/3 s) a grip lasts without both fingers touching the lever, as long as one
+still does. A force-limited finger cannot follow a shaky arm within a step, so both fingers on
+the lever flicker on and off through a turn that the grip does make (iid noise σ 0.05, 13 mm
+RMS at the tool, left half the steps of the turn without both, and a median 0.90 rad of credit
+for a 1.5 rad turn when each step's end had to show both); a real grasp detector is debounced
+the same way. The
+grip starts only when both fingers touch (a single finger pushing the lever earns nothing, and
+random actions never put both on it), and ends once neither does or after this many steps. A
+step's rotation is made in the grip if the grip held at the step's start or at its end."""
 
 BUTTON_TOP = 0.042
 BUTTON_TRAVEL = 0.01
@@ -165,6 +176,8 @@ class ValveOperation(Task):
         self.held_steps = 0
         # Levers start at 0 rad (mj_resetData); the settle steps do not touch them.
         self._angle = dict.fromkeys(VALVES, 0.0)
+        self._steps_since_both = dict.fromkeys(VALVES, GRIP_HOLD_STEPS)
+        self._held_before = dict.fromkeys(VALVES, False)
         self.turned_in_grip = dict.fromkeys(VALVES, 0.0)
 
     def geom_temperature(self, model: mujoco.MjModel) -> np.ndarray:
@@ -176,18 +189,30 @@ class ValveOperation(Task):
     def _pressed(self, data: mujoco.MjData) -> bool:
         return bool(data.qpos[self._slide] <= -PRESSED_DEPTH)
 
-    def _gripped(self, data: mujoco.MjData, name: str) -> bool:
-        """Whether both fingers touch the lever of valve `name` (a grip, not a brush)."""
-        return all(touching(data, finger, self._lever_geoms[name]) for finger in self._fingers)
+    def _fingers_on(self, data: mujoco.MjData, name: str) -> tuple[bool, bool]:
+        """Whether the left and the right finger touch the lever of valve `name`."""
+        lever = self._lever_geoms[name]
+        left, right = self._fingers
+        return touching(data, left, lever), touching(data, right, lever)
+
+    def _update_grip(self, data: mujoco.MjData, name: str) -> bool:
+        """Advance the grip on the lever of valve `name` by one step; whether it holds now
+        (GRIP_HOLD_STEPS): both fingers touch it, or one does and both did within the last
+        GRIP_HOLD_STEPS steps."""
+        left, right = self._fingers_on(data, name)
+        since = 0 if left and right else self._steps_since_both[name] + 1
+        self._steps_since_both[name] = min(since, GRIP_HOLD_STEPS)
+        return (left or right) and since < GRIP_HOLD_STEPS
 
     def after_step(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         self.held_steps = self.held_steps + 1 if self._pressed(data) else 0
         for name in VALVES:
             angle = float(data.qpos[self._hinge[name]])
-            # Signed: turning back while gripped undoes the credit.
-            if self._gripped(data, name):
+            held = self._update_grip(data, name)
+            # In the grip at the step's start or end; signed: turning back undoes the credit.
+            if held or self._held_before[name]:
                 self.turned_in_grip[name] += angle - self._angle[name]
-            self._angle[name] = angle
+            self._angle[name], self._held_before[name] = angle, held
 
     def _opened(self, data: mujoco.MjData, name: str) -> bool:
         """Open now, and turned open deliberately: most of the turn made with the lever gripped."""

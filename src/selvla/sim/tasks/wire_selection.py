@@ -30,9 +30,24 @@ from selvla.sim.tasks.base import (
 WIRES = ("wire_left", "wire_right")
 RADIUS_THIN, RADIUS_THICK = 0.0010, 0.0012
 HALF_LENGTH = 0.06
+WIRE_DENSITY = 5000.0
+"""kg/m³ of an insulated copper wire (a 1.4 mm copper core, 8960, in PVC, 1400). MuJoCo's soft
+contact yields in proportion to the lighter body's mass: in a shaky grip (σ 0.05) the pads sank
+up to 0.96 mm (p95 0.58) into a 1 mm radius wire as light as a plastic rod (1500), which
+squeezed out of the jaw on 3 of 40 lifts; at this density, up to 0.47 mm (p95 0.38)."""
+
 RAIL_TOP = 0.03
 RAIL_GAP = 0.04
 """Rails at ±4 cm of the rack centre; the gripper takes the wire between them."""
+
+INSULATION_FRICTION, RAIL_FRICTION = 0.4, 0.4
+"""Sliding friction of the wire's PVC insulation and of the rack's smooth steel rails (PVC on
+steel: ~0.3-0.5). MuJoCo takes the larger coefficient of a pair, so the rubber finger pads
+(1.6) still grip the wire, while the wire slides along the rails. With both at 1.2-1.4 the wire
+stuck to the rails: a jaw closing off-centre by a centimetre (a shaky arm) pushed one
+force-limited finger open instead of sliding the wire into the other, and the grasp missed (4 of
+40 picks under iid noise σ 0.05, 16 mm RMS at the tool); a real closing gripper centres a light
+wire on its support."""
 
 FRONT_BIN = np.array([0.26, -0.30])
 REAR_BIN = np.array([0.46, -0.30])
@@ -68,7 +83,7 @@ def _wire_xml(name: str, radius: float) -> str:
     <body name="{name}" pos="0.4 0 0.05">
       <freejoint/>
       <geom type="capsule" fromto="{-h} 0 0 {h} 0 0" size="{radius}" rgba="0.85 0.35 0.08 1"
-            density="1500" friction="1.4 0.02 0.0005" condim="6"/>
+            density="{WIRE_DENSITY}" friction="{INSULATION_FRICTION} 0.02 0.0005" condim="6"/>
       <geom type="capsule" fromto="{h} 0 0 {h + 0.006} 0 0" size="{tip}" rgba="0.8 0.5 0.2 1"
             contype="0" conaffinity="0" mass="0.0002"/>
       <geom type="capsule" fromto="{-h} 0 0 {-h - 0.006} 0 0" size="{tip}"
@@ -79,7 +94,7 @@ def _wire_xml(name: str, radius: float) -> str:
 def _rack_xml() -> str:
     rails = "".join(
         f'<geom type="box" size="0.01 0.17 {RAIL_TOP / 2}" pos="{dx} 0 {RAIL_TOP / 2}" '
-        f'rgba="0.35 0.4 0.45 1" friction="1.2 0.02 0.0005"/>'
+        f'rgba="0.35 0.4 0.45 1" friction="{RAIL_FRICTION} 0.02 0.0005"/>'
         for dx in (-RAIL_GAP, RAIL_GAP)
     )
     return f'<body name="rack" pos="0.43 0 0">{rails}</body>'
