@@ -332,8 +332,8 @@ class _VectorRollout:
         self.obs: dict[str, Any] = {}
         self.prompts: list[str] = []
         self.hidden = np.full(envs.num_envs, np.nan, dtype=np.float32)
-        """Each env's hidden variable as its latest info reports it (NaN: not reported), for
-        the privileged skill-ceiling policy only."""
+        """Each env's hidden variable, as the reset info of its episode reports it (constant
+        through an episode; NaN: not reported), for the privileged skill-ceiling policy only."""
 
     @property
     def running(self) -> bool:
@@ -366,7 +366,6 @@ class _VectorRollout:
         """Execute one queued action in every env, log it, finish the trials that ended and start
         the next ones. Returns how many trials finished."""
         self.obs, _, terminated, truncated, info = self.envs.step(self._next_actions())
-        self._read_hidden(info, range(self.envs.num_envs))
         ended = np.logical_or(terminated, truncated)
         reset = np.zeros(len(self.trials), dtype=bool)
         seeds: list[int | None] = [None] * len(self.trials)

@@ -180,8 +180,9 @@ def binary_gripper(command: float) -> float:
 
 
 def gripper_target(closed: float) -> float:
-    """Finger actuator target (m) for the binary gripper state (0 = open, 1 = closed)."""
-    return FINGER_OPEN + (FINGER_SQUEEZE - FINGER_OPEN) * binary_gripper(closed)
+    """Finger actuator target (m) for the binary gripper state (`binary_gripper`: 0 = open,
+    1 = closed)."""
+    return FINGER_SQUEEZE if closed else FINGER_OPEN
 
 
 def standalone_xml() -> str:

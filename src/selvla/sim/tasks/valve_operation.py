@@ -55,10 +55,10 @@ still does. A force-limited finger cannot follow a shaky arm within a step, so b
 the lever flicker on and off through a turn that the grip does make (iid noise σ 0.05, 13 mm
 RMS at the tool, left half the steps of the turn without both, and a median 0.90 rad of credit
 for a 1.5 rad turn when each step's end had to show both); a real grasp detector is debounced
-the same way. The
-grip starts only when both fingers touch (a single finger pushing the lever earns nothing, and
-random actions never put both on it), and ends once neither does or after this many steps. A
-step's rotation is made in the grip if the grip held at the step's start or at its end."""
+the same way. The grip starts only when both fingers touch (a single finger pushing the lever
+earns nothing, and random actions never put both on it), and ends once neither does or after
+this many steps. A step's rotation is made in the grip if the grip held at the step's start or
+at its end."""
 
 BUTTON_TOP = 0.042
 BUTTON_TRAVEL = 0.01
