@@ -45,7 +45,7 @@ def fake_sim(monkeypatch):
     module.TASK_NAMES = ("battery_sorting", "wire_selection", "valve_operation")
     calls = []
 
-    def run_expert(task, seed, image_size=64, views=()):
+    def run_expert(task, seed, image_size=64, views=(), action_noise=0.0):
         calls.append((task, seed))
         episode = make_episode(5 + seed, seed, task, size=image_size)
         episode.images = {v: episode.images[v] for v in views}
@@ -56,8 +56,10 @@ def fake_sim(monkeypatch):
         """`SimExpert`'s interface over the fake `run_expert` (looked up per call, so a test
         may swap it)."""
 
-        def __call__(self, task, seed, image_size=64, views=()):
-            return module.run_expert(task, seed, image_size=image_size, views=views)
+        def __call__(self, task, seed, image_size=64, views=(), action_noise=0.0):
+            return module.run_expert(
+                task, seed, image_size=image_size, views=views, action_noise=action_noise
+            )
 
         def close(self):
             pass

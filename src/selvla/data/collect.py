@@ -24,7 +24,8 @@ from selvla.data.reader import DatasetReader
 from selvla.data.writer import DatasetWriter, WriterConfig
 
 Expert = Callable[..., Episode]
-"""`expert(task, seed, image_size=..., views=...) -> Episode`, e.g. `selvla.sim.run_expert`."""
+"""`expert(task, seed, image_size=..., views=..., action_noise=...) -> Episode`, e.g.
+`selvla.data.sim_expert.SimExpert()`."""
 
 
 @dataclass(frozen=True)
@@ -36,12 +37,15 @@ class CollectPlan:
         episodes_per_task: successful episodes wanted per task.
         first_seed: seeds per task count up from here.
         max_failures: give up on a task after this many failed seeds in a row.
+        action_noise: DART: σ (normalised action units) of the noise the expert's executed
+            joint targets get while its clean actions are recorded; 0 = clean demonstrations.
     """
 
     tasks: tuple[str, ...]
     episodes_per_task: int
     first_seed: int = 0
     max_failures: int = 20
+    action_noise: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "tasks", tuple(self.tasks))
@@ -51,6 +55,10 @@ class CollectPlan:
             raise InvalidValueError(f"episodes per task must be ≥ 1, got {self.episodes_per_task}")
         if self.max_failures < 1:
             raise InvalidValueError(f"max_failures must be ≥ 1, got {self.max_failures}")
+        if not 0 <= self.action_noise < 1:
+            raise InvalidValueError(
+                f"action noise σ must be in [0, 1) normalised units, got {self.action_noise}"
+            )
 
 
 @dataclass
@@ -112,7 +120,13 @@ def collect(
             while record["collected"] < plan.episodes_per_task:
                 seed = record["next_seed"]
                 bar.set_postfix(task=task, seed=seed)
-                episode = expert(task, seed, image_size=config.image_size[0], views=config.views)
+                episode = expert(
+                    task,
+                    seed,
+                    image_size=config.image_size[0],
+                    views=config.views,
+                    action_noise=plan.action_noise,
+                )
                 record["next_seed"] = seed + 1
                 if episode.success and all(episode.success.values()):
                     writer.state = {"plan": plan_json["plan"], "tasks": tasks_state}
@@ -150,8 +164,11 @@ def _finished_collection(root: Path) -> dict[str, Any] | None:
     if not path.is_file():
         return {}
     recorded = json.loads(path.read_text())
-    if "config" in recorded:  # settings added since it was written take their defaults
+    # settings added since it was written take their defaults
+    if "config" in recorded:
         recorded["config"] = WriterConfig.from_json(recorded["config"]).to_json()
+    if "plan" in recorded:
+        recorded["plan"] = asdict(CollectPlan(**recorded["plan"]))
     return _comparable(recorded)
 
 

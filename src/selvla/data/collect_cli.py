@@ -21,13 +21,25 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--views", nargs="+", default=list(VIEWS), help="camera views to record")
     parser.add_argument("--codec", default="h264", help=f"one of {', '.join(CODECS)}")
     parser.add_argument("--seed", type=int, default=0, help="first expert seed of every task")
+    parser.add_argument(
+        "--action-noise",
+        type=float,
+        default=0.0,
+        help="DART: sigma (normalised action units) of noise on the executed joint targets; "
+        "the recorded actions stay the expert's clean ones (0 = clean demonstrations)",
+    )
     parser.add_argument("--overwrite", action="store_true", help="replace an existing dataset")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     args = parser.parse_args(argv)
 
     tasks = TASK_NAMES if args.task == "all" else (check_name("task", args.task, TASK_NAMES),)
     views = tuple(check_name("view", v, VIEWS) for v in args.views)
-    plan = CollectPlan(tasks=tuple(tasks), episodes_per_task=args.episodes, first_seed=args.seed)
+    plan = CollectPlan(
+        tasks=tuple(tasks),
+        episodes_per_task=args.episodes,
+        first_seed=args.seed,
+        action_noise=args.action_noise,
+    )
     config = WriterConfig(
         views=views, image_size=(args.image_size, args.image_size), codec=args.codec
     )

@@ -3,25 +3,43 @@
 Building the MuJoCo work cell and its renderers costs ~0.2 s per episode; reusing the env of the
 current task keeps that out of every episode (the same seed still gives the same episode). This
 is the one place the data part touches `selvla.sim`, and only through its public API.
+
+DART-style collection (`action_noise` > 0): the executed joint targets are perturbed by
+N(0, σ²) in normalised action units, one unit of a joint being its action quantile scale over
+the expert's own demonstrations, floored as the normaliser floors it; the recorded labels stay
+the expert's clean actions. Each episode's noise is seeded by its layout seed.
 """
 
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
+
 from selvla.core.constants import VIEWS
 from selvla.core.episode import Episode
-from selvla.sim import make_env, run_expert
+from selvla.data.normalizer import JOINT_FLOOR_RAD
+from selvla.sim import JointNoise, action_scale, make_env, run_expert
+
+DART_STREAM = 0xDA27
+"""Second word of each episode's noise seed `[seed, DART_STREAM]`, apart from other streams."""
 
 
 class SimExpert:
-    """`expert(task, seed, image_size=64, views=...) -> Episode` over `selvla.sim.run_expert`."""
+    """`expert(task, seed, image_size=64, views=..., action_noise=0.0) -> Episode` over
+    `selvla.sim.run_expert`."""
 
     def __init__(self) -> None:
         self._env: Any = None
         self._key: tuple[Any, ...] | None = None
+        self._scales: dict[str, np.ndarray] = {}
 
     def __call__(
-        self, task: str, seed: int, image_size: int = 64, views: Sequence[str] = VIEWS
+        self,
+        task: str,
+        seed: int,
+        image_size: int = 64,
+        views: Sequence[str] = VIEWS,
+        action_noise: float = 0.0,
     ) -> Episode:
         views = tuple(views)
         key = (task, image_size, views)
@@ -29,7 +47,21 @@ class SimExpert:
             self.close()
             self._env = make_env(task, image_size=image_size, views=views).unwrapped
             self._key = key
-        return run_expert(task, seed, env=self._env)
+        noise = None
+        if action_noise > 0:
+            rng = np.random.default_rng([int(seed), DART_STREAM])
+            noise = JointNoise(action_noise, self.joint_unit(task), rng)
+        return run_expert(task, seed, env=self._env, action_noise=noise)
+
+    def joint_unit(self, task: str) -> np.ndarray:
+        """float64[6]: one normalised unit of each joint target of `task` (rad), computed once."""
+        if task not in self._scales:
+            env = make_env(task, views=()).unwrapped
+            try:
+                self._scales[task] = action_scale(env, floor=JOINT_FLOOR_RAD)
+            finally:
+                env.close()
+        return self._scales[task]
 
     def close(self) -> None:
         if self._env is not None:

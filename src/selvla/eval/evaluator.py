@@ -136,9 +136,11 @@ def evaluate_run(
     out_dir: str | Path | None = None,
     progress: bool = True,
     device: str = "cpu",
+    policy_step: int | None = None,
     **rollout: Any,
 ) -> dict[str, Any]:
-    """Evaluate the exported policy of a training run folder.
+    """Evaluate the exported policy of a training run folder (the final one, or the one
+    exported at `policy_step`).
 
     Reads the run's resolved config for the image size and the training seeds, refuses
     evaluation seeds that overlap them, and writes into `out_dir` (default `RUN/eval`).
@@ -147,13 +149,13 @@ def evaluate_run(
     """
     from selvla.model import Policy
     from selvla.sim import TASK_NAMES
-    from selvla.train.run_folder import POLICY_DIR, read_run
+    from selvla.train.run_folder import policy_dir, read_run
 
     run = Path(run_dir)
     record = read_run(run)
     names = TASK_NAMES if tasks == "all" else ((tasks,) if isinstance(tasks, str) else tasks)
     names = tuple(check_name("task", t, TASK_NAMES) for t in names)
-    policy = Policy.from_pretrained(run / POLICY_DIR, device=device).eval()
+    policy = Policy.from_pretrained(policy_dir(run, policy_step), device=device).eval()
     config = RolloutConfig(
         image_size=int(record.get("image_size") or policy.config.dims.image_size),
         views=tuple(policy.config.views),
@@ -167,5 +169,10 @@ def evaluate_run(
             f"layouts (--seed-start {EVAL_SEED_START} or above)"
         )
     evaluator = Evaluator(names, config, Path(out_dir) if out_dir else run / "eval", progress)
-    meta = {"run": str(run), "train": record["train"], "policy_config": policy.config.to_dict()}
+    meta = {
+        "run": str(run),
+        "policy_step": policy_step,
+        "train": record["train"],
+        "policy_config": policy.config.to_dict(),
+    }
     return evaluator.run(policy, meta=meta)

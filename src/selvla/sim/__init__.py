@@ -5,7 +5,8 @@ Public API (the contract the other parts code against):
 - `make_env(task, image_size=64, views=VIEWS, **kw) -> gymnasium.Env` (`import selvla`
   registers them as `selvla/BatterySorting-v0`, `selvla/WireSelection-v0`,
   `selvla/ValveOperation-v0`: `ENV_IDS`)
-- `run_expert(task, seed, image_size=64, views=VIEWS) -> Episode`
+- `run_expert(task, seed, image_size=64, views=VIEWS, action_noise=None) -> Episode`, with
+  `JointNoise` and `action_scale(env)` for DART-style collection
 
 Knows nothing of datasets, models or training.
 """
@@ -19,9 +20,11 @@ if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
 
 from selvla.core.constants import ENV_IDS
 from selvla.sim.env import WorkCellEnv, make_env
+from selvla.sim.joint_noise import JointNoise
 from selvla.sim.rollout import run_expert
 from selvla.sim.tasks import TASKS, task_spec
 from selvla.sim.tasks.base import TaskSpec
+from selvla.sim.tolerance import action_scale
 
 TASK_NAMES = tuple(TASKS)
 
@@ -35,8 +38,10 @@ def get_task_spec(name: str) -> TaskSpec:
 __all__ = [
     "ENV_IDS",
     "TASK_NAMES",
+    "JointNoise",
     "TaskSpec",
     "WorkCellEnv",
+    "action_scale",
     "get_task_spec",
     "make_env",
     "run_expert",

@@ -18,6 +18,7 @@ from selvla.core.constants import (
 )
 from selvla.core.episode import Episode
 from selvla.sim.env import WorkCellEnv
+from selvla.sim.joint_noise import JointNoise
 
 
 def run_expert(
@@ -26,8 +27,13 @@ def run_expert(
     image_size: int = 64,
     views: tuple[str, ...] = VIEWS,
     env: WorkCellEnv | None = None,
+    action_noise: JointNoise | None = None,
 ) -> Episode:
     """Roll out the scripted expert on `task` from `seed` until success or truncation.
+
+    With `action_noise` (DART), the env executes the perturbed action while the episode records
+    the expert's clean one: frame t's state is where the noise led, its action the expert's
+    correction from there.
 
     Args:
         task: a task name.
@@ -35,6 +41,7 @@ def run_expert(
         image_size: square resolution of every view.
         views: views to record (empty: no images, fast).
         env: an env to reuse (its task, size and views win); built and closed here if None.
+        action_noise: noise on the executed joint targets; None executes the clean actions.
     Returns:
         Episode with T frames: images view → uint8[T, H, W, 3], state/action float32[T, 7],
         phase int64[T], camera_labels {"oracle": float32[T, 3]}, privileged float32[T, 1] (the
@@ -55,7 +62,8 @@ def run_expert(
             phase.append(info[INFO_PHASE_INDEX])
             oracle.append(info[INFO_ORACLE_CAMERAS])
             hidden.append(info[INFO_HIDDEN_VALUE])
-            observation, _, terminated, truncated, info = env.step(command)
+            executed = command if action_noise is None else action_noise(command)
+            observation, _, terminated, truncated, info = env.step(executed)
             if terminated or truncated:
                 break
         episode = Episode(

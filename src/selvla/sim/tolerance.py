@@ -34,8 +34,8 @@ import numpy as np
 
 from selvla.core.constants import INFO_SUBTASK_SUCCESS
 from selvla.core.errors import InvalidValueError
-from selvla.sim import robot
 from selvla.sim.env import WorkCellEnv
+from selvla.sim.joint_noise import JointNoise
 from selvla.sim.kinematics import tcp_position
 from selvla.sim.rollout import run_expert
 
@@ -123,17 +123,14 @@ def perturbed_episode(
         sub-task name → success at the episode's end, the sum over steps of the squared tcp
         displacement (m²), and the number of steps.
     """
-    rng = np.random.default_rng(seed)
-    low, high = robot.ARM_RANGES[:, 0], robot.ARM_RANGES[:, 1]
+    noise = JointNoise(
+        perturbation.sigma, scale, np.random.default_rng(seed), hold=perturbation.chunk
+    )
     _, info = env.reset(seed=seed)
-    offset = np.zeros(6)
     squared, steps = 0.0, 0
     while True:
         clean = env.expert_action().astype(np.float64)
-        if steps % perturbation.chunk == 0:
-            offset = rng.standard_normal(6) * perturbation.sigma * scale
-        action = clean.copy()
-        action[:6] = np.clip(clean[:6] + offset, low, high)
+        action = noise(clean)
         if perturbation.sigma > 0:
             perturbed_tcp, clean_tcp = tcp_position(np.stack([action[:6], clean[:6]]))
             delta = perturbed_tcp - clean_tcp

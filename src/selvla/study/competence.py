@@ -34,10 +34,12 @@ class Recipe:
     Attributes:
         preset: the training preset measured (`selvla.train.TRAIN_PRESETS`).
         episodes_per_task: demonstrations per task.
-        train: `TrainConfig` overrides (size, steps, batch size, schedule).
+        train: `TrainConfig` overrides (size, steps, batch size, schedule); its `export_every`
+            is the spacing of the recipe's success-vs-steps curve.
         execute_steps: actions executed per predicted chunk.
         codec: video codec of the dataset (`selvla.data.layout.CODECS`).
         image_size: rendered image side.
+        action_noise: DART σ of the demonstrations (0 = clean).
         max_steps: evaluation episode cap; None = each task's own (tests shorten it).
     """
 
@@ -50,11 +52,13 @@ class Recipe:
             "batch_size": 32,
             "warmup_steps": 200,
             "checkpoint_every": 500,
+            "export_every": 2500,
         }
     )
     execute_steps: int = 8
     codec: str = "h264-lossless"
     image_size: int = 64
+    action_noise: float = 0.0
     max_steps: int | None = None
 
     def describe(self) -> dict[str, Any]:
@@ -65,6 +69,7 @@ class Recipe:
             "execute_steps": self.execute_steps,
             "codec": self.codec,
             "image_size": self.image_size,
+            "action_noise": self.action_noise,
         }
 
 
@@ -78,6 +83,8 @@ class Arm:
         rollout: closed-loop execution overrides (`execute_steps`, `temporal_ensemble`).
         episodes_per_task: demonstrations per task; None = the recipe's.
         codec: the dataset's codec; None = the recipe's.
+        action_noise: DART σ of the demonstrations (`CollectPlan.action_noise`); None = the
+            recipe's.
     """
 
     about: str
@@ -85,6 +92,15 @@ class Arm:
     rollout: dict[str, Any] = field(default_factory=dict)
     episodes_per_task: int | None = None
     codec: str | None = None
+    action_noise: float | None = None
+
+    def data(self, recipe: "Recipe") -> tuple[int, str, float]:
+        """(demonstrations per task, codec, DART σ) of this arm's dataset."""
+        return (
+            self.episodes_per_task or recipe.episodes_per_task,
+            self.codec or recipe.codec,
+            recipe.action_noise if self.action_noise is None else self.action_noise,
+        )
 
 
 BASELINE_ARM = "recipe"
@@ -106,6 +122,11 @@ ARMS = {
     ),
     "steps_20k": Arm("20,000 training steps instead of 10,000", train={"steps": 20_000}),
     "demos_100": Arm("100 demonstrations per task instead of 50", episodes_per_task=100),
+    "dart_0.05": Arm(
+        "DART: demonstrations collected with N(0, 0.05^2) (normalised units, ~13-19 mm RMS at "
+        "the tool) on the executed joint targets, labelled with the expert's clean actions",
+        action_noise=0.05,
+    ),
 }
 """The levers measured; each changes one thing of the recipe."""
 
@@ -139,8 +160,7 @@ def arm_setups(
     setups = []
     for name in names:
         arm = ARMS[check_name("arm", name, ARMS)]
-        episodes = arm.episodes_per_task or recipe.episodes_per_task
-        codec = arm.codec or recipe.codec
+        episodes, codec, noise = arm.data(recipe)
         config = PipelineConfig(
             root=root / ("test" if test else "arms") / name,
             tasks=tasks,
@@ -153,7 +173,8 @@ def arm_setups(
             temporal_ensemble=arm.rollout.get("temporal_ensemble"),
             eval_seed_start=EVAL_SEED_START if test else VALIDATION_SEED_START,
             codec=codec,
-            data_dir=root / "data" / f"{episodes}_{codec}",
+            action_noise=noise,
+            data_dir=root / "data" / (f"{episodes}_{codec}" + (f"_dart{noise:g}" if noise else "")),
             runs_dir=root / "arms" / owners[name] / "runs",
             max_steps=recipe.max_steps,
             progress=progress,
@@ -168,8 +189,7 @@ def _run_owners(recipe: Recipe) -> dict[str, str]:
     first_with: dict[str, str] = {}
     owners = {}
     for name, arm in ARMS.items():
-        data = (arm.episodes_per_task or recipe.episodes_per_task, arm.codec or recipe.codec)
-        key = repr((data, sorted(_merged(recipe.train, arm.train).items())))
+        key = repr((arm.data(recipe), sorted(_merged(recipe.train, arm.train).items())))
         owners[name] = first_with.setdefault(key, name)
     return owners
 
@@ -200,6 +220,32 @@ def run_arms(setups: list[ArmSetup]) -> dict[str, dict[str, Any]]:
             task: pipeline.evaluate(preset, task)["result"] for task in pipeline.config.tasks
         }
     return results
+
+
+def curve_steps(setup: ArmSetup) -> list[int]:
+    """The steps whose exported policies make the recipe's success-vs-steps curve (the final
+    policy's step last); empty for every other arm."""
+    if setup.name != BASELINE_ARM or not setup.trains:
+        return []
+    train = setup.pipeline.config.train_overrides
+    every, steps = train.get("export_every", 0), train["steps"]
+    return [*range(every, steps, every), steps] if every else [steps]
+
+
+def steps_curve(setup: ArmSetup) -> dict[str, dict[str, float]]:
+    """{step: {task: average sub-task success, "average": over tasks}} on the arm's seeds, the
+    intermediate policies evaluated here and the final one read from its evaluation."""
+    pipeline, preset = setup.pipeline, setup.pipeline.config.presets[0]
+    steps = curve_steps(setup)
+    curve = {}
+    for step in steps:
+        exported = None if step == steps[-1] else step
+        per_task = {
+            task: pipeline.evaluate(preset, task, exported)["result"]["average"]
+            for task in pipeline.config.tasks
+        }
+        curve[str(step)] = {**per_task, "average": sum(per_task.values()) / len(per_task)}
+    return curve
 
 
 def paired_vs_recipe(setups: list[ArmSetup]) -> dict[str, dict[str, Any]]:
@@ -239,6 +285,7 @@ def competence_payload(
         "arms": {s.name: _describe_arm(ARMS[s.name], s) for s in setups},
         "presets": {name: preset_summary(per_task) for name, per_task in results.items()},
         "paired_vs_recipe": paired_vs_recipe(setups),
+        "steps_curve": {s.name: steps_curve(s) for s in setups if curve_steps(s)[:-1]},
         "stage_seconds": {
             f"{s.name}/{stage}": seconds
             for s in setups
@@ -254,6 +301,7 @@ def _describe_arm(arm: Arm, setup: ArmSetup) -> dict[str, Any]:
         "rollout": arm.rollout,
         "episodes_per_task": arm.episodes_per_task,
         "codec": arm.codec,
+        "action_noise": arm.action_noise,
         "trained_its_own_policy": setup.trains,
     }
 
@@ -289,6 +337,19 @@ def competence_markdown(payload: dict[str, Any]) -> str:
             f" | {shown} |"
         )
     lines.append("")
+    for name, curve in payload.get("steps_curve", {}).items():
+        best = max(curve, key=lambda step: curve[step]["average"])
+        lines += [
+            f"Success vs training steps ({name}, one run, its exported policies, the same seeds; "
+            f"the best on these validation seeds: step {best}):",
+            "",
+            "| step | " + " | ".join(tasks) + " | average |",
+            "|---|" + "---|" * (len(tasks) + 1),
+        ]
+        for step, row in curve.items():
+            cells = [f"{100 * row[t]:.0f}%" for t in tasks]
+            lines.append(f"| {step} | " + " | ".join(cells) + f" | {100 * row['average']:.1f}% |")
+        lines.append("")
     return "\n".join(lines)
 
 

@@ -31,13 +31,14 @@ from selvla.core.errors import InvalidValueError, check_name
 from selvla.data.collect import CollectPlan, collect
 from selvla.data.dataset import Dataset
 from selvla.data.layout import check_codec
+from selvla.data.sim_expert import SimExpert
 from selvla.data.writer import WriterConfig
 from selvla.eval.evaluator import evaluate_run
 from selvla.eval.offline import HELDOUT_SEED_START, action_error_by_phase
 from selvla.eval.rollout import EVAL_SEED_START, RolloutConfig
 from selvla.labeling.commands import perturb_source
 from selvla.model import Policy
-from selvla.sim import TASK_NAMES, run_expert
+from selvla.sim import TASK_NAMES
 from selvla.train.checkpoint import latest
 from selvla.train.config import train_config
 from selvla.train.trainer import POLICY_DIR, train
@@ -67,6 +68,8 @@ class PipelineConfig:
         codec: video codec of the collected datasets (`selvla.data.layout.CODECS`). Lossless by
             default: evaluation feeds the policy raw renders, and h264 training frames differed
             from them by 3.4-4.5 grey levels on average (p99 18-41) on the RGB views.
+        action_noise: DART σ of the training demonstrations (`CollectPlan.action_noise`); the
+            held-out demonstrations are always clean.
         data_dir: the training dataset's folder; None = ROOT/data. Pipelines that differ only
             in what they train share one (the competence arms).
         runs_dir: the folder of the training runs; None = ROOT/runs. Pipelines that differ only
@@ -88,6 +91,7 @@ class PipelineConfig:
     max_steps: int | None = None
     eval_seed_start: int = EVAL_SEED_START
     codec: str = "h264-lossless"
+    action_noise: float = 0.0
     data_dir: Path | None = None
     runs_dir: Path | None = None
     progress: bool = True
@@ -103,6 +107,8 @@ class PipelineConfig:
                     f"preset {preset!r} at size {config.size!r} reads {size} px images, the "
                     f"pipeline renders {self.image_size} px"
                 )
+        if not 0 <= self.action_noise < 1:
+            raise InvalidValueError(f"action_noise must be in [0, 1), got {self.action_noise}")
         if self.episodes_per_task < 1 or self.trials < 1:
             raise InvalidValueError("episodes_per_task and trials must be >= 1")
         check_codec(self.codec)
@@ -158,6 +164,8 @@ class Pipeline:
         # Only when set, so that roots claimed before the field existed still resume.
         if c.temporal_ensemble is not None:
             described["temporal_ensemble"] = c.temporal_ensemble
+        if c.action_noise:
+            described["action_noise"] = c.action_noise
         return described
 
     def stage(self, name: str, work: Callable[[], Any]) -> dict[str, Any]:
@@ -220,7 +228,11 @@ class Pipeline:
     def collect(self) -> dict[str, Any]:
         """The training demonstrations: `episodes_per_task` per task from seed 0."""
         plan_args = (self.config.tasks, self.config.episodes_per_task)
-        return self.stage("collect", lambda: self._collect(self.data, *plan_args, first_seed=0))
+        noise = self.config.action_noise
+        return self.stage(
+            "collect",
+            lambda: self._collect(self.data, *plan_args, first_seed=0, action_noise=noise),
+        )
 
     def collect_heldout(self, episodes_per_task: int = HELDOUT_EPISODES) -> dict[str, Any]:
         """Demonstrations on unseen layouts for the open-loop probe (`selvla.eval.offline`)."""
@@ -232,7 +244,12 @@ class Pipeline:
         )
 
     def _collect(
-        self, out: Path, tasks: tuple[str, ...], episodes_per_task: int, first_seed: int
+        self,
+        out: Path,
+        tasks: tuple[str, ...],
+        episodes_per_task: int,
+        first_seed: int,
+        action_noise: float = 0.0,
     ) -> dict[str, Any]:
         size = self.config.image_size
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -240,13 +257,17 @@ class Pipeline:
         # collecting it, then finds it complete, instead of writing into it at the same time.
         with open(out.with_name(f".{out.name}.lock"), "w") as lock:
             fcntl.flock(lock, fcntl.LOCK_EX)
-            report = collect(
-                out,
-                CollectPlan(tasks, episodes_per_task, first_seed=first_seed),
-                run_expert,
-                WriterConfig(image_size=(size, size), codec=self.config.codec),
-                progress=self.config.progress,
-            )
+            expert = SimExpert()
+            try:
+                report = collect(
+                    out,
+                    CollectPlan(tasks, episodes_per_task, first_seed, action_noise=action_noise),
+                    expert,
+                    WriterConfig(image_size=(size, size), codec=self.config.codec),
+                    progress=self.config.progress,
+                )
+            finally:
+                expert.close()
         return {"episodes": report.episodes, "frames": report.frames}
 
     def perturb_labels(self, flip: float = 0.1, shift_s: float = 0.5) -> dict[str, Any]:
@@ -278,12 +299,17 @@ class Pipeline:
 
         return self.stage(f"train_{preset}", work)
 
-    def evaluate(self, preset: str, task: str) -> dict[str, Any]:
+    def evaluate(self, preset: str, task: str, policy_step: int | None = None) -> dict[str, Any]:
+        """Closed-loop evaluation of a trained preset's final policy, or of the policy it
+        exported at `policy_step` (`TrainConfig.export_every`)."""
+        suffix = "" if policy_step is None else f"_step{policy_step}"
+
         def work() -> dict[str, Any]:
             results = evaluate_run(
                 self.run_dir(preset),
                 (task,),
-                out_dir=self.eval_dir(preset, task),
+                out_dir=self.eval_dir(preset, task, policy_step),
+                policy_step=policy_step,
                 progress=self.config.progress,
                 trials=self.config.trials,
                 seed_start=self.config.eval_seed_start,
@@ -296,7 +322,7 @@ class Pipeline:
             summary = results["tasks"][task]
             return {k: v for k, v in summary.items() if k != "episodes"}
 
-        return self.stage(f"eval_{preset}_{task}", work)
+        return self.stage(f"eval_{preset}_{task}{suffix}", work)
 
     def offline(self, preset: str, stride: int = 4) -> dict[str, Any]:
         """Open-loop action error of a trained preset on the held-out demonstrations."""
@@ -308,8 +334,9 @@ class Pipeline:
 
         return self.stage(f"offline_{preset}", work)
 
-    def eval_dir(self, preset: str, task: str) -> Path:
-        return self.root / "eval" / preset / task
+    def eval_dir(self, preset: str, task: str, policy_step: int | None = None) -> Path:
+        folder = self.root / "eval" / preset / task
+        return folder if policy_step is None else folder / f"step_{policy_step:06d}"
 
     def run_all(self) -> dict[str, dict[str, Any]]:
         """The closed-loop stages in order (what the demo runs): collect, then train and evaluate

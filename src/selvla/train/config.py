@@ -73,6 +73,9 @@ class TrainConfig:
             weights are the exported policy when enabled.
         checkpoint_every: save a resumable checkpoint every this many steps (and at the end).
         keep_checkpoints: how many most recent checkpoints to keep on disk.
+        export_every: also export the policy every this many steps, to
+            `policy_steps/step_XXXXXX` of the run (kept), so that the checkpoint can be chosen
+            by closed-loop success afterwards; 0 exports only the final policy.
         log_every: write a metrics line to `log.jsonl` every this many steps.
         seed: seeds model init, data order and the flow-matching noise.
         num_workers: DataLoader worker processes (0 keeps resume exact and is fastest for the
@@ -99,6 +102,7 @@ class TrainConfig:
     ema_decay: float = 0.0
     checkpoint_every: int = 500
     keep_checkpoints: int = 2
+    export_every: int = 0
     log_every: int = 10
     seed: int = 0
     num_workers: int = 0
@@ -123,10 +127,10 @@ class TrainConfig:
                 raise InvalidValueError(f"train config {name}={value!r}: expected an int >= 1")
         if not self.lr > 0:
             raise InvalidValueError(f"train config lr={self.lr!r}: expected > 0")
-        if self.warmup_steps < 0 or self.num_workers < 0:
+        if self.warmup_steps < 0 or self.num_workers < 0 or self.export_every < 0:
             raise InvalidValueError(
-                f"train config warmup_steps={self.warmup_steps}, num_workers={self.num_workers}: "
-                "expected >= 0"
+                f"train config warmup_steps={self.warmup_steps}, num_workers={self.num_workers}, "
+                f"export_every={self.export_every}: expected >= 0"
             )
         if not 0.0 <= self.ema_decay < 1.0:
             raise InvalidValueError(f"train config ema_decay={self.ema_decay!r}: expected [0, 1)")

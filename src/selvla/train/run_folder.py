@@ -24,6 +24,24 @@ CONFIG_FILE = "config.json"
 LOG_FILE = "log.jsonl"
 POLICY_DIR = "policy"
 """The exported policy (EMA weights when EMA is on) that `selvla eval --run` loads."""
+POLICY_STEPS_DIR = "policy_steps"
+"""Policies exported during training (`TrainConfig.export_every`), one `step_XXXXXX` each."""
+
+
+def policy_dir(run_dir: Path, step: int | None = None) -> Path:
+    """The exported policy of a run: the final one, or the one exported at `step`.
+
+    Raises `InvalidValueError` naming the steps the run did export when `step` has none."""
+    if step is None:
+        return run_dir / POLICY_DIR
+    path = run_dir / POLICY_STEPS_DIR / f"step_{step:06d}"
+    if not path.is_dir():
+        exported = sorted(p.name for p in (run_dir / POLICY_STEPS_DIR).glob("step_*"))
+        raise InvalidValueError(
+            f"run {run_dir} exported no policy at step {step}; it has {exported or 'none'} "
+            "(train with export_every to keep intermediate policies)"
+        )
+    return path
 
 
 def saved_config(run_dir: Path, hint: str = "") -> TrainConfig:

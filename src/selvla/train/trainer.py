@@ -43,6 +43,7 @@ from selvla.train.run_folder import (
     append_log,
     check_base_run,
     check_run_folder,
+    policy_dir,
     truncate_log,
 )
 from selvla.train.sampler import ResumableSampler
@@ -350,6 +351,9 @@ def train(
             append_log(out / LOG_FILE, {"step": state.step, "epoch": state.epoch, **metrics})
         if state.step % config.checkpoint_every == 0 or last:
             state.save(out)
+        exporting = config.export_every and state.step % config.export_every == 0
+        if exporting and state.step < config.steps and accelerator.is_main_process:
+            export_policy(state.policy, state.ema, policy_dir(out, state.step))
     bar.close()
 
     if state.step >= config.steps and accelerator.is_main_process:
@@ -363,6 +367,7 @@ def export_policy(policy: nn.Module, ema: EMA | None, path: Path) -> None:
     if ema is not None:
         backup = {k: v.detach().clone() for k, v in policy.state_dict().items()}
         ema.copy_to(policy)
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     cast(TrainablePolicy, policy).save_pretrained(tmp)
