@@ -8,6 +8,7 @@ from train_fakes import fake_builders
 from selvla.core.errors import CheckpointError, InvalidValueError
 from selvla.train import checkpoint
 from selvla.train.config import train_config
+from selvla.train.run_folder import POLICY_STEPS_DIR, policy_dir
 from selvla.train.trainer import train
 
 torch.set_num_threads(1)
@@ -114,3 +115,22 @@ def test_init_from_a_missing_run_is_refused(tmp_path):
             tmp_path / "run",
             **fake_builders(),
         )
+
+
+def test_export_every_keeps_intermediate_policies(tmp_path):
+    config = _config(export_every=2)
+    train(config, tmp_path / "d", tmp_path / "run", progress=False, **fake_builders())
+    exported = sorted(p.name for p in (tmp_path / "run" / POLICY_STEPS_DIR).iterdir())
+    assert exported == ["step_000002", "step_000004"]  # the final step is `policy/`
+    assert policy_dir(tmp_path / "run", 4) == tmp_path / "run" / POLICY_STEPS_DIR / "step_000004"
+    assert policy_dir(tmp_path / "run") == tmp_path / "run" / "policy"
+    first = load_file(str(policy_dir(tmp_path / "run", 2) / "m.st"))
+    final = load_file(str(policy_dir(tmp_path / "run") / "m.st"))
+    assert any(not torch.equal(first[name], final[name]) for name in final)
+    with pytest.raises(InvalidValueError, match="step_000002"):
+        policy_dir(tmp_path / "run", 3)
+
+
+def test_a_negative_export_interval_is_refused():
+    with pytest.raises(InvalidValueError, match="export_every"):
+        _config(export_every=-1)

@@ -46,6 +46,10 @@ OBS_PRIVILEGED = "observation.privileged"
 which valve's hose is hot), recorded from the simulator for the skill ceiling only (the
 `privileged` preset: what perfect perception would give). Never a real sensor; no policy that is
 to be compared with the study's may read it."""
+OBS_PREVIOUS_ACTION = "observation.previous_action"
+"""float32[7]: the action executed at the previous control step; at an episode's first step, the
+state (the robot holding still). Not stored in datasets: the loader derives it from the actions,
+the closed loop from what it executed. Read only by a policy with `previous_action`."""
 ACTION = "action"
 ACTION_IS_PAD = "action_is_pad"
 TASK = "task"
@@ -97,6 +101,17 @@ INFO_IS_SUCCESS = "is_success"
 
 INFO_PHYSICS_DIVERGED = "physics_diverged"
 """Info key present (True) only on the step where the physics diverged; the step truncates."""
+
+INFO_WORLD_PHASE = "world_phase"
+"""Info key of the phase read from the world state (`selvla.sim.world_phase`), one of `PHASES`:
+what closed-loop router agreement is scored against. `INFO_PHASE` is the expert's annotation."""
+
+INFO_WORLD_PHASE_INDEX = "world_phase_index"
+"""Info key of `INFO_WORLD_PHASE` as an index into `PHASES` (int)."""
+
+INFO_WORLD_ORACLE_CAMERAS = "world_oracle_cameras"
+"""Info key of the oracle camera labels of `INFO_WORLD_PHASE`: float32[K-1] in `ROUTED_VIEWS`
+order."""
 
 ENV_IDS = {
     "battery_sorting": "selvla/BatterySorting-v0",

@@ -19,6 +19,7 @@ from selvla.core.constants import (
     CAMERA_LABELS,
     EPISODE_INDEX,
     FRAME_INDEX,
+    OBS_PREVIOUS_ACTION,
     OBS_PRIVILEGED,
     OBS_STATE,
     PHASE,
@@ -57,7 +58,9 @@ class Dataset(torch.utils.data.Dataset):
     One sample (B is added by the default collate):
         image_key(view): uint8[H_img, W_img, 3]; image_mask_key(view): bool[] (False = missing,
         image zeroed); observation.state: float32[7]; observation.privileged: float32[1] (the
-        simulator's hidden variable, when the dataset records it); action: float32[H, 7];
+        simulator's hidden variable, when the dataset records it); observation.previous_action:
+        float32[7] (the previous frame's action, the state at an episode's first frame: what a
+        closed loop knows it executed); action: float32[H, 7];
         action_is_pad: bool[H]; task: str; annotation.cameras: float32[3] (when labels);
         annotation.phase, episode_index, frame_index: int64[].
     """
@@ -102,8 +105,13 @@ class Dataset(torch.utils.data.Dataset):
         self._masks = {view: self._mask_column(view, n) for view in self.views}
 
         ends = np.empty(n, dtype=np.int64)
+        starts = np.zeros(n, dtype=bool)
         for e in reader.episodes:
             ends[e.dataset_from_index : e.dataset_to_index] = e.dataset_to_index
+            starts[e.dataset_from_index : e.dataset_from_index + 1] = True
+        self._previous_action = np.where(
+            starts[:, None], self._state, np.roll(self._action, 1, axis=0)
+        ).astype(np.float32)
         rows = np.arange(n, dtype=np.int64)
         self._chunks = chunk_indices(ends, rows, horizon)
         self._is_pad = (rows[:, None] + np.arange(horizon)[None, :]) >= ends[:, None]
@@ -144,6 +152,7 @@ class Dataset(torch.utils.data.Dataset):
             sample[image_mask_key(view)] = torch.tensor(available)
         chunk = self._chunks[row]
         sample[OBS_STATE] = torch.from_numpy(self._state[row].copy())
+        sample[OBS_PREVIOUS_ACTION] = torch.from_numpy(self._previous_action[row].copy())
         if self._privileged is not None:
             sample[OBS_PRIVILEGED] = torch.from_numpy(self._privileged[row].copy())
         sample[ACTION] = torch.from_numpy(self._action[chunk])

@@ -11,14 +11,14 @@ the expert's clean actions. Each episode's noise is seeded by its layout seed.
 """
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
 from selvla.core.constants import VIEWS
 from selvla.core.episode import Episode
 from selvla.data.normalizer import JOINT_FLOOR_RAD
-from selvla.sim import JointNoise, action_scale, make_env, run_expert
+from selvla.sim import JointNoise, WorkCellEnv, action_scale, make_env, run_expert
 
 DART_STREAM = 0xDA27
 """Second word of each episode's noise seed `[seed, DART_STREAM]`, apart from other streams."""
@@ -56,7 +56,7 @@ class SimExpert:
     def joint_unit(self, task: str) -> np.ndarray:
         """float64[6]: one normalised unit of each joint target of `task` (rad), computed once."""
         if task not in self._scales:
-            env = make_env(task, views=()).unwrapped
+            env = cast(WorkCellEnv, make_env(task, views=()).unwrapped)
             try:
                 self._scales[task] = action_scale(env, floor=JOINT_FLOOR_RAD)
             finally:

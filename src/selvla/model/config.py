@@ -167,6 +167,9 @@ class PolicyConfig:
         privileged: also read `observation.privileged` (float32[B, 1], the task's hidden
             variable, 0 or 1), mapped to ±1 and embedded into the state token. The skill
             ceiling only: a simulator's ground truth, never a real sensor.
+        previous_action: also read `observation.previous_action` (float32[B, 7], the action
+            executed at the previous step), normalised as the actions are and embedded into
+            the state token: the observation history lever (state plus previous action).
     """
 
     name: str = "router_wrist_prompt"
@@ -189,6 +192,7 @@ class PolicyConfig:
     token_grid: int = 0
     random_shift: int = 0
     privileged: bool = False
+    previous_action: bool = False
 
     def __post_init__(self) -> None:
         check_name("model size", self.size, SIZES)
@@ -220,8 +224,9 @@ class PolicyConfig:
         if len(self.time_beta) != 2 or min(self.time_beta) <= 0:
             raise InvalidValueError(f"time_beta={self.time_beta} must be two positive numbers")
         self._check_token_grid()
-        if not isinstance(self.privileged, bool):
-            raise InvalidValueError(f"privileged={self.privileged!r} must be True or False")
+        for flag in ("privileged", "previous_action"):
+            if not isinstance(getattr(self, flag), bool):
+                raise InvalidValueError(f"{flag}={getattr(self, flag)!r} must be True or False")
         image_size = SIZES[self.size].image_size
         if not isinstance(self.random_shift, int) or not 0 <= self.random_shift <= image_size // 4:
             raise InvalidValueError(

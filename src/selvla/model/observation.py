@@ -16,6 +16,7 @@ from selvla.core.constants import (
     ACTION,
     ACTION_IS_PAD,
     CAMERA_LABELS,
+    OBS_PREVIOUS_ACTION,
     OBS_PRIVILEGED,
     OBS_STATE,
     ROUTED_VIEWS,
@@ -41,6 +42,8 @@ class Observation:
         camera_labels: [B, K-1] float32 in the config's routed-view order, or None.
         privileged: [B, 1] float32 in {0, 1}, the task's hidden variable, read only for a
             privileged policy (the skill ceiling); None otherwise.
+        previous_action: [B, A] float32 raw, the action executed at the previous step, read only
+            for a `previous_action` policy; None otherwise.
     """
 
     images: dict[str, torch.Tensor]
@@ -51,6 +54,7 @@ class Observation:
     action_is_pad: torch.Tensor | None = None
     camera_labels: torch.Tensor | None = None
     privileged: torch.Tensor | None = None
+    previous_action: torch.Tensor | None = None
 
     @property
     def batch_size(self) -> int:
@@ -128,14 +132,28 @@ def _privileged(batch: Mapping[str, Any], size: int) -> torch.Tensor:
     return x
 
 
+def _previous_action(batch: Mapping[str, Any], size: int, action_dim: int) -> torch.Tensor:
+    if OBS_PREVIOUS_ACTION not in batch:
+        present = ", ".join(sorted(map(str, batch))) or "none"
+        raise InvalidValueError(
+            f"model input lacks {OBS_PREVIOUS_ACTION!r} (float32[B, {action_dim}], the action "
+            f"executed at the previous step), which this policy reads; keys present: {present}"
+        )
+    x = _tensor(batch, OBS_PREVIOUS_ACTION)
+    _check_shape(OBS_PREVIOUS_ACTION, x, (size, action_dim), "float32")
+    _check_finite(OBS_PREVIOUS_ACTION, x)
+    return x
+
+
 def parse_observation(
     batch: Mapping[str, Any], config: PolicyConfig, device: torch.device, training: bool = False
 ) -> Observation:
     """Check a batch dict of the data contract and move it to `device`.
 
     Images must be uint8 [B, S, S, 3] with S = the config's image size; masks, when present,
-    bool [B]. A privileged policy also reads `observation.privileged` float32 [B, 1] (0 or 1);
-    any other policy ignores it. With `training`, `action` [B, H, A] is required and
+    bool [B]. A privileged policy also reads `observation.privileged` float32 [B, 1] (0 or 1),
+    a `previous_action` policy `observation.previous_action` float32 [B, A]; any other policy
+    ignores them. With `training`, `action` [B, H, A] is required and
     `action_is_pad` [B, H] and the camera labels [B, K-1] are read when present.
     """
     if not isinstance(batch, Mapping):
@@ -167,6 +185,10 @@ def parse_observation(
     obs = Observation(images, masks, state.to(device, torch.float32), _prompts(batch, size))
     if config.privileged:
         obs.privileged = _privileged(batch, size).to(device, torch.float32)
+    if config.previous_action:
+        obs.previous_action = _previous_action(batch, size, config.action_dim).to(
+            device, torch.float32
+        )
     if training:
         actions = _tensor(batch, ACTION)
         _check_shape(ACTION, actions, (size, config.horizon, config.action_dim), "float32")

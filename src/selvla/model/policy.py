@@ -84,6 +84,10 @@ class Policy(nn.Module):
         # embedding rather than a wider state projection keeps state_proj rgb_only's shape.
         self.privileged_proj = nn.Linear(1, dims.width, bias=False) if config.privileged else None
         """The skill ceiling's hidden-variable embedding, added to the state token."""
+        self.previous_action_proj = (
+            nn.Linear(config.action_dim, dims.width, bias=False) if config.previous_action else None
+        )
+        """The previous executed action's embedding (normalised as actions), added likewise."""
         self.lora: dict[str, Any] | None = None
         """Set by `apply_lora`; recorded in checkpoints so that loading re-applies it."""
 
@@ -178,7 +182,9 @@ class Policy(nn.Module):
         """Encode the views, fuse them, embed prompt and state, and run the backbone.
 
         A privileged policy adds `privileged_proj(±1)` (the hidden variable, 0 → −1, 1 → +1) to
-        the state token [B, D]: the token count and everything else stay rgb_only's.
+        the state token [B, D]: the token count and everything else stay rgb_only's. A
+        `previous_action` policy adds `previous_action_proj` of the normalised previous action
+        [B, A] the same way.
 
         skip_threshold: routed views with a weight below it get weight 0. With `hard`, views
         whose weight is 0 (or whose sensor is missing) are not encoded at all; without it they
@@ -203,6 +209,10 @@ class Policy(nn.Module):
         if self.privileged_proj is not None:
             assert obs.privileged is not None  # parse_observation requires it
             state_token = state_token + self.privileged_proj(2 * obs.privileged - 1)
+        if self.previous_action_proj is not None:
+            assert obs.previous_action is not None  # parse_observation requires it
+            previous = self.normalizer.normalize(ACTION, obs.previous_action)
+            state_token = state_token + self.previous_action_proj(previous)
         tokens = torch.cat([images, prompt, state_token[:, None]], dim=1)
         state_mask = torch.ones((len(state), 1), dtype=torch.bool, device=state.device)
         mask = torch.cat([image_mask, prompt_mask, state_mask], dim=1)

@@ -21,6 +21,7 @@ from selvla.core.constants import (
     ACTION_DIM,
     ACTION_IS_PAD,
     CAMERA_LABELS,
+    OBS_PREVIOUS_ACTION,
     OBS_PRIVILEGED,
     OBS_STATE,
     ROUTED_VIEWS,
@@ -63,7 +64,8 @@ def synthetic_batch(
     """A batch of the data contract with random pixels, state, actions and one-hot labels.
 
     `missing` views get an all-False image mask (and zeroed pixels, as the loader does); a
-    privileged policy also gets a random hidden variable.
+    privileged policy also gets a random hidden variable, a `previous_action` policy a random
+    previous action.
     """
     s = config.dims.image_size
     out: dict[str, Any] = {}
@@ -84,6 +86,9 @@ def synthetic_batch(
     if config.privileged:
         hidden = torch.randint(0, 2, (batch, 1), generator=generator).float()
         out[OBS_PRIVILEGED] = hidden.to(device)
+    if config.previous_action:
+        previous = torch.randn(batch, config.action_dim, generator=generator)
+        out[OBS_PREVIOUS_ACTION] = previous.to(device)
     return out
 
 

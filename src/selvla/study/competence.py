@@ -122,6 +122,10 @@ ARMS = {
     ),
     "steps_20k": Arm("20,000 training steps instead of 10,000", train={"steps": 20_000}),
     "demos_100": Arm("100 demonstrations per task instead of 50", episodes_per_task=100),
+    "previous_action": Arm(
+        "observation history: the action executed at the previous step as an extra state input",
+        train={"policy_overrides": {"previous_action": True}},
+    ),
     "dart_0.05": Arm(
         "DART: demonstrations collected with N(0, 0.05^2) (normalised units, ~13-19 mm RMS at "
         "the tool) on the executed joint targets, labelled with the expert's clean actions",

@@ -28,13 +28,18 @@ POLICY_STEPS_DIR = "policy_steps"
 """Policies exported during training (`TrainConfig.export_every`), one `step_XXXXXX` each."""
 
 
+def exported_at(run_dir: Path, step: int) -> Path:
+    """Where a run exports its policy of `step` (whether or not it did)."""
+    return run_dir / POLICY_STEPS_DIR / f"step_{step:06d}"
+
+
 def policy_dir(run_dir: Path, step: int | None = None) -> Path:
     """The exported policy of a run: the final one, or the one exported at `step`.
 
     Raises `InvalidValueError` naming the steps the run did export when `step` has none."""
     if step is None:
         return run_dir / POLICY_DIR
-    path = run_dir / POLICY_STEPS_DIR / f"step_{step:06d}"
+    path = exported_at(run_dir, step)
     if not path.is_dir():
         exported = sorted(p.name for p in (run_dir / POLICY_STEPS_DIR).glob("step_*"))
         raise InvalidValueError(

@@ -43,7 +43,7 @@ from selvla.train.run_folder import (
     append_log,
     check_base_run,
     check_run_folder,
-    policy_dir,
+    exported_at,
     truncate_log,
 )
 from selvla.train.sampler import ResumableSampler
@@ -353,7 +353,7 @@ def train(
             state.save(out)
         exporting = config.export_every and state.step % config.export_every == 0
         if exporting and state.step < config.steps and accelerator.is_main_process:
-            export_policy(state.policy, state.ema, policy_dir(out, state.step))
+            export_policy(state.policy, state.ema, exported_at(out, state.step))
     bar.close()
 
     if state.step >= config.steps and accelerator.is_main_process:

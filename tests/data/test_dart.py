@@ -1,0 +1,69 @@
+"""DART-style collection: the env executes the perturbed action, the episode records the
+expert's clean one, and the plan remembers the noise."""
+
+import numpy as np
+
+from selvla.data.collect import CollectPlan, collect
+from selvla.data.reader import DatasetReader
+from selvla.data.sim_expert import SimExpert
+from selvla.data.writer import WriterConfig
+from selvla.sim import JointNoise, make_env, run_expert
+from synthetic import make_episode
+
+SCALE = np.array([0.7, 0.2, 0.2, 0.01, 0.3, 0.7])
+
+
+def test_dart_labels_are_the_clean_expert_actions(monkeypatch):
+    env = make_env("battery_sorting", views=(), max_steps=30).unwrapped
+    clean, executed = [], []
+    expert_action, step = env.expert_action, env.step
+
+    def recording_expert_action():
+        clean.append(expert_action())
+        return clean[-1]
+
+    def recording_step(action):
+        executed.append(np.array(action))
+        return step(action)
+
+    monkeypatch.setattr(env, "expert_action", recording_expert_action)
+    monkeypatch.setattr(env, "step", recording_step)
+    noise = JointNoise(0.05, SCALE, np.random.default_rng(0))
+    episode = run_expert("battery_sorting", 4, env=env, action_noise=noise)
+
+    assert np.array_equal(episode.action, np.stack(clean).astype(np.float32))
+    executed_arm = np.stack(executed)[:, :6]
+    assert np.all(np.abs(executed_arm - episode.action[:, :6]).max(axis=1) > 0)
+    assert np.array_equal(np.stack(executed)[:, 6], episode.action[:, 6])
+    # the noise moved the arm: the recorded states leave the clean demonstration's
+    clean_states = run_expert("battery_sorting", 4, env=env).state
+    assert not np.allclose(episode.state[5:], clean_states[5 : len(episode.state)], atol=1e-3)
+
+
+def test_dart_noise_is_seeded_by_the_layout_seed(monkeypatch):
+    expert = SimExpert()
+    monkeypatch.setattr(expert, "joint_unit", lambda task: SCALE)  # skips 10 demonstrations
+    try:
+        first = expert("wire_selection", 2, views=(), action_noise=0.05)
+        second = expert("wire_selection", 2, views=(), action_noise=0.05)
+        other = expert("wire_selection", 2, views=(), action_noise=0.02)
+    finally:
+        expert.close()
+    assert np.array_equal(first.state, second.state)
+    assert not np.array_equal(first.state[: len(other.state)], other.state[: len(first.state)])
+
+
+def test_a_collection_with_another_noise_is_another_plan(tmp_path):
+    calls = []
+
+    def expert(task, seed, image_size=64, views=(), action_noise=0.0):
+        calls.append(action_noise)
+        episode = make_episode(6, seed, task, size=image_size)
+        episode.images = {v: episode.images[v] for v in views}
+        return episode
+
+    config = WriterConfig(image_size=(16, 16), views=("wrist",))
+    plan = CollectPlan(("battery_sorting",), 1, action_noise=0.05)
+    collect(tmp_path / "ds", plan, expert, config, progress=False)
+    assert calls == [0.05]
+    assert DatasetReader(tmp_path / "ds").collection["plan"]["action_noise"] == 0.05
