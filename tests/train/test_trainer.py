@@ -1,4 +1,5 @@
 import json
+import shutil
 
 import pytest
 import torch
@@ -8,7 +9,7 @@ from train_fakes import fake_builders
 from selvla.core.errors import CheckpointError, InvalidValueError
 from selvla.train import checkpoint
 from selvla.train.config import train_config
-from selvla.train.run_folder import POLICY_STEPS_DIR, policy_dir
+from selvla.train.run_folder import POLICY_STEPS_DIR, exported_at, policy_dir
 from selvla.train.trainer import train
 
 torch.set_num_threads(1)
@@ -134,3 +135,12 @@ def test_export_every_keeps_intermediate_policies(tmp_path):
 def test_a_negative_export_interval_is_refused():
     with pytest.raises(InvalidValueError, match="export_every"):
         _config(export_every=-1)
+
+
+def test_a_resumed_run_exports_the_policy_of_the_step_it_stopped_at(tmp_path):
+    # Stopped at an export step after its checkpoint but before the export (a crash there).
+    config = _config(export_every=2)
+    train(config, tmp_path / "d", tmp_path / "run", stop_after=4, progress=False, **fake_builders())
+    shutil.rmtree(exported_at(tmp_path / "run", 4))
+    train(config, tmp_path / "d", tmp_path / "run", resume=True, progress=False, **fake_builders())
+    assert exported_at(tmp_path / "run", 4).is_dir()

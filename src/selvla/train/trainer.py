@@ -336,6 +336,7 @@ def train(
     if accelerator.is_main_process:
         atomic.write_json(out / CONFIG_FILE, state.run_record(data_info))
         truncate_log(out / LOG_FILE, state.step)
+        _export_intermediate(state, out)  # a run stopped between checkpoint and export
 
     end = config.steps if stop_after is None else min(config.steps, stop_after)
     bar = _progress_bar(config, state.step, enabled=progress and accelerator.is_main_process)
@@ -351,15 +352,22 @@ def train(
             append_log(out / LOG_FILE, {"step": state.step, "epoch": state.epoch, **metrics})
         if state.step % config.checkpoint_every == 0 or last:
             state.save(out)
-        exporting = config.export_every and state.step % config.export_every == 0
-        if exporting and state.step < config.steps and accelerator.is_main_process:
-            export_policy(state.policy, state.ema, exported_at(out, state.step))
+        _export_intermediate(state, out)
     bar.close()
 
     if state.step >= config.steps and accelerator.is_main_process:
         export_policy(state.policy, state.ema, out / POLICY_DIR)
     accelerator.wait_for_everyone()
     return TrainResult(out, state.step, metrics, time.perf_counter() - started)
+
+
+def _export_intermediate(state: TrainState, out: Path) -> None:
+    """Export the policy of the current step if `export_every` asks for it and it is not on disk
+    yet (the final step's policy is `policy/`, exported at the end)."""
+    every, step = state.config.export_every, state.step
+    due = every and step % every == 0 and 0 < step < state.config.steps
+    if due and state.accelerator.is_main_process and not exported_at(out, step).exists():
+        export_policy(state.policy, state.ema, exported_at(out, step))
 
 
 def export_policy(policy: nn.Module, ema: EMA | None, path: Path) -> None:
