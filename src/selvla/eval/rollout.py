@@ -23,6 +23,7 @@ from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv
 from tqdm.auto import tqdm
 
 from selvla.core.constants import (
+    ACTION_DIM,
     ENV_OBS_AGENT_POS,
     ENV_OBS_PIXELS,
     INFO_HIDDEN_VALUE,
@@ -30,6 +31,7 @@ from selvla.core.constants import (
     INFO_PHASE_INDEX,
     INFO_SUBTASK_SUCCESS,
     INFO_TASK,
+    OBS_PREVIOUS_ACTION,
     OBS_PRIVILEGED,
     OBS_STATE,
     ROUTED_VIEWS,
@@ -274,6 +276,7 @@ def obs_to_batch(
     prompts: list[str],
     views: tuple[str, ...],
     hidden: np.ndarray | None = None,
+    previous: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """Vector-env observations of envs `rows` → the data loader's batch contract.
 
@@ -282,6 +285,8 @@ def obs_to_batch(
     TASK: list[str] of length B}. With `hidden` (float [E], each env's hidden variable from its
     info, NaN where unknown) and every row's known, also OBS_PRIVILEGED: float32 [B, 1], which
     only a privileged policy reads; without it a privileged policy says the key is missing.
+    With `previous` (float [E, 7], the action each env executed last, its state after a reset),
+    also OBS_PREVIOUS_ACTION: float32 [B, 7].
     """
     batch: dict[str, Any] = {}
     for view in views:
@@ -292,6 +297,8 @@ def obs_to_batch(
     batch[TASK] = [prompts[r] for r in rows]
     if hidden is not None and not np.isnan(hidden[rows]).any():
         batch[OBS_PRIVILEGED] = torch.from_numpy(hidden[rows].astype(np.float32)[:, None])
+    if previous is not None:
+        batch[OBS_PREVIOUS_ACTION] = torch.from_numpy(previous[rows].astype(np.float32))
     return batch
 
 
@@ -334,6 +341,8 @@ class _VectorRollout:
         self.hidden = np.full(envs.num_envs, np.nan, dtype=np.float32)
         """Each env's hidden variable, as the reset info of its episode reports it (constant
         through an episode; NaN: not reported), for the privileged skill-ceiling policy only."""
+        self.previous = np.zeros((envs.num_envs, ACTION_DIM), dtype=np.float32)
+        """The action each env executed last (its state after a reset): OBS_PREVIOUS_ACTION."""
 
     @property
     def running(self) -> bool:
@@ -345,6 +354,7 @@ class _VectorRollout:
         self.prompts = [prompt] * self.envs.num_envs
         seeds: list[int | None] = [None if t is None else t.seed for t in self.trials]
         self.obs, info = self.envs.reset(seed=seeds)
+        self.previous = np.asarray(self.obs[ENV_OBS_AGENT_POS], dtype=np.float32).copy()
         self._read_prompts(info, range(self.envs.num_envs))
         self._read_hidden(info, range(self.envs.num_envs))
 
@@ -353,7 +363,9 @@ class _VectorRollout:
         rows = [i for i, t in enumerate(self.trials) if t is not None and t.due]
         if not rows:
             return
-        batch = obs_to_batch(self.obs, rows, self.prompts, self.config.views, self.hidden)
+        batch = obs_to_batch(
+            self.obs, rows, self.prompts, self.config.views, self.hidden, self.previous
+        )
         actions, weights = policy.predict_action_chunk(batch)
         chunks = actions.detach().cpu().numpy().astype(np.float32)
         for j, i in enumerate(rows):
@@ -365,7 +377,8 @@ class _VectorRollout:
     def step(self) -> int:
         """Execute one queued action in every env, log it, finish the trials that ended and start
         the next ones. Returns how many trials finished."""
-        self.obs, _, terminated, truncated, info = self.envs.step(self._next_actions())
+        self.previous = self._next_actions()
+        self.obs, _, terminated, truncated, info = self.envs.step(self.previous)
         ended = np.logical_or(terminated, truncated)
         reset = np.zeros(len(self.trials), dtype=bool)
         seeds: list[int | None] = [None] * len(self.trials)
@@ -388,6 +401,7 @@ class _VectorRollout:
             self.obs, reset_info = self.envs.reset(seed=seeds, options={"reset_mask": reset})
             self._read_prompts(reset_info, np.flatnonzero(reset))
             self.hidden[reset] = np.nan  # a new episode: only its own info may say
+            self.previous[reset] = self.obs[ENV_OBS_AGENT_POS][reset]
             self._read_hidden(reset_info, np.flatnonzero(reset))
         return finished
 
