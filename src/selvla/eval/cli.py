@@ -1,15 +1,23 @@
-"""`selvla eval`: parse, call `selvla.eval.evaluator.evaluate_run`, print the table."""
+"""`selvla eval`: parse, call `selvla.eval.evaluator.evaluate_run` (or, with `--server`,
+`selvla.eval.remote.evaluate_remote`), print the table."""
 
 import argparse
+import os
+from typing import Any
 
+from selvla.core.errors import InvalidValueError
 from selvla.eval.evaluator import evaluate_run
+from selvla.eval.faults import FAULT_KINDS
+from selvla.eval.protocol import API_KEY_ENV
 from selvla.eval.report import to_markdown
 from selvla.eval.rollout import EVAL_SEED_START
 
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="selvla eval", description="Closed-loop evaluation of a run.")
-    p.add_argument("--run", required=True, help="run folder written by `selvla train`")
+    p.add_argument(
+        "--run", help="run folder written by `selvla train` (required unless --server is given)"
+    )
     p.add_argument("--task", default="all", help="a task name or 'all'")
     p.add_argument("--trials", type=int, default=50, help="episodes per task")
     p.add_argument("--num-envs", type=int, default=1, help="parallel envs (subprocesses if > 1)")
@@ -28,17 +36,73 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="output folder (default RUN/eval)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument(
+        "--server",
+        metavar="ws://HOST:PORT",
+        help="evaluate the policy a `selvla serve` server serves (with --run: that run's "
+        "training seeds are refused; without it --out is required)",
+    )
+    p.add_argument(
+        "--api-key",
+        default=os.environ.get(API_KEY_ENV),
+        help=f"the server's API key (default: ${API_KEY_ENV})",
+    )
+    p.add_argument(
+        "--fault",
+        action="append",
+        default=[],
+        metavar="VIEW:KIND[@SECONDS]",
+        help=f"inject a sensor fault, kinds {', '.join(FAULT_KINDS)}; from SECONDS into each "
+        "episode, or a random time without it (repeatable)",
+    )
+    p.add_argument(
+        "--watchdog",
+        action="store_true",
+        help="mask black, saturated and frozen views as missing before the policy sees them",
+    )
     return p
 
 
 def main(argv: list[str]) -> int:
     args = parser().parse_args(argv)
+    if args.server is not None:
+        return _main_remote(args)
+    if args.run is None:
+        raise InvalidValueError("--run is required (or --server to evaluate a served policy)")
     results = evaluate_run(
         args.run,
         args.task,
         out_dir=args.out,
         progress=not args.no_progress,
         device=args.device,
+        **_rollout(args),
+    )
+    print(to_markdown(results, title=f"Evaluation of {args.run}"))
+    return 0
+
+
+def _main_remote(args: argparse.Namespace) -> int:
+    from selvla.eval.remote import evaluate_remote
+
+    if args.out is None and args.run is None:
+        raise InvalidValueError("--server needs --out (or --run, whose eval folder is used)")
+    out = args.out or f"{args.run}/eval_remote"
+    results = evaluate_remote(
+        args.server,
+        args.task,
+        out_dir=out,
+        api_key=args.api_key or None,
+        run_dir=args.run,
+        progress=not args.no_progress,
+        **_rollout(args),
+    )
+    print(to_markdown(results, title=f"Evaluation of {args.server}"))
+    return 0
+
+
+def _rollout(args: argparse.Namespace) -> dict[str, Any]:
+    """The `RolloutConfig` fields the options set."""
+    return dict(
         trials=args.trials,
         num_envs=args.num_envs,
         execute_steps=args.execute_steps,
@@ -47,6 +111,6 @@ def main(argv: list[str]) -> int:
         seed_start=args.seed_start,
         record_trials=args.videos,
         timeline_trials=args.timelines,
+        faults=tuple(args.fault),
+        watchdog=args.watchdog,
     )
-    print(to_markdown(results, title=f"Evaluation of {args.run}"))
-    return 0

@@ -129,6 +129,17 @@ class Evaluator:
         return write_video(self.out_dir / f"video_{task}_{episode.seed}.mp4", frames)
 
 
+def check_unseen_seeds(run: Path, record: dict[str, Any], config: RolloutConfig) -> None:
+    """Refuse evaluation seeds that were training seeds of `run` (its `read_run` record)."""
+    seeds = set(range(config.seed_start, config.seed_start + config.trials))
+    overlap = sorted(seeds & set(record.get("data", {}).get("seeds", [])))
+    if overlap:
+        raise InvalidValueError(
+            f"evaluation seeds {overlap[:5]} were training seeds of {run}; evaluate on unseen "
+            f"layouts (--seed-start {EVAL_SEED_START} or above)"
+        )
+
+
 def evaluate_run(
     run_dir: str | Path,
     tasks: tuple[str, ...] | str = "all",
@@ -161,13 +172,7 @@ def evaluate_run(
         views=tuple(policy.config.views),
         **rollout,
     )
-    eval_seeds = set(range(config.seed_start, config.seed_start + config.trials))
-    overlap = sorted(eval_seeds & set(record.get("data", {}).get("seeds", [])))
-    if overlap:
-        raise InvalidValueError(
-            f"evaluation seeds {overlap[:5]} were training seeds of {run}; evaluate on unseen "
-            f"layouts (--seed-start {EVAL_SEED_START} or above)"
-        )
+    check_unseen_seeds(run, record, config)
     evaluator = Evaluator(names, config, Path(out_dir) if out_dir else run / "eval", progress)
     meta = {
         "run": str(run),

@@ -31,6 +31,8 @@ from selvla.core.constants import (
     INFO_PHASE_INDEX,
     INFO_SUBTASK_SUCCESS,
     INFO_TASK,
+    INFO_WORLD_ORACLE_CAMERAS,
+    INFO_WORLD_PHASE_INDEX,
     OBS_PREVIOUS_ACTION,
     OBS_PRIVILEGED,
     OBS_STATE,
@@ -41,6 +43,8 @@ from selvla.core.constants import (
 )
 from selvla.core.errors import InvalidValueError
 from selvla.core.inference import InferencePolicy
+from selvla.eval.faults import ENV_OBS_SENSOR_PRESENT, parse_fault, with_faults
+from selvla.eval.watchdog import SensorWatchdog
 
 EVAL_SEED_START = 100_000
 """Evaluation (test) seeds start here; `selvla collect` seeds start at 0, so the two never meet.
@@ -152,6 +156,10 @@ class RolloutConfig:
             weights, oracle labels and phase per step).
         temporal_ensemble: ACT's temporal ensembling coefficient m (Zhao et al. 2023, 0.01
             there), any finite value; None = off (receding horizon). See `TemporalEnsemble`.
+        faults: sensor faults injected into every trial, as `VIEW:KIND[@SECONDS]` strings
+            (`selvla.eval.faults`); each view must be one of `views`.
+        watchdog: run the sensor watchdog (`selvla.eval.watchdog`) on every batch before the
+            policy sees it: black, saturated or frozen views are masked as missing.
     """
 
     trials: int = 50
@@ -164,6 +172,8 @@ class RolloutConfig:
     record_trials: int = 2
     timeline_trials: int = 4
     temporal_ensemble: float | None = None
+    faults: tuple[str, ...] = ()
+    watchdog: bool = False
 
     def __post_init__(self) -> None:
         for name in ("trials", "num_envs", "execute_steps", "image_size"):
@@ -178,6 +188,9 @@ class RolloutConfig:
                 f"rollout temporal_ensemble={m!r}: expected a finite coefficient m (ACT uses "
                 "0.01; 0 weighs every chunk alike) or None for receding-horizon execution"
             )
+        for fault in map(parse_fault, self.faults):
+            if fault.view not in self.views:
+                raise InvalidValueError(f"fault {fault}: the policy reads only {self.views}")
 
     def chunk_executor(self) -> ChunkExecutor:
         """A fresh executor for one trial, as this config chooses."""
@@ -197,6 +210,8 @@ class TrialResult:
     oracle: np.ndarray  # [T, V-1]
     phase: np.ndarray  # [T]
     frames: list[dict[str, np.ndarray]] = field(default_factory=list)
+    watchdog_flags: dict[str, int] = field(default_factory=dict)
+    """Per view, how many of the trial's policy queries the sensor watchdog masked it in."""
 
 
 @dataclass
@@ -215,6 +230,7 @@ class _Trial:
     logged_oracle: list[np.ndarray] = field(default_factory=list)
     logged_phase: list[int] = field(default_factory=list)
     frames: list[dict[str, np.ndarray]] = field(default_factory=list)
+    watchdog_flags: dict[str, int] = field(default_factory=dict)
 
     @property
     def steps(self) -> int:
@@ -242,8 +258,16 @@ class _Trial:
         # first `timeline_trials` are plotted and the first `record_trials` filmed.
         weights = np.full(len(ROUTED_VIEWS), np.nan) if self.weights is None else self.weights
         self.logged_weights.append(np.asarray(weights, dtype=np.float32))
-        self.logged_oracle.append(np.asarray(info[INFO_ORACLE_CAMERAS][row], dtype=np.float32))
-        self.logged_phase.append(int(info[INFO_PHASE_INDEX][row]))
+        # Scored against the phase read from the world (`INFO_WORLD_PHASE`): under a learned
+        # policy the expert's stage machine moves on by timeout. An env without it (a fake, a
+        # real cell) gives its own phase.
+        oracle_key, phase_key = (
+            (INFO_WORLD_ORACLE_CAMERAS, INFO_WORLD_PHASE_INDEX)
+            if INFO_WORLD_ORACLE_CAMERAS in info
+            else (INFO_ORACLE_CAMERAS, INFO_PHASE_INDEX)
+        )
+        self.logged_oracle.append(np.asarray(info[oracle_key][row], dtype=np.float32))
+        self.logged_phase.append(int(info[phase_key][row]))
         if self.filmed:
             self.frames.append({v: obs[ENV_OBS_PIXELS][v][row].copy() for v in views})
 
@@ -258,6 +282,7 @@ class _Trial:
             oracle=np.array(self.logged_oracle, np.float32).reshape(-1, len(ROUTED_VIEWS)),
             phase=np.array(self.logged_phase, dtype=np.int64),
             frames=self.frames,
+            watchdog_flags=dict(self.watchdog_flags),
         )
 
 
@@ -282,17 +307,20 @@ def obs_to_batch(
 
     obs[ENV_OBS_PIXELS][view]: uint8 [E, S, S, 3], obs[ENV_OBS_AGENT_POS]: float32 [E, 7] →
     {image_key(v): uint8 [B, S, S, 3], image_mask_key(v): bool [B], OBS_STATE: float32 [B, 7],
-    TASK: list[str] of length B}. With `hidden` (float [E], each env's hidden variable from its
-    info, NaN where unknown) and every row's known, also OBS_PRIVILEGED: float32 [B, 1], which
-    only a privileged policy reads; without it a privileged policy says the key is missing.
-    With `previous` (float [E, 7], the action each env executed last, its state after a reset),
-    also OBS_PREVIOUS_ACTION: float32 [B, 7].
+    TASK: list[str] of length B}. The masks are True unless a fault wrapper reports a sensor
+    missing (obs[ENV_OBS_SENSOR_PRESENT][view] = 0). With `hidden` (float [E], each env's hidden
+    variable from its info, NaN where unknown) and every row's known, also OBS_PRIVILEGED:
+    float32 [B, 1], which only a privileged policy reads; without it a privileged policy says
+    the key is missing. With `previous` (float [E, 7], the action each env executed last, its
+    state after a reset), also OBS_PREVIOUS_ACTION: float32 [B, 7].
     """
     batch: dict[str, Any] = {}
+    present = obs.get(ENV_OBS_SENSOR_PRESENT, {})
     for view in views:
         pixels = obs[ENV_OBS_PIXELS][view][rows]
         batch[image_key(view)] = torch.from_numpy(np.ascontiguousarray(pixels))
-        batch[image_mask_key(view)] = torch.ones(len(rows), dtype=torch.bool)
+        mask = np.asarray(present[view])[rows] != 0 if view in present else np.ones(len(rows))
+        batch[image_mask_key(view)] = torch.from_numpy(np.asarray(mask, dtype=bool))
     batch[OBS_STATE] = torch.from_numpy(np.asarray(obs[ENV_OBS_AGENT_POS][rows], dtype=np.float32))
     batch[TASK] = [prompts[r] for r in rows]
     if hidden is not None and not np.isnan(hidden[rows]).any():
@@ -305,6 +333,8 @@ def obs_to_batch(
 def make_vector_env(
     task: str, config: RolloutConfig, num_envs: int, make_env: Callable[..., gym.Env]
 ) -> SyncVectorEnv | AsyncVectorEnv:
+    if config.faults:
+        make_env = with_faults(make_env, tuple(map(parse_fault, config.faults)))
     factory = functools.partial(make_env, task, image_size=config.image_size, views=config.views)
     if num_envs == 1:
         return SyncVectorEnv([factory], autoreset_mode=AutoresetMode.DISABLED)
@@ -343,6 +373,8 @@ class _VectorRollout:
         through an episode; NaN: not reported), for the privileged skill-ceiling policy only."""
         self.previous = np.zeros((envs.num_envs, ACTION_DIM), dtype=np.float32)
         """The action each env executed last (its state after a reset): OBS_PREVIOUS_ACTION."""
+        self.watchdog = SensorWatchdog(config.views) if config.watchdog else None
+        """One stream per trial (its index), so no history crosses from one trial to the next."""
 
     @property
     def running(self) -> bool:
@@ -366,6 +398,8 @@ class _VectorRollout:
         batch = obs_to_batch(
             self.obs, rows, self.prompts, self.config.views, self.hidden, self.previous
         )
+        if self.watchdog is not None:
+            self._watch(self.watchdog, batch, rows)
         actions, weights = policy.predict_action_chunk(batch)
         chunks = actions.detach().cpu().numpy().astype(np.float32)
         for j, i in enumerate(rows):
@@ -392,6 +426,8 @@ class _VectorRollout:
             trial.record(self.obs, info, i, self.config.views)
             if ended[i] or trial.steps >= self.cap:
                 self.results[trial.index] = trial.finish(info, i)
+                if self.watchdog is not None:
+                    self.watchdog.forget(trial.index)
                 finished += 1
                 reset[i] = True
                 following = self._next_trial()
@@ -404,6 +440,14 @@ class _VectorRollout:
             self.previous[reset] = self.obs[ENV_OBS_AGENT_POS][reset]
             self._read_hidden(reset_info, np.flatnonzero(reset))
         return finished
+
+    def _watch(self, watchdog: SensorWatchdog, batch: dict[str, Any], rows: list[int]) -> None:
+        """Mask the views of `batch` (envs `rows`) that the watchdog flags; count them."""
+        trials = [t for t in (self.trials[i] for i in rows) if t is not None]
+        flags = watchdog.apply(batch, [t.index for t in trials])
+        for trial, flagged in zip(trials, flags, strict=True):
+            for view in flagged:
+                trial.watchdog_flags[view] = trial.watchdog_flags.get(view, 0) + 1
 
     def ordered_results(self) -> list[TrialResult]:
         return [self.results[i] for i in range(self.config.trials)]

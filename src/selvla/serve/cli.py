@@ -1,0 +1,73 @@
+"""`selvla serve --run RUN`: parse, load the run's policy, serve it until interrupted."""
+
+import argparse
+import logging
+import os
+import sys
+from pathlib import Path
+
+from selvla.core.bench import provenance
+from selvla.eval.protocol import API_KEY_ENV
+from selvla.serve.server import PolicyServer, ServeSettings, server_metadata
+
+LOOPBACK = ("127.0.0.1", "localhost", "::1")
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="selvla serve",
+        description="Serve a trained run's policy over websockets (openpi's protocol).",
+    )
+    p.add_argument("--run", required=True, help="run folder written by `selvla train`")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default: this machine)")
+    p.add_argument("--port", type=int, default=8000)
+    p.add_argument(
+        "--api-key",
+        default=os.environ.get(API_KEY_ENV),
+        help=f"require `Authorization: Api-Key KEY` at the handshake (default: ${API_KEY_ENV})",
+    )
+    p.add_argument("--max-batch", type=int, default=1, help="batch waiting requests, up to N")
+    p.add_argument(
+        "--batch-window-ms", type=float, default=0.0, help="wait for more requests to batch"
+    )
+    p.add_argument("--max-clients", type=int, default=32)
+    p.add_argument(
+        "--max-message-bytes", type=int, default=0, help="frame limit (0: from the policy)"
+    )
+    p.add_argument("--no-watchdog", action="store_true", help="do not mask failed sensors")
+    p.add_argument("--device", default="cpu")
+    return p
+
+
+def main(argv: list[str]) -> int:
+    from selvla.model import Policy
+    from selvla.train.run_folder import POLICY_DIR, read_run
+
+    args = parser().parse_args(argv)
+    settings = ServeSettings(
+        host=args.host,
+        port=args.port,
+        api_key=args.api_key or None,
+        max_message_bytes=args.max_message_bytes,
+        max_clients=args.max_clients,
+        max_batch=args.max_batch,
+        batch_window_ms=args.batch_window_ms,
+        watchdog=not args.no_watchdog,
+    )
+    run = Path(args.run)
+    read_run(run)  # a clear error for a folder that is not a finished run
+    policy = Policy.from_pretrained(run / POLICY_DIR, device=args.device).eval()
+    metadata = server_metadata(policy, settings, run=run.name, commit=provenance()["commit"])
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+    if settings.host not in LOOPBACK and settings.api_key is None:
+        print(
+            f"selvla serve: warning: listening on {settings.host} without an API key",
+            file=sys.stderr,
+        )
+    print(
+        f"serving {metadata.preset} from {run} on ws://{settings.host}:{settings.port} "
+        f"(health: http://{settings.host}:{settings.port}/healthz); Ctrl-C stops",
+        flush=True,
+    )
+    PolicyServer(policy, settings, metadata).serve_forever()
+    return 0
