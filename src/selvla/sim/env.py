@@ -13,7 +13,9 @@ stays cheap.
 
 Knows nothing of datasets or policies. The scripted expert lives inside as the phase tracker
 (`expert_action()` asks it for the expert's action); under another policy its phase is an
-estimate (stages advance on time and on reaching the expert's goals).
+estimate (stages advance on time and on reaching the expert's goals). `INFO_WORLD_PHASE` is read
+from the world state instead (`selvla.sim.world_phase`: no clock, no timeouts), for scoring a
+learned policy.
 
 Vector envs: use `AsyncVectorEnv(..., context="forkserver")` or "spawn" once the parent process
 has rendered anything; a forked child inherits the parent's EGL context and hangs.
@@ -39,6 +41,9 @@ from selvla.core.constants import (
     INFO_STAGE_INDEX,
     INFO_SUBTASK_SUCCESS,
     INFO_TASK,
+    INFO_WORLD_ORACLE_CAMERAS,
+    INFO_WORLD_PHASE,
+    INFO_WORLD_PHASE_INDEX,
     PHASES,
     STATE_DIM,
     VIEWS,
@@ -50,6 +55,7 @@ from selvla.sim.rgb import RGBCamera, RGBConfig
 from selvla.sim.tactile import TactileConfig, TactileSensor
 from selvla.sim.tasks import make_task
 from selvla.sim.thermal import ThermalConfig, ThermalSensor
+from selvla.sim.world_phase import WorldPhase
 
 MIN_IMAGE_SIZE, MAX_IMAGE_SIZE = 16, 224
 SETTLE_SECONDS = 0.1
@@ -167,6 +173,7 @@ class WorkCellEnv(gym.Env):
         self.data = mujoco.MjData(self.model)
         self.task.bind(self.model)
         self.expert = ScriptedExpert(self.task)
+        self.world_phase = WorldPhase(self.task)
         self._rgb = {view: RGBCamera(self.model, view, rgb or RGBConfig()) for view in RGB_VIEWS}
         self.thermal = ThermalSensor(thermal or ThermalConfig())
         self.tactile = TactileSensor(tactile or TactileConfig())
@@ -217,6 +224,7 @@ class WorkCellEnv(gym.Env):
         for _ in range(round(SETTLE_SECONDS / model.opt.timestep)):
             mujoco.mj_step(model, data)
         self.expert.reset(model, data)
+        self.world_phase.reset(model, data)
         self._gripper_command = 0.0
         self._steps = 0
         self.task.reset_score()
@@ -235,6 +243,7 @@ class WorkCellEnv(gym.Env):
         )
         self.task.after_step(model, data)
         self.expert.observe(model, data)
+        self.world_phase.observe(model, data, self._gripper_command)
         self._steps += 1
         # Events are latched, outcomes read now (TaskSpec.events): the episode ends once every
         # sub-task is achieved, as an evaluator on the real cell would stop it.
@@ -280,13 +289,17 @@ class WorkCellEnv(gym.Env):
         return {ENV_OBS_PIXELS: dict(self._last_pixels), ENV_OBS_AGENT_POS: state}
 
     def _info(self, success: dict[str, bool]) -> dict[str, Any]:
-        phase = self.expert.phase
+        phase, world = self.expert.phase, self.world_phase.phase
         return {
             INFO_TASK: self.task_spec.prompt,
             INFO_PHASE: phase,
             INFO_PHASE_INDEX: PHASES.index(phase),
             INFO_STAGE_INDEX: self.expert.index,
             INFO_ORACLE_CAMERAS: self.task_spec.oracle_labels(phase),
+            # The phase read from the world (closed-loop router agreement is scored on it).
+            INFO_WORLD_PHASE: world,
+            INFO_WORLD_PHASE_INDEX: PHASES.index(world),
+            INFO_WORLD_ORACLE_CAMERAS: self.task_spec.oracle_labels(world),
             INFO_SUBTASK_SUCCESS: dict(success),
             INFO_IS_SUCCESS: all(success.values()),
             # Privileged, for the skill ceiling's input only (`OBS_PRIVILEGED`).

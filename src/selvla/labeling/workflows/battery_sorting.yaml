@@ -1,9 +1,11 @@
 # Workflow of the simulated battery-sorting task (selvla.sim battery_sorting): phases in strict
-# order and the informative cameras of each, the simulator's oracle rule.
+# order and the informative cameras of each, the simulator's oracle rule (it follows the
+# decision map, results/decision_map.json: the deciding view is marked where it decides).
 task: battery_sorting
 description: 'Two batteries look identical in colour images; one is overheated and only the thermal camera
   shows which. The robot picks the left battery first, then the right one: the normal battery goes onto
-  the conveyor belt, the overheated one into the discard bin.'
+  the conveyor belt, the overheated one into the discard bin. The heat decides where each battery is
+  carried, so the thermal camera is informative while a battery is transported.'
 phases:
 - name: approaching
   behaviour: The robot moves above the left battery with the gripper open.
@@ -30,7 +32,7 @@ phases:
     (hot battery).
   gripper: closed
   movement: horizontal
-  cameras: [external]
+  cameras: [external, thermal]
 - name: placing
   behaviour: The robot lowers the left battery onto its destination.
   gripper: closed
@@ -66,7 +68,7 @@ phases:
     (hot battery).
   gripper: closed
   movement: horizontal
-  cameras: [external]
+  cameras: [external, thermal]
 - name: placing
   behaviour: The robot lowers the right battery onto its destination.
   gripper: closed

@@ -48,7 +48,8 @@ SPEC = TaskSpec(
         ("adjusting", ("thermal",)),
         ("grasping", ("external",)),
         ("lifting", ("external",)),
-        ("transporting", ("external",)),
+        # The heat decides where the battery is carried (results/decision_map.json).
+        ("transporting", ("external", "thermal")),
         ("placing", ("external",)),
         ("releasing", ("external",)),
     ),

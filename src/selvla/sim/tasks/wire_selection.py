@@ -64,7 +64,8 @@ SPEC = TaskSpec(
         ("adjusting", ("external",)),
         ("grasping", ("tactile",)),
         ("lifting", ("tactile",)),
-        ("transporting", ("external",)),
+        # The thickness decides which bin the wire goes to (results/decision_map.json).
+        ("transporting", ("external", "tactile")),
         ("placing", ("external",)),
         ("releasing", ("external",)),
     ),
