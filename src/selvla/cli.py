@@ -15,6 +15,8 @@ VERBS = {
     "label": ("selvla.labeling.cli", "label camera importance with a VLM; compare; perturb"),
     "train": ("selvla.train.cli", "train a policy preset"),
     "eval": ("selvla.eval.cli", "closed-loop evaluation of a trained run"),
+    "explain": ("selvla.eval.explain_cli", "where a run's router looks: saliency figure, video"),
+    "serve": ("selvla.serve.cli", "serve a run's policy over websockets (openpi's protocol)"),
     "bench": ("selvla.core.bench", "run a benchmark in benchmarks/ and write results/*.json"),
     "demo": ("selvla.demo", "the main job: collect, label, train, evaluate, report"),
 }
