@@ -118,13 +118,19 @@ def _prompts(batch: Mapping[str, Any], size: int) -> list[str]:
     return list(prompts)
 
 
-def _privileged(batch: Mapping[str, Any], size: int) -> torch.Tensor:
-    if OBS_PRIVILEGED not in batch:
+def _require(batch: Mapping[str, Any], key: str, what: str, reader: str) -> None:
+    """Raise naming `key` (`what` it is, which `reader` reads) and the keys present when
+    `batch` lacks it."""
+    if key not in batch:
         present = ", ".join(sorted(map(str, batch))) or "none"
         raise InvalidValueError(
-            f"model input lacks {OBS_PRIVILEGED!r} (float32[B, 1], the task's hidden variable), "
-            f"which a privileged policy reads; keys present: {present}"
+            f"model input lacks {key!r} ({what}), which {reader} reads; keys present: {present}"
         )
+
+
+def _privileged(batch: Mapping[str, Any], size: int) -> torch.Tensor:
+    what = "float32[B, 1], the task's hidden variable"
+    _require(batch, OBS_PRIVILEGED, what, "a privileged policy")
     x = _tensor(batch, OBS_PRIVILEGED)
     _check_shape(OBS_PRIVILEGED, x, (size, 1), "float32")
     if x.device.type != "meta" and not bool(((x == 0) | (x == 1)).all()):
@@ -133,12 +139,8 @@ def _privileged(batch: Mapping[str, Any], size: int) -> torch.Tensor:
 
 
 def _previous_action(batch: Mapping[str, Any], size: int, action_dim: int) -> torch.Tensor:
-    if OBS_PREVIOUS_ACTION not in batch:
-        present = ", ".join(sorted(map(str, batch))) or "none"
-        raise InvalidValueError(
-            f"model input lacks {OBS_PREVIOUS_ACTION!r} (float32[B, {action_dim}], the action "
-            f"executed at the previous step), which this policy reads; keys present: {present}"
-        )
+    what = f"float32[B, {action_dim}], the action executed at the previous step"
+    _require(batch, OBS_PREVIOUS_ACTION, what, "this policy")
     x = _tensor(batch, OBS_PREVIOUS_ACTION)
     _check_shape(OBS_PREVIOUS_ACTION, x, (size, action_dim), "float32")
     _check_finite(OBS_PREVIOUS_ACTION, x)
