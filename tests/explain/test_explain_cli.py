@@ -1,6 +1,7 @@
 """`selvla explain` end to end on a tiny run: a closed-loop episode explained frame by frame,
 the figure, the video and the JSON written, and the explained frames self-consistent."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -68,3 +69,16 @@ def test_a_policy_exported_mid_training_can_be_explained(tiny_routed_run):
     assert policy.router is not None and record["train"]["steps"] == 2
     with pytest.raises(InvalidValueError, match="step_000001"):
         load_routed_run(tiny_routed_run, [300_000], step=5)
+
+
+def test_a_policy_reading_the_previous_action_is_handed_it(tiny_routed_run):
+    policy, _ = load_routed_run(tiny_routed_run, [300_000])
+    config = dataclasses.replace(policy.config, previous_action=True)
+    history = Policy(config, policy.normalizer).eval()
+    episode, _ = explain_episode(
+        history, "valve_operation", 300_000, ExplainConfig(max_steps=6, every=3, stride=8),
+        progress=False,
+    )  # fmt: skip
+    assert episode.length == 6 and episode.steps == [0, 3]
+    # the phases are read from the world (the approach comes first)
+    assert episode.phases[0] == "approaching"

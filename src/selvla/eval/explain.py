@@ -4,7 +4,7 @@ Owns one episode of a policy in one env (receding horizon, as `selvla eval` exec
 which every `every`-th observation is explained: the router's weights, the saliency of each
 routed view's weight over the pixels of the view the router reads (`selvla.model.saliency`),
 the faithfulness check of that map, the simulator's segmentation of the wrist view and the phase
-the env reports. `explain_run` writes the key-frame figure, the episode video and a JSON of it.
+read from the world. `explain_run` writes the key-frame figure, the episode video and a JSON of it.
 
 Knows the sim through `make_env` and the wrist segmentation, the policy through its router.
 """
@@ -24,10 +24,10 @@ from selvla.core.constants import (
     ENV_OBS_AGENT_POS,
     ENV_OBS_PIXELS,
     FPS,
-    INFO_ORACLE_CAMERAS,
-    INFO_PHASE,
     INFO_SUBTASK_SUCCESS,
     INFO_TASK,
+    INFO_WORLD_ORACLE_CAMERAS,
+    INFO_WORLD_PHASE,
     ROUTED_VIEWS,
 )
 from selvla.core.errors import InvalidValueError, check_name
@@ -189,14 +189,17 @@ def explain_episode(
         prompt = str(info[INFO_TASK])
         executor = RecedingHorizon(config.execute_steps)
         limit = min(config.max_steps or env.max_steps, env.max_steps)
+        # The action executed last, as `selvla eval` hands it (the state after the reset).
+        previous = np.asarray(obs[ENV_OBS_AGENT_POS], dtype=np.float32)[None]
         for step in tqdm(range(limit), desc=f"explain {task}", disable=not progress, leave=False):
             if executor.due(step):
-                batch = obs_to_batch(_single(obs), [0], [prompt], views)
+                batch = obs_to_batch(_single(obs), [0], [prompt], views, previous=previous)
                 chunk, _ = policy.predict_action_chunk(batch)
                 executor.add(step, chunk[0].cpu().numpy())
             if step % config.every == 0:
                 _record(episode, explainer, segmentation, obs, info, step, prompt)
             action = np.clip(executor.action(step), low, high)
+            previous = action.astype(np.float32)[None]
             obs, _, terminated, truncated, info = env.step(action)
             episode.length = step + 1
             if terminated or truncated:
@@ -220,10 +223,11 @@ def _record(
     """Explain the observation the next action is chosen on, and log what the scene holds."""
     explainer.frame(episode, obs, prompt)
     episode.steps.append(step)
-    episode.phases.append(str(info[INFO_PHASE]))
+    # The phase read from the world: the expert's stage machine moves on by timeout under a policy.
+    episode.phases.append(str(info[INFO_WORLD_PHASE]))
     episode.images.append(np.asarray(obs[ENV_OBS_PIXELS][explainer.read_view]).copy())
     episode.ids.append(segmentation.render())
-    episode.oracle.append(np.asarray(info[INFO_ORACLE_CAMERAS], dtype=np.float32))
+    episode.oracle.append(np.asarray(info[INFO_WORLD_ORACLE_CAMERAS], dtype=np.float32))
 
 
 def faithfulness(episodes: list[ExplainedEpisode]) -> dict[str, Any]:
