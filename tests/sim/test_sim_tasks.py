@@ -1,12 +1,14 @@
 """Task specs: phases from the shared vocabulary, the oracle rule as data, names checked."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from selvla.core.constants import PHASES, ROUTED_VIEWS
 from selvla.core.errors import UnknownNameError
-from selvla.sim import TASK_NAMES, get_task_spec
-from selvla.sim.tasks import make_task
+from selvla.sim import TASK_NAMES, get_task_spec, tasks
+from selvla.sim.tasks import label_rule, label_rule_id, make_task
 
 
 def test_task_names_are_the_contract():
@@ -44,3 +46,23 @@ def test_unknown_task_lists_the_valid_names():
 def test_unknown_phase_is_an_error():
     with pytest.raises(UnknownNameError, match="approaching"):
         get_task_spec("battery_sorting").informative_views("rotating")
+
+
+def test_the_label_rule_is_the_specs_oracle_and_its_id_follows_it(monkeypatch):
+    rule = label_rule()
+    assert list(rule) == list(TASK_NAMES)
+    for name in TASK_NAMES:
+        assert rule[name] == {p: list(v) for p, v in get_task_spec(name).oracle}
+    before = label_rule_id()
+    assert before == label_rule_id(TASK_NAMES) and len(before) == 10
+    assert label_rule_id(["valve_operation"]) != before
+
+    battery = get_task_spec("battery_sorting")
+
+    class Changed(tasks.TASKS["battery_sorting"]):
+        spec = dataclasses.replace(
+            battery, oracle=(("approaching", ("external",)), *battery.oracle[1:])
+        )
+
+    monkeypatch.setitem(tasks.TASKS, "battery_sorting", Changed)
+    assert label_rule_id() != before

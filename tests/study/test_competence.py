@@ -5,6 +5,7 @@ import pytest
 
 from selvla.core.errors import InvalidValueError
 from selvla.eval.rollout import EVAL_SEED_START, VALIDATION_SEED_START
+from selvla.sim.tasks import label_rule_id
 from selvla.study import competence
 
 TINY = competence.Recipe(
@@ -57,6 +58,7 @@ def test_a_tiny_ablation_pairs_every_arm_with_the_recipe(tmp_path):
     assert list(payload["paired_vs_recipe"]) == ["execute_4"]
     assert payload["paired_vs_recipe"]["execute_4"]["trials"] == 2
     assert payload["arms"]["execute_4"]["trained_its_own_policy"] is False
+    assert payload["arms"]["recipe"]["label_rule"] == label_rule_id(TASKS)
     text = competence.competence_markdown(payload)
     assert "REDUCED" in text and "validation seeds 300000..300001" in text
     assert "| execute_4 | 4 executed steps per chunk instead of 8 |" in text

@@ -12,7 +12,9 @@ from selvla.core.errors import InvalidValueError
 from selvla.data.reader import DatasetReader
 from selvla.eval.offline import HELDOUT_SEED_START
 from selvla.eval.rollout import VALIDATION_SEED_START
+from selvla.sim.tasks import label_rule_id
 from selvla.study.pipeline import Pipeline, PipelineConfig
+from selvla.study.table1 import study_payload
 
 
 def test_a_folder_made_with_other_settings_is_refused(tmp_path):
@@ -73,6 +75,13 @@ def test_open_loop_probe_scores_a_preset_on_unseen_layouts(tmp_path):
         )
     )
     pipeline.collect()
+    # the labels' oracle rule is recorded with the data, and the study reports it with its own
+    assert pipeline.stage_result("collect")["label_rule"] == label_rule_id(["battery_sorting"])
+    protocol = study_payload(pipeline, {}, {}, planning=True, complete=False)["protocol"]
+    assert protocol["label_rule"]["data"] == protocol["label_rule"]["id"]
+    assert protocol["label_rule"]["rule"]["battery_sorting"]["transporting"] == [
+        "external", "thermal"
+    ]  # fmt: skip
     pipeline.collect_heldout(episodes_per_task=1)
     pipeline.train("rgb_only")
     result = pipeline.offline("rgb_only")["result"]

@@ -307,6 +307,8 @@ def _describe_arm(arm: Arm, setup: ArmSetup) -> dict[str, Any]:
         "codec": arm.codec,
         "action_noise": arm.action_noise,
         "trained_its_own_policy": setup.trains,
+        # The oracle rule its data's labels follow (None: collected before it was recorded).
+        "label_rule": setup.pipeline.stage_result("collect").get("label_rule"),
     }
 
 

@@ -39,6 +39,7 @@ from selvla.eval.rollout import EVAL_SEED_START, RolloutConfig
 from selvla.labeling.commands import perturb_source
 from selvla.model import Policy
 from selvla.sim import TASK_NAMES
+from selvla.sim.tasks import label_rule_id
 from selvla.train.checkpoint import latest
 from selvla.train.config import train_config
 from selvla.train.trainer import POLICY_DIR, train
@@ -216,6 +217,10 @@ class Pipeline:
         start, end = min(a for a, _ in spans), max(b for _, b in spans)
         return {"start": start, "end": end, "seconds": end - start}
 
+    def stage_result(self, name: str) -> dict[str, Any]:
+        """The result recorded by stage `name`, {} if it has not finished."""
+        return self._markers().get(name, {}).get("result", {})
+
     def _markers(self) -> dict[str, dict[str, Any]]:
         records = {}
         for path in sorted((self.root / "stages").glob("*.json")):
@@ -268,7 +273,12 @@ class Pipeline:
                 )
             finally:
                 expert.close()
-        return {"episodes": report.episodes, "frames": report.frames}
+        # The oracle camera-label rule of the code that ran this stage (a study reports it).
+        return {
+            "episodes": report.episodes,
+            "frames": report.frames,
+            "label_rule": label_rule_id(tasks),
+        }
 
     def perturb_labels(self, flip: float = 0.1, shift_s: float = 0.5) -> dict[str, Any]:
         """Add the `noisy` label source (oracle labels with flipped bits and shifted phase

@@ -16,6 +16,7 @@ from typing import Any
 from selvla.eval.offline import HELDOUT_SEED_START
 from selvla.eval.rollout import EVAL_SEED_START
 from selvla.sim import TASK_NAMES
+from selvla.sim.tasks import label_rule, label_rule_id
 from selvla.study.pipeline import HELDOUT_EPISODES, Pipeline, PipelineConfig
 from selvla.study.report import paired_vs_static, preset_summary, write_outputs
 from selvla.train.config import TABLE1_POLICIES, train_config
@@ -153,6 +154,11 @@ def study_payload(
             "training_seeds": "0.. per task (collection, failed expert seeds skipped)",
             "eval_seeds": f"{EVAL_SEED_START}..{EVAL_SEED_START + config.trials - 1} per task",
             "heldout_seeds": f"{HELDOUT_SEED_START}.. per task, {HELDOUT_EPISODES} demonstrations",
+            "label_rule": {
+                "id": label_rule_id(config.tasks),
+                "data": pipeline.stage_result("collect").get("label_rule"),
+                "rule": label_rule(config.tasks),
+            },
         },
         "presets": {p: preset_summary(t) for p, t in table.items()},
         "offline": offline,
