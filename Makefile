@@ -5,6 +5,8 @@ VENV := .venv
 BIN := $(VENV)/bin
 INSTALLED := $(VENV)/.installed
 export MUJOCO_GL ?= egl
+# When make started (read once, before anything is installed): the demo's seconds count from it.
+STARTED := $(shell date +%s)
 
 .PHONY: demo test lint install clean
 
@@ -19,7 +21,7 @@ $(INSTALLED): pyproject.toml
 install: $(INSTALLED)
 
 demo: $(INSTALLED)
-	$(BIN)/selvla demo --out demo_out
+	$(BIN)/selvla demo --out demo_out --results results/demo.json --started-at $(STARTED)
 
 lint: $(INSTALLED)
 	$(BIN)/ruff check src tests benchmarks

@@ -3,8 +3,11 @@
 Collects expert demonstrations of every task (oracle camera labels come with them, from each
 task's per-phase rule), trains a CPU-sized routed policy (the paper's `router_wrist_prompt`),
 evaluates it closed-loop on unseen seeds, and writes `OUT/report.md` with the success table, a
-router-timeline plot and a video. Every stage is resumable: rerunning continues where an
-interrupted demo stopped. Thin: the work lives in `selvla.study.pipeline`.
+router-timeline plot and a video. With `--results PATH` (as `make demo` passes
+`results/demo.json`) it also writes its numbers: the average sub-task success over the tasks,
+each task's, the stage times, the seconds since `--started-at` (`make demo` passes the time it
+started, install included) and the commit. Every stage is resumable: rerunning continues where
+an interrupted demo stopped. Thin: the work lives in `selvla.study.pipeline`.
 """
 
 import argparse
@@ -16,6 +19,8 @@ from pathlib import Path
 from typing import Any
 
 from selvla.core import atomic
+from selvla.core.bench import provenance
+from selvla.core.errors import InvalidValueError
 from selvla.eval.report import summarize, to_markdown
 from selvla.eval.rollout import EVAL_SEED_START
 from selvla.study.pipeline import Pipeline, PipelineConfig
@@ -45,6 +50,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--size", default="cpu", help="model size preset")
     p.add_argument("--image-size", type=int, default=64)
     p.add_argument("--max-steps", type=int, help="eval episode cap (default: the task's)")
+    p.add_argument("--results", help="also write the demo's numbers to this JSON file")
+    p.add_argument(
+        "--started-at", type=float, help="Unix time the whole run started (default: now)"
+    )
     p.add_argument("--no-progress", action="store_true")
     return p
 
@@ -54,6 +63,11 @@ def main(argv: list[str]) -> int:
     from selvla.sim import TASK_NAMES
 
     started = time.perf_counter()
+    started_at = time.time() if args.started_at is None else args.started_at
+    if not 0 < started_at <= time.time():
+        raise InvalidValueError(
+            f"--started-at {args.started_at}: expected a Unix time in the past (date +%s)"
+        )
     out = Path(args.out)
     config = PipelineConfig(
         root=out,
@@ -76,8 +90,39 @@ def main(argv: list[str]) -> int:
     pipeline = Pipeline(config)
     per_task = pipeline.run_all()[args.preset]
     report = write_report(pipeline, args.preset, per_task, time.perf_counter() - started)
+    if args.results:
+        write_results(Path(args.results), pipeline, per_task, time.time() - started_at)
     print(f"demo finished in {time.perf_counter() - started:.0f} s → {report}")
     return 0
+
+
+def write_results(path: Path, pipeline: Pipeline, per_task: dict[str, Any], seconds: float) -> None:
+    """The demo's numbers (`results/demo.json` under `make demo`): `average` over the tasks,
+    each task's average and sub-task rates, `seconds` of the whole run, the stage times, the
+    settings and who made it (the command, the commit, the machine)."""
+    results = summarize(per_task)
+    payload = {
+        "average": results["overall"]["average"],
+        "tasks": {
+            task: {
+                "average": summary["average"],
+                "subtasks": {name: s["rate"] for name, s in summary["subtasks"].items()},
+                "trials": summary["trials"],
+            }
+            for task, summary in per_task.items()
+        },
+        "seconds": seconds,
+        "stage_seconds": pipeline.times(),
+        "config": {
+            "episodes_per_task": pipeline.config.episodes_per_task,
+            "trials": pipeline.config.trials,
+            "train": pipeline.config.train_overrides,
+            "preset": pipeline.config.presets[0],
+        },
+        "_meta": provenance(),
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic.write_json(path, payload)
 
 
 def write_report(pipeline: Pipeline, preset: str, per_task: dict[str, Any], seconds: float) -> Path:
