@@ -26,16 +26,16 @@ from selvla.eval.rollout import EVAL_SEED_START
 from selvla.study.pipeline import Pipeline, PipelineConfig
 
 DEFAULTS = {
-    "episodes": 12,
-    "steps": 4500,
-    "batch_size": 16,
+    "episodes": 50,
+    "steps": 6000,
+    "batch_size": 32,
     "trials": 10,
     "preset": "router_wrist_prompt",
 }
-"""Sized for ≤ 25 min on 2 CPU cores: collection ~2.5 s per episode, a `cpu`-size training step
-at batch 16 0.15-0.3 s, a 300-step evaluation trial ~3 s. Measured here: 12 demos per task and
-4000 steps at batch 16 already complete sub-tasks (battery sorting 15%, wire selection 10%
-average sub-task success over 10 unseen seeds); fewer steps (700, 2000) completed none."""
+"""The competence recipe's data and batch (`selvla.study.competence.Recipe`: 50 demonstrations
+per task, batch 32) with fewer steps, to fit `make demo` in 25 min on 2 idle CPU cores (the
+README gives the measured time). The recipe's success-vs-steps curve on validation seeds
+(results/competence.md) is what the steps buy: 5.3 % at 2,500, 21.4 % at 5,000, 27.8 % at 7,500."""
 
 
 def parser() -> argparse.ArgumentParser:

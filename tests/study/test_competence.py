@@ -62,3 +62,18 @@ def test_a_tiny_ablation_pairs_every_arm_with_the_recipe(tmp_path):
     text = competence.competence_markdown(payload)
     assert "REDUCED" in text and "validation seeds 300000..300001" in text
     assert "| execute_4 | 4 executed steps per chunk instead of 8 |" in text
+
+
+def test_the_recipe_and_the_training_length_arm_draw_success_vs_steps_curves(tmp_path):
+    names = ["recipe", "steps_20k", "previous_action", "execute_4"]
+    setups = {
+        s.name: s for s in competence.arm_setups(tmp_path, names, competence.Recipe(), 2, TASKS)
+    }
+    assert competence.curve_steps(setups["recipe"]) == [2500, 5000, 7500, 10000]
+    assert competence.curve_steps(setups["steps_20k"]) == [5000, 10000, 15000, 20000]
+    assert competence.curve_steps(setups["previous_action"]) == []
+    assert competence.curve_steps(setups["execute_4"]) == []  # the recipe's run, not its own
+    odd = competence.Recipe(train={**competence.Recipe().train, "export_every": 2000})
+    (recipe,) = competence.arm_setups(tmp_path / "odd", ["recipe"], odd, 2, TASKS)
+    with pytest.raises(InvalidValueError, match="export_every is 2000"):
+        competence.curve_steps(recipe)

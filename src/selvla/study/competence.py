@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from selvla.core.errors import check_name
+from selvla.core.errors import InvalidValueError, check_name
 from selvla.eval.paired import paired_difference
 from selvla.eval.report import format_rate
 from selvla.eval.rollout import EVAL_SEED_START, VALIDATION_SEED_START
@@ -85,6 +85,9 @@ class Arm:
         codec: the dataset's codec; None = the recipe's.
         action_noise: DART σ of the demonstrations (`CollectPlan.action_noise`); None = the
             recipe's.
+        curve_every: evaluate the run's exported policies every this many steps, the
+            success-vs-steps curve the checkpoint is chosen from (a multiple of the recipe's
+            `export_every`); 0 = the final policy only.
     """
 
     about: str
@@ -93,6 +96,7 @@ class Arm:
     episodes_per_task: int | None = None
     codec: str | None = None
     action_noise: float | None = None
+    curve_every: int = 0
 
     def data(self, recipe: "Recipe") -> tuple[int, str, float]:
         """(demonstrations per task, codec, DART σ) of this arm's dataset."""
@@ -105,7 +109,7 @@ class Arm:
 
 BASELINE_ARM = "recipe"
 ARMS = {
-    BASELINE_ARM: Arm("the current recipe, unchanged"),
+    BASELINE_ARM: Arm("the current recipe, unchanged", curve_every=2500),
     "h264": Arm("training frames stored as h264 (the old default), not losslessly", codec="h264"),
     "random_shift": Arm(
         "random-shift augmentation on every view (pad 4 px, random 64 px crop), training only",
@@ -120,7 +124,9 @@ ARMS = {
         "8x8 = 64 tokens per 64 px view instead of 4x4 (about half the training speed)",
         train={"policy_overrides": {"token_grid": 8}},
     ),
-    "steps_20k": Arm("20,000 training steps instead of 10,000", train={"steps": 20_000}),
+    "steps_20k": Arm(
+        "20,000 training steps instead of 10,000", train={"steps": 20_000}, curve_every=5000
+    ),
     "demos_100": Arm("100 demonstrations per task instead of 50", episodes_per_task=100),
     "previous_action": Arm(
         "observation history: the action executed at the previous step as an extra state input",
@@ -227,13 +233,19 @@ def run_arms(setups: list[ArmSetup]) -> dict[str, dict[str, Any]]:
 
 
 def curve_steps(setup: ArmSetup) -> list[int]:
-    """The steps whose exported policies make the recipe's success-vs-steps curve (the final
-    policy's step last); empty for every other arm."""
-    if setup.name != BASELINE_ARM or not setup.trains:
+    """The steps whose exported policies make the arm's success-vs-steps curve (the final
+    policy's step last); empty for an arm without one (`Arm.curve_every`) or not trained here."""
+    every = ARMS[setup.name].curve_every
+    if not every or not setup.trains:
         return []
     train = setup.pipeline.config.train_overrides
-    every, steps = train.get("export_every", 0), train["steps"]
-    return [*range(every, steps, every), steps] if every else [steps]
+    exported, steps = train.get("export_every", 0), train["steps"]
+    if exported and every % exported:
+        raise InvalidValueError(
+            f"arm {setup.name!r}: its curve every {every} steps needs policies exported at "
+            f"those steps; export_every is {exported}"
+        )
+    return [*range(every, steps, every), steps] if exported else [steps]
 
 
 def steps_curve(setup: ArmSetup) -> dict[str, dict[str, float]]:
