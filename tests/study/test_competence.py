@@ -7,6 +7,7 @@ from selvla.core.errors import InvalidValueError
 from selvla.eval.rollout import EVAL_SEED_START, VALIDATION_SEED_START
 from selvla.sim.tasks import label_rule_id
 from selvla.study import competence
+from selvla.train.config import train_config
 
 TINY = competence.Recipe(
     preset="rgb_only",
@@ -77,3 +78,14 @@ def test_the_recipe_and_the_training_length_arm_draw_success_vs_steps_curves(tmp
     (recipe,) = competence.arm_setups(tmp_path / "odd", ["recipe"], odd, 2, TASKS)
     with pytest.raises(InvalidValueError, match="export_every is 2000"):
         competence.curve_steps(recipe)
+
+
+def test_every_arm_makes_a_valid_training_config(tmp_path):
+    setups = competence.arm_setups(tmp_path, list(competence.ARMS), competence.Recipe(), 2, TASKS)
+    for setup in setups:
+        config = setup.pipeline.config
+        policy = train_config(config.presets[0], **config.train_overrides).policy_config()
+        assert config.execute_steps <= policy.horizon, setup.name
+    chunk = next(s for s in setups if s.name == "chunk_32").pipeline.config
+    assert chunk.train_overrides["horizon"] == 32
+    assert chunk.execute_steps == 16

@@ -128,6 +128,13 @@ ARMS = {
         "20,000 training steps instead of 10,000", train={"steps": 20_000}, curve_every=5000
     ),
     "demos_100": Arm("100 demonstrations per task instead of 50", episodes_per_task=100),
+    "demos_200": Arm("200 demonstrations per task instead of 50", episodes_per_task=200),
+    "chunk_32": Arm(
+        "32-step action chunks with 16 executed instead of 16 and 8 (commits to a mode twice "
+        "as long)",
+        train={"horizon": 32},
+        rollout={"execute_steps": 16},
+    ),
     "previous_action": Arm(
         "observation history: the action executed at the previous step as an extra state input",
         train={"policy_overrides": {"previous_action": True}},
