@@ -71,7 +71,7 @@ def test_the_recipe_and_the_training_length_arm_draw_success_vs_steps_curves(tmp
         s.name: s for s in competence.arm_setups(tmp_path, names, competence.Recipe(), 2, TASKS)
     }
     assert competence.curve_steps(setups["recipe"]) == [2500, 5000, 7500, 10000]
-    assert competence.curve_steps(setups["steps_20k"]) == [5000, 10000, 15000, 20000]
+    assert competence.curve_steps(setups["steps_20k"]) == [10000, 20000]
     assert competence.curve_steps(setups["previous_action"]) == []
     assert competence.curve_steps(setups["execute_4"]) == []  # the recipe's run, not its own
     odd = competence.Recipe(train={**competence.Recipe().train, "export_every": 2000})

@@ -9,7 +9,7 @@ from train_fakes import fake_builders
 from selvla.core.errors import CheckpointError, InvalidValueError
 from selvla.train import checkpoint
 from selvla.train.config import train_config
-from selvla.train.run_folder import POLICY_STEPS_DIR, exported_at, policy_dir
+from selvla.train.run_folder import POLICY_STEPS_DIR, exported_at, policy_dir, read_run
 from selvla.train.trainer import train
 
 torch.set_num_threads(1)
@@ -130,6 +130,13 @@ def test_export_every_keeps_intermediate_policies(tmp_path):
     assert any(not torch.equal(first[name], final[name]) for name in final)
     with pytest.raises(InvalidValueError, match="step_000002"):
         policy_dir(tmp_path / "run", 3)
+    # While a run still trains (no final policy yet), its exports can already be read.
+    shutil.rmtree(tmp_path / "run" / "policy")
+    assert read_run(tmp_path / "run", 2)["train"]["export_every"] == 2
+    with pytest.raises(CheckpointError, match="no exported policy yet"):
+        read_run(tmp_path / "run")
+    with pytest.raises(InvalidValueError, match="step_000004"):
+        read_run(tmp_path / "run", 3)
 
 
 def test_a_negative_export_interval_is_refused():

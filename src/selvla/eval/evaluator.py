@@ -151,7 +151,7 @@ def evaluate_run(
     **rollout: Any,
 ) -> dict[str, Any]:
     """Evaluate the exported policy of a training run folder (the final one, or the one
-    exported at `policy_step`).
+    exported at `policy_step`, also while the run still trains).
 
     Reads the run's resolved config for the image size and the training seeds, refuses
     evaluation seeds that overlap them, and writes into `out_dir` (default `RUN/eval`).
@@ -163,7 +163,7 @@ def evaluate_run(
     from selvla.train.run_folder import policy_dir, read_run
 
     run = Path(run_dir)
-    record = read_run(run)
+    record = read_run(run, policy_step)
     names = TASK_NAMES if tasks == "all" else ((tasks,) if isinstance(tasks, str) else tasks)
     names = tuple(check_name("task", t, TASK_NAMES) for t in names)
     policy = Policy.from_pretrained(policy_dir(run, policy_step), device=device).eval()

@@ -250,14 +250,10 @@ def load_routed_run(
 ) -> tuple[Policy, dict[str, Any]]:
     """The exported policy of a training run (the final one, or the one exported at `step`,
     also while the run still trains) and its record; refuses seeds it was trained on."""
-    from selvla.core.versioned import read_versioned_json
-    from selvla.train.run_folder import CONFIG_FILE, RUN_FORMAT_VERSION, policy_dir, read_run
+    from selvla.train.run_folder import policy_dir, read_run
 
     run = Path(run_dir)
-    if step is None:
-        record = read_run(run)
-    else:
-        record = read_versioned_json(run / CONFIG_FILE, RUN_FORMAT_VERSION, "a `selvla train` run")
+    record = read_run(run, step)
     overlap = sorted(set(seeds) & set(record.get("data", {}).get("seeds", [])))
     if overlap:
         raise InvalidValueError(

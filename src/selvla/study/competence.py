@@ -125,7 +125,7 @@ ARMS = {
         train={"policy_overrides": {"token_grid": 8}},
     ),
     "steps_20k": Arm(
-        "20,000 training steps instead of 10,000", train={"steps": 20_000}, curve_every=5000
+        "20,000 training steps instead of 10,000", train={"steps": 20_000}, curve_every=10_000
     ),
     "demos_100": Arm("100 demonstrations per task instead of 50", episodes_per_task=100),
     "demos_200": Arm("200 demonstrations per task instead of 50", episodes_per_task=200),

@@ -113,13 +113,17 @@ def check_base_run(base_run: Path) -> Path:
     return policy_dir
 
 
-def read_run(run_dir: str | Path) -> dict[str, Any]:
-    """The resolved config a run folder records; a clear error if it is not a finished run."""
+def read_run(run_dir: str | Path, step: int | None = None) -> dict[str, Any]:
+    """The resolved config a run folder records; a clear error if the policy asked for is not
+    there: the final one (a finished run), or the one exported at `step` (also while the run
+    still trains)."""
     run = Path(run_dir)
     record = read_versioned_json(
         run / CONFIG_FILE, RUN_FORMAT_VERSION, "train it with `selvla train`"
     )
-    if not (run / POLICY_DIR).exists():
+    if step is not None:
+        policy_dir(run, step)  # names the steps the run did export
+    elif not (run / POLICY_DIR).exists():
         raise CheckpointError(f"run {run}: no exported policy yet (training unfinished?)")
     return record
 
