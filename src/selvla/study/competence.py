@@ -1,12 +1,13 @@
 """The competence ablation: which learner levers make a policy good enough at the tasks for
 perception to decide the study (issue 11).
 
-Every arm is the current recipe with one lever changed, trained and evaluated closed-loop on the
-validation seeds (`VALIDATION_SEED_START`..), never on the test seeds, and paired trial by trial
-with the recipe (the same layouts), with a bootstrap 95% interval. Arms that differ from the
-recipe only in how the policy is executed (execution steps, temporal ensembling) evaluate the
-recipe's trained policy instead of training their own; arms that differ only in what they train
-share the recipe's dataset. Every arm is a `Pipeline` under ROOT/arms/<arm>, so the whole ablation
+Every arm is the current recipe with one lever changed (or, named as such, two levers measured
+alone before), trained and evaluated closed-loop on the validation seeds
+(`VALIDATION_SEED_START`..), never on the test seeds, and paired trial by trial with the recipe
+(the same layouts), with a bootstrap 95% interval. Arms that differ from the recipe only in how
+the policy is executed (execution steps, temporal ensembling) evaluate the recipe's trained
+policy instead of training their own; arms that differ only in what they train share the
+recipe's dataset. Every arm is a `Pipeline` under ROOT/arms/<arm>, so the whole ablation
 resumes by stage, and invocations with disjoint `--arms` can share one root, one per core.
 
 The final recipe is then measured once on the test seeds (`test_arm`): which arm that is, is
@@ -139,13 +140,19 @@ ARMS = {
         "observation history: the action executed at the previous step as an extra state input",
         train={"policy_overrides": {"previous_action": True}},
     ),
+    "history_100": Arm(
+        "previous_action and demos_100 together (the two levers that each helped a different task)",
+        train={"policy_overrides": {"previous_action": True}},
+        episodes_per_task=100,
+    ),
     "dart_0.05": Arm(
         "DART: demonstrations collected with N(0, 0.05^2) (normalised units, ~13-19 mm RMS at "
         "the tool) on the executed joint targets, labelled with the expert's clean actions",
         action_noise=0.05,
     ),
 }
-"""The levers measured; each changes one thing of the recipe."""
+"""The levers measured; each changes one thing of the recipe, except `history_100`, which
+combines two that were measured alone."""
 
 
 @dataclass(frozen=True)
