@@ -55,6 +55,23 @@ def test_lora_fine_tune_from_a_base_run(tiny_dataset, tmp_path):
     assert record["trainable_parameters"] < record["parameters"]
 
 
+def test_a_delta_action_policy_trains_with_the_datasets_delta_statistics(tiny_dataset, tmp_path):
+    from selvla.core.delta_actions import DELTA_ACTION
+    from selvla.data import Dataset
+    from selvla.data.normalizer import Normalizer
+    from selvla.model import Policy
+
+    config = _config(steps=1, policy_overrides={"delta_actions": True})
+    train(config, tiny_dataset, tmp_path / "run", progress=False)
+    exported = Policy.from_pretrained(tmp_path / "run" / "policy")
+    assert exported.config.delta_actions
+    stats = Dataset(tiny_dataset, views=("wrist",), horizon=4, labels=None).stats[DELTA_ACTION]
+    expected = Normalizer.from_stats({DELTA_ACTION: stats}, {DELTA_ACTION: "quantile"})
+    offsets = torch.randn(3, 4, 7)
+    assert torch.allclose(exported.normalizer.normalize(DELTA_ACTION, offsets),
+                          expected.normalize(DELTA_ACTION, offsets))  # fmt: skip
+
+
 def test_missing_dataset_is_a_clear_error(tmp_path):
     with pytest.raises(DatasetError, match="does not exist"):
         train(_config(), tmp_path / "nothing", tmp_path / "run", progress=False)

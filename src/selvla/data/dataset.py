@@ -30,8 +30,10 @@ from selvla.core.constants import (
     image_key,
     image_mask_key,
 )
+from selvla.core.delta_actions import DELTA_ACTION, to_delta
 from selvla.core.errors import DatasetError, InvalidValueError, check_name
 from selvla.data.reader import DatasetReader
+from selvla.data.stats import Stats, numeric_stats
 
 
 def chunk_indices(episode_ends: np.ndarray, rows: np.ndarray, horizon: int) -> np.ndarray:
@@ -123,11 +125,17 @@ class Dataset(torch.utils.data.Dataset):
                 [np.arange(e.dataset_from_index, e.dataset_to_index) for e in wanted]
                 or [np.zeros(0, np.int64)]
             )
+        self._delta_stats: Stats | None = None
 
     @property
-    def stats(self) -> dict[str, dict[str, np.ndarray]]:
-        """LeRobot stats dict: feature → {"min", "max", "mean", "std", "count", "q01", ...}."""
-        return self.reader.stats
+    def stats(self) -> dict[str, Stats]:
+        """LeRobot stats dict: feature → {"min", "max", "mean", "std", "count", "q01", ...};
+        plus `action.delta` (`selvla.core.delta_actions`): the stats of every frame's action
+        chunk relative to its state, padded steps left out, over the whole dataset."""
+        if self._delta_stats is None:
+            delta = to_delta(self._action[self._chunks], self._state)  # [N, H, 7]
+            self._delta_stats = numeric_stats(delta[~self._is_pad])
+        return {**self.reader.stats, DELTA_ACTION: self._delta_stats}
 
     @property
     def fps(self) -> int:

@@ -14,6 +14,7 @@ import torch
 from torch import nn
 
 from selvla.core.constants import ACTION, OBS_STATE, STATE_DIM
+from selvla.core.delta_actions import DELTA_ACTION
 from selvla.core.errors import InvalidValueError, check_name
 
 MODES = ("mean_std", "quantile", "min_max", "identity")
@@ -46,7 +47,11 @@ only for data where the gripper never moves."""
 ROBOT_FLOORS = (JOINT_FLOOR_RAD,) * (STATE_DIM - 1) + (GRIPPER_FLOOR,)
 """Per-dimension floors of a robot vector: 6 joint angles (rad) + gripper command."""
 
-SCALE_FLOORS: dict[str, tuple[float, ...]] = {OBS_STATE: ROBOT_FLOORS, ACTION: ROBOT_FLOORS}
+SCALE_FLOORS: dict[str, tuple[float, ...]] = {
+    OBS_STATE: ROBOT_FLOORS,
+    ACTION: ROBOT_FLOORS,
+    DELTA_ACTION: ROBOT_FLOORS,
+}
 """Floors `Normalizer.from_stats` applies by default, per feature and dimension; they are saved
 in the normaliser's config. A normaliser saved before floors existed loads with none."""
 

@@ -170,6 +170,10 @@ class PolicyConfig:
         previous_action: also read `observation.previous_action` (float32[B, 7], the action
             executed at the previous step), normalised as the actions are and embedded into
             the state token: the observation history lever (state plus previous action).
+        delta_actions: generate the chunk's joint targets relative to the current joint
+            angles (`selvla.core.delta_actions`, openpi's delta actions), normalised by the
+            spread of those differences (`action.delta` statistics); the gripper command stays
+            absolute. Outputs are absolute targets either way.
     """
 
     name: str = "router_wrist_prompt"
@@ -193,6 +197,7 @@ class PolicyConfig:
     random_shift: int = 0
     privileged: bool = False
     previous_action: bool = False
+    delta_actions: bool = False
 
     def __post_init__(self) -> None:
         check_name("model size", self.size, SIZES)
@@ -224,7 +229,7 @@ class PolicyConfig:
         if len(self.time_beta) != 2 or min(self.time_beta) <= 0:
             raise InvalidValueError(f"time_beta={self.time_beta} must be two positive numbers")
         self._check_token_grid()
-        for flag in ("privileged", "previous_action"):
+        for flag in ("privileged", "previous_action", "delta_actions"):
             if not isinstance(getattr(self, flag), bool):
                 raise InvalidValueError(f"{flag}={getattr(self, flag)!r} must be True or False")
         image_size = SIZES[self.size].image_size

@@ -16,6 +16,7 @@ from torch import nn
 
 from selvla.core import atomic
 from selvla.core.constants import ACTION, OBS_STATE
+from selvla.core.delta_actions import DELTA_ACTION, from_delta, to_delta
 from selvla.core.errors import CheckpointError, InvalidValueError
 from selvla.core.versioned import VERSION_KEY, read_versioned_json
 from selvla.data.normalizer import Normalizer
@@ -63,6 +64,12 @@ class Policy(nn.Module):
 
     def __init__(self, config: PolicyConfig, normalizer: Normalizer) -> None:
         super().__init__()
+        if config.delta_actions and DELTA_ACTION not in normalizer.modes:
+            raise InvalidValueError(
+                f"a delta_actions policy normalises its chunks with {DELTA_ACTION!r} statistics "
+                f"(selvla.data.Dataset.stats computes them); the normaliser has only "
+                f"{sorted(normalizer.modes)}"
+            )
         dims = config.dims
         self.config = config
         self.normalizer = normalizer
@@ -241,7 +248,10 @@ class Policy(nn.Module):
             )
         assert obs.actions is not None
         prefix = self.embed_prefix(obs, hard=False)
-        actions = self.normalizer.normalize(ACTION, obs.actions)
+        if cfg.delta_actions:
+            actions = self.normalizer.normalize(DELTA_ACTION, to_delta(obs.actions, obs.state))
+        else:
+            actions = self.normalizer.normalize(ACTION, obs.actions)
         noise = torch.randn_like(actions)
         t = sample_time(len(actions), cfg.time_beta, actions.device)
         noisy, target = interpolate(actions, noise, t)
@@ -296,6 +306,9 @@ class Policy(nn.Module):
             return self.action_expert(x, t, prefix.cache, prefix.mask)
 
         actions = euler_sample(velocity, noise.to(self.device), cfg.flow_steps)
+        if cfg.delta_actions:
+            delta = self.normalizer.unnormalize(DELTA_ACTION, actions)
+            return from_delta(delta, parsed.state.to(delta.dtype)).float(), prefix.weights
         return self.normalizer.unnormalize(ACTION, actions).float(), prefix.weights
 
     # ---- checkpoints -----------------------------------------------------------------------

@@ -30,6 +30,7 @@ from selvla.core.constants import (
     image_key,
     image_mask_key,
 )
+from selvla.core.delta_actions import DELTA_ACTION
 from selvla.data.normalizer import Normalizer
 from selvla.model.config import PolicyConfig
 from selvla.model.policy import Policy
@@ -44,14 +45,24 @@ SAMPLE_PROMPT = (
 
 
 def synthetic_normalizer() -> Normalizer:
-    """A normaliser from plausible joint-space statistics (radians, gripper in [0, 1])."""
+    """A normaliser from plausible joint-space statistics (radians, gripper in [0, 1]); its
+    relative chunks (`action.delta`) spread over a quarter of the absolute range."""
     stats = {}
-    for key, dim in ((OBS_STATE, STATE_DIM), (ACTION, ACTION_DIM)):
+    for key, dim, spread in (
+        (OBS_STATE, STATE_DIM, 1),
+        (ACTION, ACTION_DIM, 1),
+        (DELTA_ACTION, ACTION_DIM, 0.25),
+    ):
         stats[key] = {
-            "mean": [0.0] * dim, "std": [0.5] * dim, "min": [-1.5] * dim, "max": [1.5] * dim,
-            "q01": [-1.2] * dim, "q99": [1.2] * dim,
-        }  # fmt: skip
-    return Normalizer.from_stats(stats, {OBS_STATE: "mean_std", ACTION: "quantile"})
+            "mean": [0.0] * dim,
+            "std": [0.5 * spread] * dim,
+            "min": [-1.5 * spread] * dim,
+            "max": [1.5 * spread] * dim,
+            "q01": [-1.2 * spread] * dim,
+            "q99": [1.2 * spread] * dim,
+        }
+    modes = {OBS_STATE: "mean_std", ACTION: "quantile", DELTA_ACTION: "quantile"}
+    return Normalizer.from_stats(stats, modes)
 
 
 def synthetic_batch(

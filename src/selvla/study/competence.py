@@ -140,6 +140,11 @@ ARMS = {
         "observation history: the action executed at the previous step as an extra state input",
         train={"policy_overrides": {"previous_action": True}},
     ),
+    "delta_actions": Arm(
+        "delta actions: joint targets generated relative to the current joint angles (openpi), "
+        "the gripper absolute",
+        train={"policy_overrides": {"delta_actions": True}},
+    ),
     "history_100": Arm(
         "previous_action and demos_100 together (the two levers that each helped a different task)",
         train={"policy_overrides": {"previous_action": True}},

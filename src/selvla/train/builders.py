@@ -10,7 +10,8 @@ from typing import Any, cast
 
 from torch import nn
 
-from selvla.core.constants import OBS_PRIVILEGED, image_key
+from selvla.core.constants import ACTION, OBS_PRIVILEGED, image_key
+from selvla.core.delta_actions import DELTA_ACTION
 from selvla.core.errors import DatasetError
 from selvla.data import Dataset, DatasetReader
 from selvla.data.normalizer import DEFAULT_MODES, Normalizer
@@ -74,9 +75,13 @@ def default_dataset(config: TrainConfig, data_path: Path) -> Any:
 
 
 def default_policy(config: TrainConfig, stats: dict[str, Any]) -> nn.Module:
-    """A fresh `Policy` of `config`, normalising with the dataset's `stats`."""
-    normalizer = Normalizer.from_stats(stats, modes=DEFAULT_MODES)
-    return Policy(config.policy_config(), normalizer)
+    """A fresh `Policy` of `config`, normalising with the dataset's `stats` (a delta-action
+    policy's relative chunks with quantiles, as the absolute actions)."""
+    policy_config = config.policy_config()
+    modes = dict(DEFAULT_MODES)
+    if policy_config.delta_actions:
+        modes[DELTA_ACTION] = DEFAULT_MODES[ACTION]
+    return Policy(policy_config, Normalizer.from_stats(stats, modes=modes))
 
 
 def load_base_policy(policy: nn.Module, base_run: Path) -> dict[str, int]:
