@@ -5,23 +5,14 @@ layer l computed for the prefix; the prefix never attends back. Owns the action 
 embeddings and the velocity head. Knows nothing of images, prompts or routing.
 """
 
-import math
-
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from selvla.model.backbone import KVCache
 from selvla.model.config import ModelSize
+from selvla.model.time_embedding import TIME_PERIODS, time_embedding
 from selvla.model.transformer import GatedMLP, RMSNorm, attend, split_heads
-
-
-def sinusoidal_time(t: torch.Tensor, width: int) -> torch.Tensor:
-    """t: [B] in [0, 1] → [B, width], periods log-spaced in [4e-3, 4] as pi0."""
-    fraction = torch.linspace(0.0, 1.0, width // 2, device=t.device)
-    period = 4e-3 * (4.0 / 4e-3) ** fraction
-    angle = t[:, None] * (2 * math.pi / period)[None]
-    return torch.cat([torch.sin(angle), torch.cos(angle)], dim=-1)
 
 
 class ExpertLayer(nn.Module):
@@ -76,7 +67,7 @@ class ActionExpert(nn.Module):
 
         Returns the velocity v [B, H, A].
         """
-        time = sinusoidal_time(t, self.width)[:, None].expand(-1, noisy.shape[1], -1)
+        time = time_embedding(t, self.width, *TIME_PERIODS)[:, None].expand(-1, noisy.shape[1], -1)
         x = torch.cat([self.action_in(noisy), time], dim=-1)
         x = self.time_mlp_out(F.silu(self.time_mlp_in(x))) + self.position
         ones = torch.ones(noisy.shape[:2], dtype=torch.bool, device=noisy.device)

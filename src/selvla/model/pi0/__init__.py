@@ -1,0 +1,36 @@
+"""pi0 on `transformers`' own PaliGemma, SigLIP and Gemma, loading LeRobot's pi0 checkpoints.
+
+The first slice of issue 15: the model (`model.Pi0Model`, its joint attention, masks, time
+embedding and Euler sampler) and the checkpoint reader and writer (`loader`, `checkpoint_layout`)
+for the layout of LeRobot 0.6 (huggingface/lerobot 7427f31801f9, v0.6.1-31, pyproject version
+0.6.2; unchanged since v0.6.0): the `model.safetensors` that `PI0Policy.save_pretrained` writes
+and the converted hub checkpoints (lerobot/pi0_base).
+
+Not wired in yet, and left to later slices: `--size pi0` of `selvla.model.config` (still the
+stand-in FLOP-count layers), the `Policy`, the Camera Router and gated fusion in front of the
+prefix, tokeniser, normalisation and image preprocessing, LoRA, the CLI and training.
+
+Needs `transformers` >= 5.4 at import and raises ImportError saying so where it is older. `peft`
+already brings some `transformers` in; `import selvla.model` does not import this package, so the
+rest of SelVLA works with whichever version that is. Knows nothing of the simulator or datasets.
+"""
+
+from selvla.model.pi0.checkpoint_layout import HUB, LAYOUTS, LEROBOT
+from selvla.model.pi0.config import PI0_SIZES, Pi0Config
+from selvla.model.pi0.loader import config_from_shapes, load_pi0, load_state_dict, save_pi0
+from selvla.model.pi0.model import Pi0Model
+from selvla.model.pi0.observation import Pi0Observation
+
+__all__ = [
+    "HUB",
+    "LAYOUTS",
+    "LEROBOT",
+    "PI0_SIZES",
+    "Pi0Config",
+    "Pi0Model",
+    "Pi0Observation",
+    "config_from_shapes",
+    "load_pi0",
+    "load_state_dict",
+    "save_pi0",
+]

@@ -1,0 +1,71 @@
+"""Tiny random pi0 models and observations, shared by the pi0 tests.
+
+`selvla.model.pi0` is imported inside the fixtures, so that where `transformers` is older than it
+needs the test modules' own `importorskip` skips them instead of this file failing at collection.
+"""
+
+import pytest
+import torch
+
+BATCH = 2
+VIEWS = 2
+PROMPT = 5
+
+
+def randomize(model, seed: int = 0):
+    """Every parameter ~ N(0, 0.3²): far from transformers' init (norm weights 0, std 0.02), so a
+    token that reaches another moves it by much more than round-off."""
+    generator = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for parameter in model.parameters():
+            parameter.copy_(torch.randn(parameter.shape, generator=generator) * 0.3)
+    return model.eval()
+
+
+@pytest.fixture(scope="session")
+def tiny_config():
+    from selvla.model.pi0 import PI0_SIZES
+
+    return PI0_SIZES["tiny"]
+
+
+@pytest.fixture(scope="session")
+def tiny_model(tiny_config):
+    """Shared and read-only: a test that changes weights takes `fresh_model`."""
+    from selvla.model.pi0 import Pi0Model
+
+    return randomize(Pi0Model(tiny_config))
+
+
+@pytest.fixture
+def fresh_model(tiny_config):
+    """A tiny random model of the test's own, seeded apart from `tiny_model`."""
+    from selvla.model.pi0 import Pi0Model
+
+    return randomize(Pi0Model(tiny_config), seed=1)
+
+
+@pytest.fixture
+def make_observation(tiny_config):
+    """seed → an observation of BATCH samples, VIEWS views and PROMPT tokens, all valid."""
+    from selvla.model.pi0 import Pi0Observation
+
+    def make(seed: int = 0):
+        g = torch.Generator().manual_seed(seed)
+        c = tiny_config
+        return Pi0Observation(
+            images=torch.rand(BATCH, VIEWS, 3, c.image_size, c.image_size, generator=g) * 2 - 1,
+            image_masks=torch.ones(BATCH, VIEWS, dtype=torch.bool),
+            tokens=torch.randint(0, c.vocab_size, (BATCH, PROMPT), generator=g),
+            token_mask=torch.ones(BATCH, PROMPT, dtype=torch.bool),
+            state=torch.randn(BATCH, c.state_dim, generator=g),
+        )
+
+    return make
+
+
+@pytest.fixture
+def noise(tiny_config):
+    """[BATCH, H, A] standard normal."""
+    g = torch.Generator().manual_seed(1)
+    return torch.randn(BATCH, tiny_config.horizon, tiny_config.action_dim, generator=g)
