@@ -140,6 +140,11 @@ ARMS = {
         "observation history: the action executed at the previous step as an extra state input",
         train={"policy_overrides": {"previous_action": True}},
     ),
+    "ema_0.999": Arm(
+        "an exponential moving average of the weights (decay 0.999, ~1000 steps) exported "
+        "instead of the last weights (Diffusion Policy's recipe)",
+        train={"ema_decay": 0.999},
+    ),
     "delta_actions": Arm(
         "delta actions: joint targets generated relative to the current joint angles (openpi), "
         "the gripper absolute",
