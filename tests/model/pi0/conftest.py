@@ -1,11 +1,9 @@
-"""Tiny random pi0 models and observations, shared by the pi0 tests.
-
-`selvla.model.pi0` is imported inside the fixtures, so that where `transformers` is older than it
-needs the test modules' own `importorskip` skips them instead of this file failing at collection.
-"""
+"""Tiny random pi0 models and observations, shared by the pi0 tests."""
 
 import pytest
 import torch
+
+from selvla.model.pi0 import PI0_SIZES, Pi0Model, Pi0Observation
 
 BATCH = 2
 VIEWS = 2
@@ -24,7 +22,6 @@ def randomize(model, seed: int = 0):
 
 @pytest.fixture(scope="session")
 def tiny_config():
-    from selvla.model.pi0 import PI0_SIZES
 
     return PI0_SIZES["tiny"]
 
@@ -32,7 +29,6 @@ def tiny_config():
 @pytest.fixture(scope="session")
 def tiny_model(tiny_config):
     """Shared and read-only: a test that changes weights takes `fresh_model`."""
-    from selvla.model.pi0 import Pi0Model
 
     return randomize(Pi0Model(tiny_config))
 
@@ -40,7 +36,6 @@ def tiny_model(tiny_config):
 @pytest.fixture
 def fresh_model(tiny_config):
     """A tiny random model of the test's own, seeded apart from `tiny_model`."""
-    from selvla.model.pi0 import Pi0Model
 
     return randomize(Pi0Model(tiny_config), seed=1)
 
@@ -48,7 +43,6 @@ def fresh_model(tiny_config):
 @pytest.fixture
 def make_observation(tiny_config):
     """seed → an observation of BATCH samples, VIEWS views and PROMPT tokens, all valid."""
-    from selvla.model.pi0 import Pi0Observation
 
     def make(seed: int = 0):
         g = torch.Generator().manual_seed(seed)

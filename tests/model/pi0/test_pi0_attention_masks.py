@@ -3,8 +3,6 @@
 import pytest
 import torch
 
-pytest.importorskip("transformers", minversion="5.4")  # selvla.model.pi0 needs 5.4
-
 from selvla.model.pi0.attention_masks import (
     MASKED,
     additive_mask,

@@ -9,9 +9,6 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from selvla.core.errors import CheckpointError
-
-pytest.importorskip("transformers", minversion="5.4")  # selvla.model.pi0 needs 5.4
-
 from selvla.model.pi0 import (
     HUB,
     LEROBOT,

@@ -10,8 +10,6 @@ import torch
 
 from selvla.core.errors import InvalidValueError
 
-pytest.importorskip("transformers", minversion="5.4")  # selvla.model.pi0 needs 5.4
-
 
 def joint(model, obs, x_t, t):
     """(prefix out [B, P, D], suffix out [B, 1 + H, W]) of one joint pass."""

@@ -7,13 +7,10 @@ checkpoint, which these tests may not download.
 
 import dataclasses
 
+import pi0_reference
 import pytest
 import torch
 from safetensors.torch import load_file
-
-pytest.importorskip("transformers", minversion="5.4")  # selvla.model.pi0 needs 5.4
-
-import pi0_reference
 
 from selvla.model.pi0 import LEROBOT, load_pi0, save_pi0
 
