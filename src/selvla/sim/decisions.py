@@ -248,12 +248,20 @@ def stage_rows(task: str, pairs: list[tuple[Rollout, Rollout]]) -> list[dict[str
         row: dict[str, Any] = {"stage": index, "phase": phase}
         for key in ("action_mm", "action_rad", "start_mm", "goal_mm"):
             row[key] = _mean([p[index][key] for p in per_pair])
-        goal, start = row["goal_mm"], row["start_mm"]
-        row["decides"] = bool(
-            goal is not None and start is not None and goal > DEPENDS_MM and start < SAME_START_MM
-        )
+        row["decides"] = decides(row["goal_mm"], row["start_mm"])
         rows.append(row)
     return rows
+
+
+def decides(goal_mm: float | None, start_mm: float | None) -> bool:
+    """A stage decides where the paired goals differ (> `DEPENDS_MM`) from the same start
+    (< `SAME_START_MM`): only a sensor can then tell which way to go."""
+    return (
+        goal_mm is not None
+        and start_mm is not None
+        and goal_mm > DEPENDS_MM
+        and start_mm < SAME_START_MM
+    )
 
 
 def phase_summary(task: str, stages: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
