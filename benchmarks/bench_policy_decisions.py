@@ -33,8 +33,10 @@ RUNS = {
     "history_100": f"{ARMS}/history_100/runs/router_wrist_prompt",
     "steps_20k": f"{ARMS}/steps_20k/runs/router_wrist_prompt",
     "privileged history_100": "runs/competence_privileged/arms/history_100/runs/privileged",
+    "rgb_only demos_100": "runs/competence_rgb_only/arms/demos_100/runs/rgb_only",
 }
-"""Default runs: the competence arms (`selvla bench competence`) and the privileged ceiling."""
+"""Default runs: the competence arms (`selvla bench competence`), the privileged ceiling and
+the RGB-only control (`--preset privileged|rgb_only --arms ARM --root runs/competence_PRESET`)."""
 
 
 def parser() -> argparse.ArgumentParser:
@@ -88,12 +90,24 @@ def main(argv: list[str]) -> int:
         [label, *(format_rate(r[t]["decisions"]) for t in args.tasks)]
         for label, r in results.items()
     ]
-    table = format_table(header, rows)
+    print(format_table(header, rows))
+    table = "\n".join(
+        ["| " + " | ".join(header) + " |", "|---" * len(header) + "|"]
+        + ["| " + " | ".join(row) + " |" for row in rows]
+    )
     text = (
         "# Does the policy take the decision? (open loop, paired layouts)\n\n"
         f"{payload['seeds']}; a query per episode at each of the first frames of every stage "
         "that decides; correct: the chunk follows its own expert, not the twin's. 50 % = the "
-        "deciding sensor ignored.\n\n" + table + "\n"
+        "deciding sensor ignored.\n\n" + table + "\n" + _missing(missing)
     )
     atomic.write_text(project_root() / "results" / "policy_decisions.md", text)
     return 0
+
+
+def _missing(missing: dict[str, str]) -> str:
+    if not missing:
+        return ""
+    return "\nNot measured (no policy yet):\n\n" + "".join(
+        f"- {label}: {why}\n" for label, why in missing.items()
+    )
