@@ -23,6 +23,7 @@ import numpy as np
 import torch
 
 from selvla.core.constants import ENV_OBS_AGENT_POS, ENV_OBS_PIXELS
+from selvla.core.errors import InvalidValueError
 from selvla.eval.rollout import obs_to_batch
 from selvla.eval.wilson import rate_with_interval
 from selvla.model import Policy
@@ -117,13 +118,13 @@ def probe_policy(
     overall, per stage (with its phase) and per hidden value, each with a Wilson interval, and
     the mean distance (mm) of the chunks to their own and to the twin expert's actions."""
     if not queries:
-        raise ValueError(f"task {task!r}: no stage decides in these episodes")
+        raise InvalidValueError(f"task {task!r}: no stage decides in these episodes")
     config = policy.config
     generator = torch.Generator().manual_seed(seed)
     noise = torch.randn(len(queries), config.horizon, config.action_dim, generator=generator)
     chunks, _ = policy.predict_action_chunk(query_batch(queries, task_spec(task).prompt), noise)
-    own = np.array([path_mm(c, q.own) for c, q in zip(chunks.numpy(), queries, strict=True)])
-    other = np.array([path_mm(c, q.other) for c, q in zip(chunks.numpy(), queries, strict=True)])
+    pairs = zip(chunks.numpy(), queries, strict=True)
+    own, other = np.array([(path_mm(c, q.own), path_mm(c, q.other)) for c, q in pairs]).T
     correct = own < other
     phases = task_spec(task).phases
 

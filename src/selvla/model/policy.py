@@ -248,10 +248,7 @@ class Policy(nn.Module):
             )
         assert obs.actions is not None
         prefix = self.embed_prefix(obs, hard=False)
-        if cfg.delta_actions:
-            actions = self.normalizer.normalize(DELTA_ACTION, to_delta(obs.actions, obs.state))
-        else:
-            actions = self.normalizer.normalize(ACTION, obs.actions)
+        actions = self._encode_actions(obs.actions, obs.state)
         noise = torch.randn_like(actions)
         t = sample_time(len(actions), cfg.time_beta, actions.device)
         noisy, target = interpolate(actions, noise, t)
@@ -306,10 +303,21 @@ class Policy(nn.Module):
             return self.action_expert(x, t, prefix.cache, prefix.mask)
 
         actions = euler_sample(velocity, noise.to(self.device), cfg.flow_steps)
-        if cfg.delta_actions:
-            delta = self.normalizer.unnormalize(DELTA_ACTION, actions)
-            return from_delta(delta, parsed.state.to(delta.dtype)).float(), prefix.weights
-        return self.normalizer.unnormalize(ACTION, actions).float(), prefix.weights
+        return self._decode_actions(actions, parsed.state), prefix.weights
+
+    def _encode_actions(self, actions: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        """Raw action chunks [B, H, A] → what the flow generates: normalised absolute targets,
+        or for a `delta_actions` policy normalised offsets from `state` [B, A]."""
+        if self.config.delta_actions:
+            return self.normalizer.normalize(DELTA_ACTION, to_delta(actions, state))
+        return self.normalizer.normalize(ACTION, actions)
+
+    def _decode_actions(self, generated: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        """The inverse of `_encode_actions`: float32 [B, H, A] absolute targets in raw units."""
+        if self.config.delta_actions:
+            delta = self.normalizer.unnormalize(DELTA_ACTION, generated)
+            return from_delta(delta, state.to(delta.dtype)).float()
+        return self.normalizer.unnormalize(ACTION, generated).float()
 
     # ---- checkpoints -----------------------------------------------------------------------
 
