@@ -2,7 +2,8 @@
 
 Owns which seeds run and in what order: tasks one after another, seeds counting up from the
 plan's first seed per task, an episode whose expert fails any sub-task skipped (its seed is
-recorded as failed). The plan and the seeds tried live in the writer's progress file, so a rerun
+recorded as failed) unless the plan keeps failures (DAgger rollouts, where a policy acted and
+the expert only labels). The plan and the seeds tried live in the writer's progress file, so a rerun
 with the same plan continues where the last one stopped. The expert is injected, so this module
 knows only the `Episode` it returns, not the simulator.
 """
@@ -39,6 +40,9 @@ class CollectPlan:
         max_failures: give up on a task after this many failed seeds in a row.
         action_noise: DART: σ (normalised action units) of the noise the expert's executed
             joint targets get while its clean actions are recorded; 0 = clean demonstrations.
+        keep_failed: keep an episode whatever its success (DAgger: the executed actions were a
+            policy's, the recorded ones the expert's labels, and a failed rollout's labels are
+            the ones that teach recovery); False skips an episode that failed any sub-task.
     """
 
     tasks: tuple[str, ...]
@@ -46,6 +50,7 @@ class CollectPlan:
     first_seed: int = 0
     max_failures: int = 20
     action_noise: float = 0.0
+    keep_failed: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "tasks", tuple(self.tasks))
@@ -128,7 +133,7 @@ def collect(
                     action_noise=plan.action_noise,
                 )
                 record["next_seed"] = seed + 1
-                if episode.success and all(episode.success.values()):
+                if plan.keep_failed or (episode.success and all(episode.success.values())):
                     writer.state = {"plan": plan_json["plan"], "tasks": tasks_state}
                     record["collected"] += 1
                     writer.add_episode(episode)  # commits the episode and the seeds state

@@ -51,6 +51,7 @@ from selvla.core.constants import (
 from selvla.core.errors import InvalidValueError, check_name
 from selvla.sim import robot, workcell
 from selvla.sim.expert import ScriptedExpert
+from selvla.sim.recovering_expert import RecoveringExpert
 from selvla.sim.rgb import RGBCamera, RGBConfig
 from selvla.sim.tactile import TactileConfig, TactileSensor
 from selvla.sim.tasks import make_task
@@ -118,6 +119,12 @@ def check_action(action: Any) -> np.ndarray:
     return np.clip(array, _ACTION_LOW, _ACTION_HIGH)
 
 
+EXPERTS = {"scripted": ScriptedExpert, "recovering": RecoveringExpert}
+"""The experts an env can run (`WorkCellEnv(expert=...)`): the scripted one that the
+demonstrations come from, and the one that reads the world and resumes from any state
+(`selvla.sim.recovering_expert`). The first is the default everywhere."""
+
+
 def _hidden_option(options: dict[str, Any] | None) -> int | None:
     """`reset(options={"hidden_value": 0 | 1})` forces the hidden variable (for probes/tests)."""
     if not options:
@@ -143,6 +150,8 @@ class WorkCellEnv(gym.Env):
         render_mode: None or "rgb_array" (the views side by side).
         max_steps: truncation horizon; defaults to the task's `max_steps`.
         thermal, tactile, rgb: sensor models (rgb: mount error, vibration, noise).
+        expert: which expert `expert_action` runs and the phase annotation follows, a key of
+            `EXPERTS`.
     """
 
     # gymnasium declares `metadata` an instance attribute; a ClassVar would contradict it.
@@ -158,7 +167,9 @@ class WorkCellEnv(gym.Env):
         thermal: ThermalConfig | None = None,
         tactile: TactileConfig | None = None,
         rgb: RGBConfig | None = None,
+        expert: str = "scripted",
     ) -> None:
+        check_name("expert", expert, EXPERTS)
         self.task = make_task(task)
         self.task_spec = self.task.spec
         self.image_size = check_image_size(image_size)
@@ -172,7 +183,7 @@ class WorkCellEnv(gym.Env):
         self.model = workcell.build_model(self.task.objects_xml(), self.task_spec.name)
         self.data = mujoco.MjData(self.model)
         self.task.bind(self.model)
-        self.expert = ScriptedExpert(self.task)
+        self.expert = EXPERTS[expert](self.task)
         self.world_phase = WorldPhase(self.task)
         self._rgb = {view: RGBCamera(self.model, view, rgb or RGBConfig()) for view in RGB_VIEWS}
         self.thermal = ThermalSensor(thermal or ThermalConfig())

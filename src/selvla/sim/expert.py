@@ -130,19 +130,17 @@ class ScriptedExpert:
     def _waypoint(self) -> tuple[np.ndarray, float]:
         progress = min_jerk((self.k + 1) / self.duration)
         total = self._cumulative[-1]
-        if total <= 1e-9:
-            position = self._path[-1]
-        else:
-            distance = progress * total
-            segment = int(np.searchsorted(self._cumulative, distance, side="right") - 1)
-            segment = min(segment, len(self._path) - 2)
-            length = self._cumulative[segment + 1] - self._cumulative[segment]
-            fraction = 0.0 if length <= 0 else (distance - self._cumulative[segment]) / length
-            position = self._path[segment] + fraction * (
-                self._path[segment + 1] - self._path[segment]
-            )
+        position = self._path[-1] if total <= 1e-9 else self._path_point(progress * total)
         yaw = self.start_yaw + progress * (self.goal_yaw - self.start_yaw)
         return position, yaw
+
+    def _path_point(self, distance: float) -> np.ndarray:
+        """float64[3]: the point `distance` (m) along the stage's path from its start."""
+        segment = int(np.searchsorted(self._cumulative, distance, side="right") - 1)
+        segment = min(segment, len(self._path) - 2)
+        length = self._cumulative[segment + 1] - self._cumulative[segment]
+        fraction = 0.0 if length <= 0 else (distance - self._cumulative[segment]) / length
+        return self._path[segment] + fraction * (self._path[segment + 1] - self._path[segment])
 
     def action(self) -> np.ndarray:
         """float32[7]: 6 target joint angles (rad) + gripper command for the current step."""

@@ -1,9 +1,14 @@
 """`run_expert`: one scripted demonstration recorded frame by frame as an `Episode`.
 
 Owns the recording loop (frame t = the observation the expert acted on, its action, phase,
-oracle labels and the task's hidden variable, which only the skill-ceiling preset reads).
-Knows nothing of how datasets are stored.
+oracle labels and the task's hidden variable, which only the skill-ceiling preset reads), and
+what the env executes: the expert's action, the same with noise (DART), or another actor's
+action while the expert's is recorded as the label (DAgger). Knows nothing of how datasets are
+stored, nor of policies (an actor is any callable).
 """
+
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -20,6 +25,11 @@ from selvla.core.episode import Episode
 from selvla.sim.env import WorkCellEnv
 from selvla.sim.joint_noise import JointNoise
 
+Actor = Callable[[dict[str, Any], np.ndarray], np.ndarray]
+"""`actor(observation, expert_action) -> executed action`: the env's observation of this step
+(`ENV_OBS_PIXELS`, `ENV_OBS_AGENT_POS`) and the expert's float32[7] action in it → the float[7]
+action the env executes. Called once per step, in order, after the env's reset."""
+
 
 def run_expert(
     task: str,
@@ -28,12 +38,15 @@ def run_expert(
     views: tuple[str, ...] = VIEWS,
     env: WorkCellEnv | None = None,
     action_noise: JointNoise | None = None,
+    actor: Actor | None = None,
 ) -> Episode:
     """Roll out the scripted expert on `task` from `seed` until success or truncation.
 
     With `action_noise` (DART), the env executes the perturbed action while the episode records
     the expert's clean one: frame t's state is where the noise led, its action the expert's
-    correction from there.
+    correction from there. With `actor` (DAgger), the env executes the actor's action and the
+    episode records the expert's action in the state the actor led to; the env's expert should
+    then be one that reads the world (`WorkCellEnv(expert="recovering")`).
 
     Args:
         task: a task name.
@@ -42,6 +55,8 @@ def run_expert(
         views: views to record (empty: no images, fast).
         env: an env to reuse (its task, size and views win); built and closed here if None.
         action_noise: noise on the executed joint targets; None executes the clean actions.
+        actor: what the env executes instead of the expert's action; at most one of
+            `action_noise` and `actor`.
     Returns:
         Episode with T frames: images view → uint8[T, H, W, 3], state/action float32[T, 7],
         phase int64[T], camera_labels {"oracle": float32[T, 3]}, privileged float32[T, 1] (the
@@ -62,7 +77,10 @@ def run_expert(
             phase.append(info[INFO_PHASE_INDEX])
             oracle.append(info[INFO_ORACLE_CAMERAS])
             hidden.append(info[INFO_HIDDEN_VALUE])
-            executed = command if action_noise is None else action_noise(command)
+            if actor is not None:
+                executed = actor(observation, command)
+            else:
+                executed = command if action_noise is None else action_noise(command)
             observation, _, terminated, truncated, info = env.step(executed)
             if terminated or truncated:
                 break

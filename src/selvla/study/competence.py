@@ -26,6 +26,7 @@ from selvla.eval.rollout import EVAL_SEED_START, VALIDATION_SEED_START
 from selvla.sim import TASK_NAMES
 from selvla.study.pipeline import Pipeline, PipelineConfig
 from selvla.study.report import preset_summary, trial_scores
+from selvla.train.trainer import POLICY_DIR
 
 
 @dataclass(frozen=True)
@@ -89,6 +90,9 @@ class Arm:
         curve_every: evaluate the run's exported policies every this many steps, the
             success-vs-steps curve the checkpoint is chosen from (a multiple of the recipe's
             `export_every`); 0 = the final policy only.
+        dagger_from: one DAgger round (`PipelineConfig.dagger_policy`) with the final policy of
+            this arm's run driving the rollouts; None = demonstrations only.
+        dagger_episodes: rollouts per task of that round.
     """
 
     about: str
@@ -98,14 +102,21 @@ class Arm:
     codec: str | None = None
     action_noise: float | None = None
     curve_every: int = 0
+    dagger_from: str | None = None
+    dagger_episodes: int = 50
 
     def data(self, recipe: "Recipe") -> tuple[int, str, float]:
-        """(demonstrations per task, codec, DART σ) of this arm's dataset."""
+        """(demonstrations per task, codec, DART σ) of this arm's demonstrations."""
         return (
             self.episodes_per_task or recipe.episodes_per_task,
             self.codec or recipe.codec,
             recipe.action_noise if self.action_noise is None else self.action_noise,
         )
+
+    def trained_on(self, recipe: "Recipe") -> tuple[Any, ...]:
+        """What this arm's policy is trained on: its demonstrations and DAgger round."""
+        dagger = None if self.dagger_from is None else (self.dagger_from, self.dagger_episodes)
+        return (*self.data(recipe), dagger)
 
 
 BASELINE_ARM = "recipe"
@@ -160,9 +171,16 @@ ARMS = {
         "the tool) on the executed joint targets, labelled with the expert's clean actions",
         action_noise=0.05,
     ),
+    "dagger_100": Arm(
+        "one DAgger round on demos_100: 50 rollouts per task of demos_100's policy, every state "
+        "labelled by the recovering expert, added to its 100 demonstrations (trained afresh)",
+        episodes_per_task=100,
+        dagger_from="demos_100",
+    ),
 }
 """The levers measured; each changes one thing of the recipe, except `history_100`, which
-combines two that were measured alone."""
+combines two that were measured alone, and `dagger_100`, a round on top of `demos_100` (compare
+it with `demos_100` as well as with the recipe)."""
 
 
 @dataclass(frozen=True)
@@ -195,6 +213,11 @@ def arm_setups(
     for name in names:
         arm = ARMS[check_name("arm", name, ARMS)]
         episodes, codec, noise = arm.data(recipe)
+        dagger_policy = (
+            None
+            if arm.dagger_from is None
+            else root / "arms" / owners[arm.dagger_from] / "runs" / recipe.preset / POLICY_DIR
+        )
         config = PipelineConfig(
             root=root / ("test" if test else "arms") / name,
             tasks=tasks,
@@ -210,6 +233,8 @@ def arm_setups(
             action_noise=noise,
             data_dir=root / "data" / (f"{episodes}_{codec}" + (f"_dart{noise:g}" if noise else "")),
             runs_dir=root / "arms" / owners[name] / "runs",
+            dagger_policy=dagger_policy,
+            dagger_episodes=arm.dagger_episodes,
             max_steps=recipe.max_steps,
             progress=progress,
         )
@@ -223,7 +248,7 @@ def _run_owners(recipe: Recipe) -> dict[str, str]:
     first_with: dict[str, str] = {}
     owners = {}
     for name, arm in ARMS.items():
-        key = repr((arm.data(recipe), sorted(_merged(recipe.train, arm.train).items())))
+        key = repr((arm.trained_on(recipe), sorted(_merged(recipe.train, arm.train).items())))
         owners[name] = first_with.setdefault(key, name)
     return owners
 
@@ -239,13 +264,17 @@ def _merged(base: dict[str, Any], change: dict[str, Any]) -> dict[str, Any]:
 def run_arms(setups: list[ArmSetup]) -> dict[str, dict[str, Any]]:
     """Collect, train (arms that own their run) and evaluate every arm; {arm: {task: summary}}.
 
-    Datasets are collected first, then runs trained, then arms evaluated, so that an arm that
-    evaluates another's run finds it trained when both are in `setups`."""
+    Datasets are collected first, then runs trained (those of DAgger arms last, after the runs
+    whose policies drive their rollouts), then arms evaluated, so that an arm that evaluates
+    another's run finds it trained when both are in `setups`. A DAgger arm whose driving arm is
+    not in `setups` needs that arm trained before."""
     for setup in setups:
         setup.pipeline.claim()
         setup.pipeline.collect()
-    for setup in setups:
+    dagger_last = sorted(setups, key=lambda s: s.pipeline.config.dagger_policy is not None)
+    for setup in dagger_last:
         if setup.trains:
+            setup.pipeline.dagger()
             setup.pipeline.train(setup.pipeline.config.presets[0])
     results = {}
     for setup in setups:

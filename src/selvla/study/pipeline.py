@@ -6,6 +6,9 @@ Owns the work-folder layout and the stage markers:
 
     ROOT/data/                         the collected dataset (its own resume: `collect`), or
                                        `data_dir` when pipelines share one
+    ROOT/dagger_rollouts/, dagger_data/  with `dagger_policy`: that policy's rollouts labelled
+                                       by the recovering expert, and the demonstrations and
+                                       rollouts merged (what is trained on then)
     ROOT/heldout/                      demonstrations on unseen layouts (open-loop probe)
     ROOT/runs/<preset>/                training run folders (their own resume: `--resume`), or
                                        `runs_dir`/<preset> when pipelines share them
@@ -31,8 +34,10 @@ from selvla.core.errors import InvalidValueError, check_name
 from selvla.data.collect import CollectPlan, collect
 from selvla.data.dataset import Dataset
 from selvla.data.layout import check_codec
+from selvla.data.merge import merge
 from selvla.data.sim_expert import SimExpert
 from selvla.data.writer import WriterConfig
+from selvla.eval.dagger import DAGGER_FIRST_SEED, DaggerExpert
 from selvla.eval.evaluator import evaluate_run
 from selvla.eval.offline import HELDOUT_SEED_START, action_error_by_phase
 from selvla.eval.rollout import EVAL_SEED_START, RolloutConfig
@@ -75,6 +80,11 @@ class PipelineConfig:
             in what they train share one (the competence arms).
         runs_dir: the folder of the training runs; None = ROOT/runs. Pipelines that differ only
             in how they evaluate share one (train in one of them only).
+        dagger_policy: a trained policy's folder (`<run>/policy`): one DAgger round before
+            training. The policy drives `dagger_episodes` rollouts per task (layouts from
+            `DAGGER_FIRST_SEED`), the recovering expert labels every state, and the preset
+            trains on the demonstrations and the rollouts together. None = demonstrations only.
+        dagger_episodes: rollouts per task of the DAgger round.
         progress: show progress bars.
     """
 
@@ -95,6 +105,8 @@ class PipelineConfig:
     action_noise: float = 0.0
     data_dir: Path | None = None
     runs_dir: Path | None = None
+    dagger_policy: Path | None = None
+    dagger_episodes: int = 50
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -110,8 +122,8 @@ class PipelineConfig:
                 )
         if not 0 <= self.action_noise < 1:
             raise InvalidValueError(f"action_noise must be in [0, 1), got {self.action_noise}")
-        if self.episodes_per_task < 1 or self.trials < 1:
-            raise InvalidValueError("episodes_per_task and trials must be >= 1")
+        if self.episodes_per_task < 1 or self.trials < 1 or self.dagger_episodes < 1:
+            raise InvalidValueError("episodes_per_task, trials and dagger_episodes must be >= 1")
         check_codec(self.codec)
         # Refuse a bad coefficient now, not after every preset has trained.
         RolloutConfig(execute_steps=self.execute_steps, temporal_ensemble=self.temporal_ensemble)
@@ -129,6 +141,10 @@ class Pipeline:
         self.root = Path(config.root)
         self.data = self.root / "data" if config.data_dir is None else Path(config.data_dir)
         self.heldout = self.root / "heldout"
+        self.dagger_rollouts = self.root / "dagger_rollouts"
+        self.train_data = self.data if config.dagger_policy is None else self.root / "dagger_data"
+        """What the presets train on: the demonstrations, or with a DAgger round the
+        demonstrations and its rollouts merged."""
 
     def claim(self) -> None:
         """Record this config in ROOT/pipeline.json, or refuse a folder made with another one:
@@ -167,6 +183,8 @@ class Pipeline:
             described["temporal_ensemble"] = c.temporal_ensemble
         if c.action_noise:
             described["action_noise"] = c.action_noise
+        if c.dagger_policy is not None:
+            described["dagger"] = {"policy": str(c.dagger_policy), "episodes": c.dagger_episodes}
         return described
 
     def stage(self, name: str, work: Callable[[], Any]) -> dict[str, Any]:
@@ -280,6 +298,41 @@ class Pipeline:
             "label_rule": label_rule_id(tasks),
         }
 
+    def dagger(self) -> dict[str, Any]:
+        """The DAgger round of `dagger_policy` (its rollouts, then the merge), as two stages;
+        {} without one. The demonstrations must be collected first."""
+        config = self.config
+        driver = config.dagger_policy
+        if driver is None:
+            return {}
+        size = config.image_size
+        writer = WriterConfig(image_size=(size, size), codec=config.codec)
+
+        def rollouts() -> dict[str, Any]:
+            policy = Policy.from_pretrained(driver).eval()
+            expert = DaggerExpert(policy, execute_steps=config.execute_steps)
+            plan = CollectPlan(
+                config.tasks, config.dagger_episodes, DAGGER_FIRST_SEED, keep_failed=True
+            )
+            try:
+                report = collect(
+                    self.dagger_rollouts, plan, expert, writer, progress=config.progress
+                )
+            finally:
+                expert.close()
+            return {"episodes": report.episodes, "frames": report.frames}
+
+        done = self.stage("dagger_rollouts", rollouts)
+        merged = self.stage(
+            "dagger_merge",
+            lambda: {
+                "episodes": merge(
+                    self.train_data, [self.data, self.dagger_rollouts], writer, config.progress
+                )
+            },
+        )
+        return {"rollouts": done["result"], "merged": merged["result"]}
+
     def perturb_labels(self, flip: float = 0.1, shift_s: float = 0.5) -> dict[str, Any]:
         """Add the `noisy` label source (oracle labels with flipped bits and shifted phase
         boundaries) for the labeling study, through the labeling part's `perturb_source`."""
@@ -300,7 +353,7 @@ class Pipeline:
             config = train_config(preset, **self.config.train_overrides)
             result = train(
                 config,
-                self.data,
+                self.train_data,
                 run,
                 resume=latest(run) is not None,
                 progress=self.config.progress,
@@ -353,6 +406,7 @@ class Pipeline:
         every preset; returns {preset: {task: summary}}."""
         self.claim()
         self.collect()
+        self.dagger()
         out: dict[str, dict[str, Any]] = {}
         for preset in self.config.presets:
             self.train(preset)

@@ -6,7 +6,7 @@ objects, its randomised layout, its success predicates and its expert plan; it k
 rendering, Gymnasium or datasets.
 """
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -28,6 +28,13 @@ PICK_AND_PLACE_PHASES = (
     "releasing",
 )
 """The phases of moving one object; tasks that move two objects in turn repeat them."""
+
+SEGMENT = len(PICK_AND_PLACE_PHASES)
+"""Stages of a pick-and-place plan per object: one per phase of `PICK_AND_PLACE_PHASES`."""
+_GRASPING, _LIFTING, _TRANSPORTING, _PLACING = (
+    PICK_AND_PLACE_PHASES.index(phase)
+    for phase in ("grasping", "lifting", "transporting", "placing")
+)
 
 
 @dataclass(frozen=True)
@@ -192,6 +199,86 @@ class Task:
         """The expert's stages, in order; goals read the state lazily when a stage starts."""
         raise NotImplementedError
 
+    def resume(self, model: mujoco.MjModel, data: mujoco.MjData, index: int, strayed: bool) -> int:
+        """The stage of `plan()` the world state calls for while the expert is in stage
+        `index`: `index` itself unless the world contradicts it (an object dropped, a grip lost,
+        work already done). `strayed`: the tool is off the expert's path, so another actor moved
+        it and may have done work the expert did not. Only the recovering expert asks
+        (`selvla.sim.recovering_expert`); a task that knows no world progress keeps `index`."""
+        return index
+
+
+@dataclass(frozen=True)
+class Carried:
+    """What the world shows of one object of a pick-and-place plan (`carried`)."""
+
+    placed: bool
+    """It is already where it belongs (its sub-task holds)."""
+    held: bool
+    """Both fingers touch it."""
+    lifted: bool
+    """It is more than LIFTED_M above where it rested."""
+    over_destination: bool
+    """It is within DESTINATION_M of its destination, horizontally."""
+
+
+LIFTED_M = 0.04
+"""An object this far (m) above its resting height is off the table."""
+
+DESTINATION_M = 0.03
+"""An object this close (m, horizontally) to where it goes is over its destination."""
+
+
+def carried(
+    data: mujoco.MjData,
+    body: str,
+    geoms: set[int],
+    fingers: tuple[set[int], set[int]],
+    rest_z: float,
+    destination: ArrayLike,
+    placed: bool,
+) -> Carried:
+    """`Carried` of `body` (its `geoms`), which rests with its centre at `rest_z` (m) and goes
+    to `destination` (x, y)."""
+    position = data.body(body).xpos
+    offset = np.asarray(position[:2]) - np.asarray(destination)[:2]
+    return Carried(
+        placed=placed,
+        held=gripped(data, geoms, fingers),
+        lifted=bool(position[2] > rest_z + LIFTED_M),
+        over_destination=bool(np.linalg.norm(offset) < DESTINATION_M),
+    )
+
+
+def resume_pick_and_place(index: int, objects: Sequence[Carried], strayed: bool) -> int:
+    """The stage a pick-and-place plan (one `SEGMENT` of stages per object, objects in order)
+    should be in, from the expert's stage `index` and what the world shows of each object.
+
+    - Before placing an object that is already placed (the policy did it), go on to the next
+      object not yet placed.
+    - Lifting, transporting or placing an object the fingers do not hold (dropped, or never
+      grasped): approach it again, wherever it lies now.
+    - Approaching or adjusting to an object the fingers already hold: lift it.
+    - With the tool `strayed` from the expert's path (another actor drove it there), work the
+      actor did is read too: a held object already lifted is transported, one already over its
+      destination is placed. (The expert's own lift and transport never trigger these.)
+    """
+    segment, offset = divmod(index, SEGMENT)
+    here = objects[segment]
+    if here.placed and offset < _PLACING:
+        later = [s for s in range(segment + 1, len(objects)) if not objects[s].placed]
+        return later[0] * SEGMENT if later else index
+    if _LIFTING <= offset <= _PLACING and not here.held:
+        return segment * SEGMENT
+    if offset < _GRASPING and here.held:
+        return segment * SEGMENT + _LIFTING
+    if strayed and here.held and _LIFTING <= offset < _PLACING:
+        if here.over_destination:
+            return segment * SEGMENT + _PLACING
+        if offset == _LIFTING and here.lifted:
+            return segment * SEGMENT + _TRANSPORTING
+    return index
+
 
 def draw_hidden(rng: np.random.Generator, forced: int | None) -> int:
     """The episode's hidden variable: drawn from `rng` (always, so that forcing it keeps the
@@ -236,7 +323,18 @@ def touching(data: mujoco.MjData, geoms_a: set[int], geoms_b: set[int]) -> bool:
 
 def finger_geoms(model: mujoco.MjModel) -> set[int]:
     """Ids of the finger geoms (what holds an object)."""
-    return body_geoms(model, "finger_left") | body_geoms(model, "finger_right")
+    left, right = finger_pair(model)
+    return left | right
+
+
+def finger_pair(model: mujoco.MjModel) -> tuple[set[int], set[int]]:
+    """Ids of the left finger's geoms and of the right finger's."""
+    return body_geoms(model, "finger_left"), body_geoms(model, "finger_right")
+
+
+def gripped(data: mujoco.MjData, geoms: set[int], fingers: tuple[set[int], set[int]]) -> bool:
+    """Whether both fingers of `fingers` (`finger_pair`) touch one of `geoms`."""
+    return all(touching(data, finger, geoms) for finger in fingers)
 
 
 def in_box(point: ArrayLike, center: ArrayLike, half: ArrayLike) -> bool:

@@ -16,10 +16,13 @@ from selvla.sim.tasks.base import (
     TaskSpec,
     body_geoms,
     body_yaw,
+    carried,
     draw_hidden,
     finger_geoms,
+    finger_pair,
     in_box,
     open_box_xml,
+    resume_pick_and_place,
     set_free_pose,
     touching,
 )
@@ -110,6 +113,7 @@ class BatterySorting(Task):
     def bind(self, model: mujoco.MjModel) -> None:
         self._battery_geoms = {name: body_geoms(model, name) for name in BATTERIES}
         self._fingers = finger_geoms(model)
+        self._finger_pair = finger_pair(model)
 
     def initialize_episode(
         self,
@@ -148,6 +152,23 @@ class BatterySorting(Task):
             "normal_battery_on_conveyor": on_belt and self._resting(data, self.normal),
             "hot_battery_in_bin": in_bin and self._resting(data, self.hot),
         }
+
+    def resume(self, model: mujoco.MjModel, data: mujoco.MjData, index: int, strayed: bool) -> int:
+        success = self.subtask_success(model, data)
+        subtask = {self.normal: "normal_battery_on_conveyor", self.hot: "hot_battery_in_bin"}
+        objects = [
+            carried(
+                data,
+                name,
+                self._battery_geoms[name],
+                self._finger_pair,
+                HALF[2],
+                CONVEYOR if name == self.normal else BIN,
+                success[subtask[name]],
+            )
+            for name in BATTERIES
+        ]
+        return resume_pick_and_place(index, objects, strayed)
 
     def plan(self) -> list[Stage]:
         stages: list[Stage] = []

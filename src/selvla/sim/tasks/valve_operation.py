@@ -26,6 +26,8 @@ from selvla.sim.tasks.base import (
     body_geoms,
     body_yaw,
     draw_hidden,
+    finger_pair,
+    gripped,
     touching,
 )
 
@@ -69,6 +71,9 @@ EXPERT_PRESS = 0.014
 millimetres high. Pushed by the arm's position servo, the soft travel limit yields to ~11.8 mm."""
 HOLD_STEPS = 20
 """Control steps (1.3 s) the button must stay pressed to count as held."""
+
+_ADJUSTING, _GRASPING, _ROTATING, _RELEASING = range(1, 5)
+"""Indices of those stages in `ValveOperation.plan()`."""
 
 SPEC = TaskSpec(
     name="valve_operation",
@@ -154,7 +159,7 @@ class ValveOperation(Task):
         self._hose = {name: model.geom(f"{name}_hose").id for name in VALVES}
         self._fitting = {name: model.geom(f"{name}_fitting").id for name in VALVES}
         self._lever_geoms = {name: body_geoms(model, f"{name}_lever") for name in VALVES}
-        self._fingers = (body_geoms(model, "finger_left"), body_geoms(model, "finger_right"))
+        self._fingers = finger_pair(model)
 
     def initialize_episode(
         self,
@@ -240,6 +245,19 @@ class ValveOperation(Task):
         body = data.body(f"{name}_lever")
         xmat = body.xmat.reshape(3, 3)
         return [*body.xpos[:2], LEVER_Z], float(math.atan2(xmat[1, 0], xmat[0, 0]))
+
+    def resume(self, model: mujoco.MjModel, data: mujoco.MjData, index: int, strayed: bool) -> int:
+        """Before the turn, a hot valve already open (the policy turned it) skips to releasing,
+        and a hot lever already gripped to the turn; during the turn, a grip lost before the
+        valve opened goes back to adjusting onto the lever (as it lies now) to grasp again."""
+        opened = self.happened("hot_valve_open") or self._opened(data, self.hot)
+        if index < _ROTATING and opened:
+            return _RELEASING
+        if index < _GRASPING and gripped(data, self._lever_geoms[self.hot], self._fingers):
+            return _ROTATING
+        if index == _ROTATING and not opened and not self._held_before[self.hot]:
+            return _ADJUSTING
+        return index
 
     def plan(self) -> list[Stage]:
         def inspect(model, data):

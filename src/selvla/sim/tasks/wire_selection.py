@@ -19,10 +19,13 @@ from selvla.sim.tasks.base import (
     TaskSpec,
     body_geoms,
     body_yaw,
+    carried,
     draw_hidden,
     finger_geoms,
+    finger_pair,
     in_box,
     open_box_xml,
+    resume_pick_and_place,
     set_free_pose,
     touching,
 )
@@ -120,6 +123,7 @@ class WireSelection(Task):
         # The collision capsule of each wire is its first geom.
         self._capsule = {name: min(self._wire_geoms[name]) for name in WIRES}
         self._fingers = finger_geoms(model)
+        self._finger_pair = finger_pair(model)
 
     def initialize_episode(
         self,
@@ -156,6 +160,22 @@ class WireSelection(Task):
             )
             done[subtask] = inside and not touching(data, self._wire_geoms[name], self._fingers)
         return done
+
+    def resume(self, model: mujoco.MjModel, data: mujoco.MjData, index: int, strayed: bool) -> int:
+        success = self.subtask_success(model, data)
+        objects = [
+            carried(
+                data,
+                name,
+                self._wire_geoms[name],
+                self._finger_pair,
+                RAIL_TOP + RADIUS_THICK,
+                self._bin_of(name),
+                success[subtask],
+            )
+            for name, subtask in zip(WIRES, self.spec.subtasks, strict=True)
+        ]
+        return resume_pick_and_place(index, objects, strayed)
 
     def plan(self) -> list[Stage]:
         stages: list[Stage] = []

@@ -1,0 +1,116 @@
+"""DAgger data: a trained policy drives the work cell, the recovering expert labels every state.
+
+One DAgger round (Ross et al. 2011) collects the states a policy visits and labels each with what
+the expert would do there; the policy is then trained again on its demonstrations and these. The
+scripted expert cannot label such states (it plans from its own commands, by a clock); the
+recovering expert (`selvla.sim.recovering_expert`) reads the world and resumes from whatever the
+policy did, so it is the labeller here.
+
+`DaggerExpert` is a collection `Expert` (`selvla.data.collect`): `expert(task, seed, ...)` runs
+one episode on layout `seed` with the policy's actions executed (receding horizon, as the
+evaluator runs it) and returns it as an `Episode` whose actions are the expert's labels. The
+episode's `success` is the policy's; collect such episodes with `CollectPlan(keep_failed=True)`,
+since a failed rollout's labels are the most useful ones.
+
+Knows the policy only as an `InferencePolicy`.
+"""
+
+from collections.abc import Sequence
+from typing import Any, cast
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from selvla.core.constants import ENV_OBS_AGENT_POS, VIEWS
+from selvla.core.episode import Episode
+from selvla.core.errors import InvalidValueError
+from selvla.core.inference import InferencePolicy
+from selvla.eval.rollout import RecedingHorizon, obs_to_batch
+from selvla.sim import WorkCellEnv, make_env, run_expert
+
+DAGGER_FIRST_SEED = 20_000
+"""Layouts of DAgger rollouts count up from here per task: training seeds, apart from the
+demonstrations (0..), the tolerance sweep (50000..), the test (100000..), the open-loop probe's
+held-out demonstrations (200000..) and the validation seeds (300000..)."""
+
+
+class DaggerExpert:
+    """`expert(task, seed, image_size=64, views=..., action_noise=0.0) -> Episode`: `policy`
+    acts, the recovering expert labels.
+
+    Args:
+        policy: the policy whose states are labelled; it must read `views` at the image size
+            asked for.
+        execute_steps: actions of each predicted chunk executed before the policy is queried
+            again (the evaluator's receding horizon).
+    """
+
+    def __init__(self, policy: InferencePolicy, execute_steps: int = 8) -> None:
+        if execute_steps < 1:
+            raise InvalidValueError(f"DAgger execute_steps={execute_steps}: expected >= 1")
+        self.policy, self.execute_steps = policy, int(execute_steps)
+        self._env: WorkCellEnv | None = None
+        self._key: tuple[Any, ...] | None = None
+
+    def __call__(
+        self,
+        task: str,
+        seed: int,
+        image_size: int = 64,
+        views: Sequence[str] = VIEWS,
+        action_noise: float = 0.0,
+    ) -> Episode:
+        if action_noise:
+            raise InvalidValueError(
+                f"DAgger rollouts take no action noise (got {action_noise}): the policy's own "
+                "errors are what they collect"
+            )
+        views = tuple(views)
+        key = (task, image_size, views)
+        if key != self._key:
+            self.close()
+            env = make_env(task, image_size=image_size, views=views, expert="recovering")
+            self._env, self._key = cast(WorkCellEnv, env.unwrapped), key
+        assert self._env is not None
+        self.policy.reset()
+        return run_expert(task, seed, env=self._env, actor=self._actor(self._env, views))
+
+    def _actor(self, env: WorkCellEnv, views: tuple[str, ...]) -> Any:
+        """One episode's actor: the policy's chunks, `execute_steps` actions of each, clipped to
+        the action space as the evaluator clips them."""
+        queue = RecedingHorizon(self.execute_steps)
+        space = cast(gym.spaces.Box, env.action_space)
+        low, high = space.low, space.high
+        previous: list[np.ndarray] = []  # the action executed last (the state before the first)
+
+        def act(observation: dict[str, Any], label: np.ndarray) -> np.ndarray:
+            if not previous:
+                previous.append(np.asarray(observation[ENV_OBS_AGENT_POS], dtype=np.float32))
+            if queue.due(0):
+                batched = {
+                    key: {v: np.asarray(x)[None] for v, x in value.items()}
+                    if isinstance(value, dict)
+                    else np.asarray(value)[None]
+                    for key, value in observation.items()
+                }
+                batch = obs_to_batch(
+                    batched,
+                    [0],
+                    [env.task_spec.prompt],
+                    views,
+                    hidden=np.array([env.hidden_value], dtype=np.float32),
+                    previous=previous[0][None],
+                )
+                with torch.no_grad():
+                    actions, _ = self.policy.predict_action_chunk(batch)
+                queue.add(0, actions[0].detach().cpu().numpy().astype(np.float32))
+            previous[0] = np.clip(queue.action(0), low, high).astype(np.float32)
+            return previous[0]
+
+        return act
+
+    def close(self) -> None:
+        if self._env is not None:
+            self._env.close()
+            self._env, self._key = None, None

@@ -1,0 +1,123 @@
+"""The recovering expert: the scripted expert made to read the arm's state and the world's.
+
+`ScriptedExpert` plans from its own previous command and advances its stages by a clock, so it
+cannot label a state that another actor (a policy, noise) led to: its waypoints run ahead of a
+slow tool, a move that never arrives ends by timeout and the gripper closes on nothing, and a
+dropped object is never picked up again. DAgger needs a label for every state a policy visits
+(`selvla.eval.dagger`), so the `RecoveringExpert` changes four things:
+
+- **Progress read from the world.** After every step it asks the task which stage the world calls
+  for (`Task.resume`: what the fingers hold, whether an object is already lifted, over its
+  destination or placed, the valve's grip and hinge). When the answer differs from its own stage
+  for `CONFIRM_STEPS` steps in a row (a grasp detector's debounce), it jumps there: a dropped
+  battery is approached and grasped again, a slipped lever is grasped again, a battery the policy
+  already carries is carried on.
+- **A move ends when the tool arrives**: within the expert's tolerance, or within `NEAR_M`
+  once the move is overdue; never by the clock alone, far from its goal, so the gripper does
+  not close on nothing, and until the tool is near the label keeps saying where to go.
+- **Plans from where the tool is.** After a jump, and whenever the tool strays more than
+  `REPLAN_M` from the waypoint the expert commanded at the previous step, the stage is planned
+  afresh from the measured tool pose (the IK warm-started from the measured joint angles).
+- **Such a plan moves at cruise speed from its first step** (the expert's tool speed along the
+  path, the yaw at its yaw rate), so a label in a strayed state says "head for the goal", not
+  the minimum-jerk profile's near-standstill start.
+
+On its own clean rollouts none of this fires: its tracking lag peaks at ~21 mm under REPLAN_M,
+no world check contradicts it, no move outlasts its timeout. A test checks that it then acts
+exactly as `ScriptedExpert` does, so it could record the same demonstrations.
+
+Knows nothing of rendering, datasets or policies; the task supplies the plan and `resume`.
+"""
+
+import math
+
+import mujoco
+import numpy as np
+
+from selvla.core.constants import FPS
+from selvla.sim import robot
+from selvla.sim.expert import ScriptedExpert, tool_yaw
+
+CONFIRM_STEPS = 3
+"""Control steps (0.2 s) the world must call for another stage before the expert jumps there."""
+
+NEAR_M = 0.025
+"""An overdue move ends once the tool is this close (m) to its goal: noise or a policy that
+never settles within the expert's 8 mm still gets on with the task."""
+
+REPLAN_M = 0.04
+"""The tool has strayed once it is this far (m) from the waypoint commanded at the previous
+step: about twice the expert's own worst tracking lag (21 mm at full speed, measured over the
+moves of 3 episodes per task), so the expert's own motion never counts as straying."""
+
+
+class RecoveringExpert(ScriptedExpert):
+    """`ScriptedExpert` that resumes its plan from the world state (same arguments)."""
+
+    def reset(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        self._cruise = False
+        self._commanded: np.ndarray | None = None
+        self._wanted, self._streak = 0, 0
+        super().reset(model, data)
+
+    def _start_stage(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        super()._start_stage(model, data)
+        self._cruise = False
+        self._commanded = None
+
+    def _stage_done(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
+        stage = self.stage
+        if stage.goal is None or stage.until is not None:
+            return super()._stage_done(model, data)
+        error = float(np.linalg.norm(data.site(robot.TCP_SITE).xpos - self.goal_pos))
+        overdue = self.k >= self.duration + self.timeout
+        return self.k >= self.duration + 1 and (
+            error < self.tolerance or (overdue and error < NEAR_M)
+        )
+
+    def observe(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        """Advance the stage machine after one control step; then jump to the stage the world
+        calls for once it has called for it CONFIRM_STEPS steps in a row, or plan the stage
+        afresh from the tool if the tool strayed."""
+        strayed = self._strayed(data)
+        super().observe(model, data)
+        wanted = self.task.resume(model, data, self.index, strayed)
+        if wanted == self.index:
+            self._streak = 0
+        else:
+            self._streak = self._streak + 1 if wanted == self._wanted else 1
+        self._wanted = wanted
+        if self._streak >= CONFIRM_STEPS:
+            self.index, self._streak = wanted, 0
+            self._plan_from_tool(model, data)
+        elif strayed and not self.stage.turn:  # a turn planned afresh would turn again
+            self._plan_from_tool(model, data)
+
+    def _strayed(self, data: mujoco.MjData) -> bool:
+        """Whether the tool is farther than REPLAN_M from the waypoint of the previous step."""
+        if self._commanded is None:
+            return False
+        return bool(np.linalg.norm(data.site(robot.TCP_SITE).xpos - self._commanded) > REPLAN_M)
+
+    def _plan_from_tool(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        self.goal_pos = data.site(robot.TCP_SITE).xpos.copy()
+        self.goal_yaw = tool_yaw(data)
+        assert self._arm_qpos is not None
+        self.q_command = data.qpos[self._arm_qpos].copy()
+        self._start_stage(model, data)
+        self._cruise = True
+
+    def _waypoint(self) -> tuple[np.ndarray, float]:
+        if not self._cruise:
+            return super()._waypoint()
+        position = self._path_point(min((self.k + 1) * self.speed / FPS, self._cumulative[-1]))
+        turn = self.goal_yaw - self.start_yaw
+        yaw_step = (self.k + 1) * self.yaw_speed / FPS
+        yaw = self.start_yaw + math.copysign(min(yaw_step, abs(turn)), turn)
+        return position, yaw
+
+    def action(self) -> np.ndarray:
+        """float32[7]: 6 target joint angles (rad) + gripper command for the current step."""
+        action = super().action()
+        self._commanded = self._waypoint()[0].copy()
+        return action
