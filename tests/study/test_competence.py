@@ -89,3 +89,17 @@ def test_every_arm_makes_a_valid_training_config(tmp_path):
     chunk = next(s for s in setups if s.name == "chunk_32").pipeline.config
     assert chunk.train_overrides["horizon"] == 32
     assert chunk.execute_steps == 16
+
+
+def test_a_dagger_arm_trains_its_own_run_on_the_rollouts_of_the_arm_it_names(tmp_path):
+    names = ["dagger_100", "demos_100"]
+    setups = {
+        s.name: s for s in competence.arm_setups(tmp_path, names, competence.Recipe(), 2, TASKS)
+    }
+    dagger, base = setups["dagger_100"], setups["demos_100"]
+    preset = competence.Recipe().preset
+    assert dagger.pipeline.config.dagger_policy == base.pipeline.run_dir(preset) / "policy"
+    assert dagger.pipeline.config.data_dir == base.pipeline.config.data_dir
+    assert dagger.pipeline.train_data == tmp_path / "arms" / "dagger_100" / "dagger_data"
+    assert dagger.trains and dagger.pipeline.run_dir(preset) != base.pipeline.run_dir(preset)
+    assert base.pipeline.config.dagger_policy is None

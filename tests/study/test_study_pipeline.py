@@ -1,8 +1,9 @@
 """The study's stage pipeline at toy scale: a folder keeps the settings it was made with, the
-open-loop probe scores a trained preset on unseen layouts, and a stage runs once across
-processes."""
+open-loop probe scores a trained preset on unseen layouts, a stage runs once across processes,
+and a DAgger round trains on demonstrations and rollouts merged."""
 
 import fcntl
+import json
 
 import numpy as np
 import pytest
@@ -10,6 +11,7 @@ import pytest
 from selvla.core import strict_json
 from selvla.core.errors import InvalidValueError
 from selvla.data.reader import DatasetReader
+from selvla.eval.dagger import DAGGER_FIRST_SEED
 from selvla.eval.offline import HELDOUT_SEED_START
 from selvla.eval.rollout import VALIDATION_SEED_START
 from selvla.sim.tasks import label_rule_id
@@ -115,3 +117,38 @@ def test_a_stage_running_in_another_process_is_refused_then_runs_once(tmp_path):
     span = pipeline.wall_clock()
     assert span["end"] == record["finished"]
     assert span["seconds"] == pytest.approx(record["seconds"], abs=1e-6)
+
+
+def test_a_dagger_round_trains_on_the_demonstrations_and_the_labelled_rollouts(tmp_path):
+    shared = tmp_path / "shared_data"
+    common = dict(tasks=("battery_sorting",), episodes_per_task=1, image_size=32, trials=1)
+    common |= dict(presets=("rgb_only",), data_dir=shared, progress=False, max_steps=3)
+    train = {"size": "tiny", "steps": 2, "batch_size": 4, "warmup_steps": 0}
+    base = Pipeline(PipelineConfig(root=tmp_path / "base", train_overrides=train, **common))
+    base.collect()
+    base.train("rgb_only")
+    driver = base.run_dir("rgb_only") / "policy"
+    dagger = Pipeline(
+        PipelineConfig(
+            root=tmp_path / "dagger",
+            train_overrides=train,
+            dagger_policy=driver,
+            dagger_episodes=1,
+            **common,
+        )
+    )
+    dagger.claim()
+    dagger.collect()
+    assert base.dagger() == {} and base.train_data == shared
+    result = dagger.dagger()
+    assert result["rollouts"] == {"episodes": 1, "frames": 3}  # capped at max_steps
+    assert result["merged"]["episodes"] == 2
+    merged = DatasetReader(dagger.train_data)
+    assert [e.seed for e in merged.episodes] == [0, DAGGER_FIRST_SEED]
+    # The demonstration comes through unchanged; the rollout is labelled, not demonstrated.
+    np.testing.assert_array_equal(
+        merged.column("action", 0), DatasetReader(shared).column("action", 0)
+    )
+    assert dagger.train("rgb_only")["result"]["steps"] == 2
+    described = json.loads((tmp_path / "dagger" / "pipeline.json").read_text())
+    assert described["dagger"] == {"policy": str(driver), "episodes": 1}

@@ -44,12 +44,15 @@ class DaggerExpert:
             asked for.
         execute_steps: actions of each predicted chunk executed before the policy is queried
             again (the evaluator's receding horizon).
+        max_steps: rollout cap in control steps; None = each task's own.
     """
 
-    def __init__(self, policy: InferencePolicy, execute_steps: int = 8) -> None:
+    def __init__(
+        self, policy: InferencePolicy, execute_steps: int = 8, max_steps: int | None = None
+    ) -> None:
         if execute_steps < 1:
             raise InvalidValueError(f"DAgger execute_steps={execute_steps}: expected >= 1")
-        self.policy, self.execute_steps = policy, int(execute_steps)
+        self.policy, self.execute_steps, self.max_steps = policy, int(execute_steps), max_steps
         self._env: WorkCellEnv | None = None
         self._key: tuple[Any, ...] | None = None
 
@@ -70,7 +73,13 @@ class DaggerExpert:
         key = (task, image_size, views)
         if key != self._key:
             self.close()
-            env = make_env(task, image_size=image_size, views=views, expert="recovering")
+            env = make_env(
+                task,
+                image_size=image_size,
+                views=views,
+                expert="recovering",
+                max_steps=self.max_steps,
+            )
             self._env, self._key = cast(WorkCellEnv, env.unwrapped), key
         assert self._env is not None
         self.policy.reset()

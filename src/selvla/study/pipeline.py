@@ -82,8 +82,9 @@ class PipelineConfig:
             in how they evaluate share one (train in one of them only).
         dagger_policy: a trained policy's folder (`<run>/policy`): one DAgger round before
             training. The policy drives `dagger_episodes` rollouts per task (layouts from
-            `DAGGER_FIRST_SEED`), the recovering expert labels every state, and the preset
-            trains on the demonstrations and the rollouts together. None = demonstrations only.
+            `DAGGER_FIRST_SEED`, capped at `max_steps`), the recovering expert labels every
+            state, and the preset trains on the demonstrations and the rollouts together.
+            None = demonstrations only.
         dagger_episodes: rollouts per task of the DAgger round.
         progress: show progress bars.
     """
@@ -310,7 +311,7 @@ class Pipeline:
 
         def rollouts() -> dict[str, Any]:
             policy = Policy.from_pretrained(driver).eval()
-            expert = DaggerExpert(policy, execute_steps=config.execute_steps)
+            expert = DaggerExpert(policy, config.execute_steps, config.max_steps)
             plan = CollectPlan(
                 config.tasks, config.dagger_episodes, DAGGER_FIRST_SEED, keep_failed=True
             )
