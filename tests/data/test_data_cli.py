@@ -137,3 +137,13 @@ def test_collect_bad_arguments(tmp_path, fake_sim, capsys):
     assert "did you mean 'battery_sorting'" in capsys.readouterr().err
     assert main(["collect", "--task", "all", "--episodes", "0", "--out", str(tmp_path)]) == 2
     assert "episodes per task must be ≥ 1" in capsys.readouterr().err
+
+
+def test_data_merge_joins_datasets_in_order(dataset_root, tmp_path, capsys):
+    out = tmp_path / "merged"
+    argv = ["data", "merge", str(dataset_root), str(dataset_root), "--out", str(out)]
+    assert main([*argv, "--no-progress"]) == 0
+    assert "6 episodes from 2 datasets" in capsys.readouterr().out
+    merged = DatasetReader(out, cache_dir=None)
+    assert [e.length for e in merged.episodes] == [20, 7, 13] * 2
+    assert merged.views == DatasetReader(dataset_root, cache_dir=None).views

@@ -15,7 +15,14 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from selvla.core.constants import ACTION, OBS_PRIVILEGED, OBS_STATE, PHASE, camera_label_key
+from selvla.core.constants import (
+    ACTION,
+    OBS_PRIVILEGED,
+    OBS_STATE,
+    PHASE,
+    camera_label_key,
+    image_key,
+)
 from selvla.core.episode import Episode
 from selvla.core.errors import DatasetError
 from selvla.data.reader import DatasetReader
@@ -44,6 +51,19 @@ def read_episode(reader: DatasetReader, index: int) -> Episode:
             if reader.has_privileged
             else None
         ),
+    )
+
+
+def matching_config(reader: DatasetReader, codec: str) -> WriterConfig:
+    """A writer config that takes `reader`'s episodes: its views, frame size, label sources and
+    rate, stored with `codec`."""
+    height, width = reader.features[image_key(reader.views[0])]["shape"][:2]
+    return WriterConfig(
+        views=reader.views,
+        image_size=(height, width),
+        label_sources=reader.label_sources,
+        fps=reader.fps,
+        codec=codec,
     )
 
 
