@@ -15,7 +15,9 @@ Writes
   0.08 and 16-step held draws of σ 0.05), `--tolerance-seeds` seeds per cell from seed 50000:
   {task: {"action_scale_rad": [6], "cells": {cell: {"sigma", "chunk", "rms_tool_mm",
   "subtasks": {name: {successes, trials, rate, ci95}}, "all": {...}}}}}. Target (issue 11): ≥ 0.9
-  on every sub-task at iid σ 0.05 (≈ 2 cm RMS at the gripper).
+  on every sub-task at iid σ 0.05 (≈ 2 cm RMS at the gripper). With `--expert recovering`, the
+  same sweep of the expert that reads the world (`selvla.sim.recovering_expert`), written to
+  `results/sim_tolerance_recovering.json`.
 """
 
 import argparse
@@ -35,7 +37,7 @@ from selvla.core.constants import PHASES, VIEWS
 from selvla.data.normalizer import JOINT_FLOOR_RAD
 from selvla.eval.wilson import rate_with_interval
 from selvla.sim import TASK_NAMES, get_task_spec, run_expert
-from selvla.sim.env import RGB_VIEWS, WorkCellEnv
+from selvla.sim.env import EXPERTS, RGB_VIEWS, WorkCellEnv
 from selvla.sim.tolerance import (
     PERTURBATIONS,
     SCALE_SEEDS,
@@ -109,8 +111,9 @@ def bench_expert(seeds: int) -> dict:
 
 
 # --- tolerance sweep -----------------------------------------------------------------------------
-def bench_tolerance(seeds: int, tasks: list[str]) -> dict:
+def bench_tolerance(seeds: int, tasks: list[str], expert: str) -> dict:
     result: dict = {
+        "expert": expert,
         "seeds": sweep_seeds(seeds),
         "scale_seeds": list(SCALE_SEEDS),
         "scale_floor_rad": JOINT_FLOOR_RAD,
@@ -118,7 +121,7 @@ def bench_tolerance(seeds: int, tasks: list[str]) -> dict:
     }
     rows = []
     for task in tasks:
-        env = WorkCellEnv(task, views=())
+        env = WorkCellEnv(task, views=(), expert=expert)
         scale = action_scale(env, floor=JOINT_FLOOR_RAD)  # the policy normaliser's units
         cells = {}
         for perturbation in tqdm(PERTURBATIONS, desc=f"tolerance {task}", leave=False):
@@ -281,6 +284,9 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--expert-seeds", type=int, default=100)
     parser.add_argument("--tolerance-seeds", type=int, default=20, help="seeds per sweep cell")
     parser.add_argument(
+        "--expert", default="scripted", choices=sorted(EXPERTS), help="the tolerance sweep's expert"
+    )
+    parser.add_argument(
         "--tasks", nargs="+", default=list(TASK_NAMES), help="probe and tolerance tasks"
     )
     parser.add_argument("--no-write", action="store_true", help="print, write no results")
@@ -298,7 +304,8 @@ def main(argv: list[str]) -> int:
     if "expert" in parts:
         write("sim_expert", bench_expert(args.expert_seeds))
     if "tolerance" in parts:
-        write("sim_tolerance", bench_tolerance(args.tolerance_seeds, args.tasks))
+        name = "sim_tolerance" + ("" if args.expert == "scripted" else f"_{args.expert}")
+        write(name, bench_tolerance(args.tolerance_seeds, args.tasks, args.expert))
     if "probe" in parts:
         write(
             "modality_probe",
