@@ -5,8 +5,10 @@ Public API (the contract the other parts code against):
 - `make_env(task, image_size=64, views=VIEWS, **kw) -> gymnasium.Env` (`import selvla`
   registers them as `selvla/BatterySorting-v0`, `selvla/WireSelection-v0`,
   `selvla/ValveOperation-v0`: `ENV_IDS`)
-- `run_expert(task, seed, image_size=64, views=VIEWS, action_noise=None) -> Episode`, with
-  `JointNoise` and `action_scale(env)` for DART-style collection
+- `run_expert(task, seed, image_size=64, views=VIEWS, action_noise=None, actor=None) -> Episode`,
+  with `JointNoise` and `action_scale(env)` for DART-style collection, and `actor` for DAgger
+  (another actor executes, the expert labels; `make_env(..., expert="recovering")` gives an
+  expert that reads the world and can label any state)
 
 Knows nothing of datasets, models or training.
 """
