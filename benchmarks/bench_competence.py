@@ -8,6 +8,7 @@ Resumable by stage under `--root`; invocations with disjoint `--arms` may share 
 """
 
 import argparse
+import re
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -31,12 +32,24 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, help="recipe's training steps (default 10000)")
     p.add_argument("--preset", default=competence.Recipe.preset, help="the preset measured")
     p.add_argument("--tasks", nargs="+", help="default: every task")
+    p.add_argument(
+        "--no-curves",
+        action="store_true",
+        help="skip the success-vs-steps curves (one evaluation per exported policy)",
+    )
+    p.add_argument(
+        "--results",
+        help="results file name under results/ (default: competence, competence_<preset> for "
+        "another preset, with _test for --test-arm)",
+    )
     p.add_argument("--no-progress", action="store_true")
     return p
 
 
 def main(argv: list[str]) -> int:
     args = parser().parse_args(argv)
+    if args.results is not None and not re.fullmatch(r"[A-Za-z0-9_-]+", args.results):
+        parser().error(f"--results {args.results!r}: expected a file stem of letters, digits, _, -")
     full = competence.Recipe(preset=args.preset)
     recipe = replace(full, episodes_per_task=args.episodes or full.episodes_per_task)
     if args.steps:
@@ -56,10 +69,12 @@ def main(argv: list[str]) -> int:
     )
     results = competence.run_arms(setups)
     seeds = competence.seed_range(args.trials, test=test)
-    payload = competence.competence_payload(setups, results, recipe, seeds, reduced)
+    payload = competence.competence_payload(
+        setups, results, recipe, seeds, reduced, curves=not args.no_curves
+    )
     # Another preset (the privileged ceiling) writes its own file beside the recipe's.
     name = "competence" if args.preset == competence.Recipe.preset else f"competence_{args.preset}"
-    name += "_test" if test else ""
+    name = args.results or name + ("_test" if test else "")
     write_results(name, payload)
     markdown = competence.competence_markdown(payload)
     atomic.write_text(project_root() / "results" / f"{name}.md", markdown)

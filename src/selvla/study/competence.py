@@ -14,7 +14,7 @@ The final recipe is then measured once on the test seeds (`test_arm`): which arm
 chosen by a person from the validation table, and the results say so.
 """
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -93,6 +93,10 @@ class Arm:
         dagger_from: one DAgger round (`PipelineConfig.dagger_policy`) with the final policy of
             this arm's run driving the rollouts; None = demonstrations only.
         dagger_episodes: rollouts per task of that round.
+        init_from: fine-tune: training starts from the final policy of this arm's run
+            (`TrainConfig.init_from`) instead of from scratch; None = from scratch.
+        control: the arm this one is also paired with, the one that differs from it only in
+            the lever (for arms built on another arm rather than on the recipe); None = none.
     """
 
     about: str
@@ -104,6 +108,8 @@ class Arm:
     curve_every: int = 0
     dagger_from: str | None = None
     dagger_episodes: int = 50
+    init_from: str | None = None
+    control: str | None = None
 
     def data(self, recipe: "Recipe") -> tuple[int, str, float]:
         """(demonstrations per task, codec, DART σ) of this arm's demonstrations."""
@@ -114,12 +120,21 @@ class Arm:
         )
 
     def trained_on(self, recipe: "Recipe") -> tuple[Any, ...]:
-        """What this arm's policy is trained on: its demonstrations and DAgger round."""
+        """What this arm's policy is trained on and from: its demonstrations, DAgger round and
+        starting policy."""
         dagger = None if self.dagger_from is None else (self.dagger_from, self.dagger_episodes)
-        return (*self.data(recipe), dagger)
+        return (*self.data(recipe), dagger, self.init_from)
+
+    def builds_on(self) -> tuple[str, ...]:
+        """The arms whose trained runs this arm's training needs (drives its rollouts or
+        initialises it)."""
+        return tuple(a for a in (self.dagger_from, self.init_from) if a is not None)
 
 
 BASELINE_ARM = "recipe"
+FINETUNE = {"steps": 2500, "lr": 1e-4, "warmup_steps": 100}
+"""The fine-tuning of the arms that start from a trained policy: about one pass over 50
+demonstrations and 50 rollouts per task, at a third of the recipe's learning rate."""
 ARMS = {
     BASELINE_ARM: Arm("the current recipe, unchanged", curve_every=2500),
     "h264": Arm("training frames stored as h264 (the old default), not losslessly", codec="h264"),
@@ -176,11 +191,30 @@ ARMS = {
         "labelled by the recovering expert, added to its 100 demonstrations (trained afresh)",
         episodes_per_task=100,
         dagger_from="demos_100",
+        control="demos_100",
+    ),
+    "finetune_2500": Arm(
+        "the recipe's policy trained 2,500 steps more on its own demonstrations (lr 1e-4): the "
+        "control of dagger_finetune",
+        train=FINETUNE,
+        init_from=BASELINE_ARM,
+    ),
+    "dagger_finetune": Arm(
+        "one DAgger round on the recipe: 50 rollouts per task of its policy, every state "
+        "labelled by the recovering expert, added to its 50 demonstrations; its policy trained "
+        "2,500 steps more on them (lr 1e-4)",
+        train=FINETUNE,
+        dagger_from=BASELINE_ARM,
+        init_from=BASELINE_ARM,
+        control="finetune_2500",
     ),
 }
 """The levers measured; each changes one thing of the recipe, except `history_100`, which
-combines two that were measured alone, and `dagger_100`, a round on top of `demos_100` (compare
-it with `demos_100` as well as with the recipe)."""
+combines two that were measured alone, and the DAgger arms, a round on top of another arm,
+paired with their `control` as well as with the recipe: `dagger_100` trains afresh on
+`demos_100`'s data and rollouts (two 10k-step trainings in a row, ~3.5 h here), and
+`dagger_finetune` fine-tunes the recipe's policy (~1 h after the recipe), beside
+`finetune_2500`, the same fine-tuning without the rollouts."""
 
 
 @dataclass(frozen=True)
@@ -218,13 +252,16 @@ def arm_setups(
             if arm.dagger_from is None
             else root / "arms" / owners[arm.dagger_from] / "runs" / recipe.preset / POLICY_DIR
         )
+        train = _merged(recipe.train, arm.train)
+        if arm.init_from is not None:
+            train["init_from"] = str(root / "arms" / owners[arm.init_from] / "runs" / recipe.preset)
         config = PipelineConfig(
             root=root / ("test" if test else "arms") / name,
             tasks=tasks,
             episodes_per_task=episodes,
             image_size=recipe.image_size,
             presets=(recipe.preset,),
-            train_overrides=_merged(recipe.train, arm.train),
+            train_overrides=train,
             trials=trials,
             execute_steps=arm.rollout.get("execute_steps", recipe.execute_steps),
             temporal_ensemble=arm.rollout.get("temporal_ensemble"),
@@ -264,15 +301,15 @@ def _merged(base: dict[str, Any], change: dict[str, Any]) -> dict[str, Any]:
 def run_arms(setups: list[ArmSetup]) -> dict[str, dict[str, Any]]:
     """Collect, train (arms that own their run) and evaluate every arm; {arm: {task: summary}}.
 
-    Datasets are collected first, then runs trained (those of DAgger arms last, after the runs
-    whose policies drive their rollouts), then arms evaluated, so that an arm that evaluates
-    another's run finds it trained when both are in `setups`. A DAgger arm whose driving arm is
-    not in `setups` needs that arm trained before."""
+    Datasets are collected first, then runs trained (those of arms built on another arm last,
+    after the runs they need: `Arm.builds_on`), then arms evaluated, so that an arm that
+    evaluates another's run finds it trained when both are in `setups`. An arm built on one not
+    in `setups` needs that arm trained before."""
     for setup in setups:
         setup.pipeline.claim()
         setup.pipeline.collect()
-    dagger_last = sorted(setups, key=lambda s: s.pipeline.config.dagger_policy is not None)
-    for setup in dagger_last:
+    built_on_last = sorted(setups, key=lambda s: bool(ARMS[s.name].builds_on()))
+    for setup in built_on_last:
         if setup.trains:
             setup.pipeline.dagger()
             setup.pipeline.train(setup.pipeline.config.presets[0])
@@ -320,17 +357,37 @@ def steps_curve(setup: ArmSetup) -> dict[str, dict[str, float]]:
 def paired_vs_recipe(setups: list[ArmSetup]) -> dict[str, dict[str, Any]]:
     """Each arm's average sub-task success minus the recipe's, paired by seed, with a
     bootstrap 95% interval; empty when the recipe is not among `setups`."""
-    by_name = {s.name: s for s in setups}
-    if BASELINE_ARM not in by_name:
-        return {}
+    return {
+        name: delta
+        for name, (_, delta) in _paired(setups, lambda name: BASELINE_ARM).items()
+        if name != BASELINE_ARM
+    }
 
-    def scores(setup: ArmSetup) -> dict[str, float]:
-        pipeline = setup.pipeline
+
+def paired_vs_control(setups: list[ArmSetup]) -> dict[str, dict[str, Any]]:
+    """{arm: {"control": its `Arm.control`, **the paired difference}} for the arms whose
+    control is among `setups`."""
+    return {
+        name: {"control": control, **delta}
+        for name, (control, delta) in _paired(setups, lambda name: ARMS[name].control).items()
+    }
+
+
+def _paired(
+    setups: list[ArmSetup], other: Callable[[str], str | None]
+) -> dict[str, tuple[str, dict[str, Any]]]:
+    """{arm: (other(arm), its paired difference from that arm)} where that arm is in `setups`."""
+    by_name = {s.name: s for s in setups}
+
+    def scores(name: str) -> dict[str, float]:
+        pipeline = by_name[name].pipeline
         return trial_scores(pipeline, pipeline.config.presets[0], pipeline.config.tasks)
 
-    baseline = scores(by_name[BASELINE_ARM])
+    pairs = {s.name: other(s.name) for s in setups}
     return {
-        s.name: paired_difference(scores(s), baseline) for s in setups if s.name != BASELINE_ARM
+        name: (base, paired_difference(scores(name), scores(base)))
+        for name, base in pairs.items()
+        if base is not None and base in by_name
     }
 
 
@@ -340,11 +397,14 @@ def competence_payload(
     recipe: Recipe,
     seeds: str,
     reduced: bool,
+    *,
+    curves: bool = True,
 ) -> dict[str, Any]:
     """`results/competence.json`: each arm in `results/table1.json`'s layout
     (`presets.<arm>.tasks.<task>.average`, sub-tasks with intervals), the paired differences,
     what each arm changes, the seeds, and the stage times. `reduced`: a smaller budget than
-    the recipe's (fewer steps, demonstrations, trials or tasks), said in every output."""
+    the recipe's (fewer steps, demonstrations, trials or tasks), said in every output.
+    `curves`: evaluate the success-vs-steps curves (one evaluation per exported policy)."""
     first = setups[0].pipeline.config
     return {
         "reduced": reduced,
@@ -354,7 +414,8 @@ def competence_payload(
         "arms": {s.name: _describe_arm(ARMS[s.name], s) for s in setups},
         "presets": {name: preset_summary(per_task) for name, per_task in results.items()},
         "paired_vs_recipe": paired_vs_recipe(setups),
-        "steps_curve": {s.name: steps_curve(s) for s in setups if curve_steps(s)[:-1]},
+        "paired_vs_control": paired_vs_control(setups),
+        "steps_curve": {s.name: steps_curve(s) for s in setups if curves and curve_steps(s)[:-1]},
         "stage_seconds": {
             f"{s.name}/{stage}": seconds
             for s in setups
@@ -371,6 +432,8 @@ def _describe_arm(arm: Arm, setup: ArmSetup) -> dict[str, Any]:
         "episodes_per_task": arm.episodes_per_task,
         "codec": arm.codec,
         "action_noise": arm.action_noise,
+        "dagger_from": arm.dagger_from,
+        "init_from": arm.init_from,
         "trained_its_own_policy": setup.trains,
         # The oracle rule its data's labels follow (None: collected before it was recorded).
         "label_rule": setup.pipeline.stage_result("collect").get("label_rule"),
@@ -408,6 +471,13 @@ def competence_markdown(payload: dict[str, Any]) -> str:
             f" | {shown} |"
         )
     lines.append("")
+    for name, delta in payload.get("paired_vs_control", {}).items():
+        lines.append(
+            f"- {name} minus its control {delta['control']}, paired by seed: "
+            f"{_points(delta)} points."
+        )
+    if payload.get("paired_vs_control"):
+        lines.append("")
     for name, curve in payload.get("steps_curve", {}).items():
         best = max(curve, key=lambda step: curve[step]["average"])
         lines += [
