@@ -19,3 +19,9 @@ def test_bench_passes_help_to_the_benchmark(capsys):
     with pytest.raises(SystemExit):
         main(["bench", "sim", "--help"])
     assert "selvla bench sim" in capsys.readouterr().out
+
+
+def test_bench_competence_refuses_a_results_name_that_is_not_a_file_stem(capsys):
+    with pytest.raises(SystemExit):
+        main(["bench", "competence", "--results", "../table1", "--arms", "recipe"])
+    assert "--results '../table1': expected a file stem" in capsys.readouterr().err

@@ -1,6 +1,9 @@
 """The competence ablation at toy scale: arms share what they can, are paired with the recipe
 on validation seeds, and the test seeds are only touched by `test=True`."""
 
+from dataclasses import replace
+from pathlib import Path
+
 import pytest
 
 from selvla.core.errors import InvalidValueError
@@ -103,3 +106,47 @@ def test_a_dagger_arm_trains_its_own_run_on_the_rollouts_of_the_arm_it_names(tmp
     assert dagger.pipeline.train_data == tmp_path / "arms" / "dagger_100" / "dagger_data"
     assert dagger.trains and dagger.pipeline.run_dir(preset) != base.pipeline.run_dir(preset)
     assert base.pipeline.config.dagger_policy is None
+
+
+def test_a_finetuning_arm_starts_from_the_run_it_names(tmp_path):
+    names = ["dagger_finetune", "finetune_2500", "recipe"]
+    setups = {
+        s.name: s for s in competence.arm_setups(tmp_path, names, competence.Recipe(), 2, TASKS)
+    }
+    preset = competence.Recipe().preset
+    base_run = str(setups["recipe"].pipeline.run_dir(preset))
+    for name in ("dagger_finetune", "finetune_2500"):
+        config = setups[name].pipeline.config
+        assert config.train_overrides["init_from"] == base_run, name
+        assert config.train_overrides["steps"] == competence.FINETUNE["steps"]
+        assert setups[name].trains and config.data_dir == setups["recipe"].pipeline.config.data_dir
+        assert competence.ARMS[name].builds_on()
+    # The control differs from the DAgger arm only in the rollouts.
+    assert setups["finetune_2500"].pipeline.config.dagger_policy is None
+    assert setups["dagger_finetune"].pipeline.config.dagger_policy == Path(base_run) / "policy"
+    assert "init_from" not in setups["recipe"].pipeline.config.train_overrides
+    assert not competence.ARMS["recipe"].builds_on()
+
+
+def test_a_dagger_finetuning_round_is_paired_with_its_control(tmp_path, monkeypatch):
+    # Two fine-tuning steps and one rollout per task instead of the study's 2,500 and 50.
+    short = {**competence.FINETUNE, "steps": 2, "warmup_steps": 0}
+    for name, episodes in (("dagger_finetune", 1), ("finetune_2500", 50)):
+        arm = replace(competence.ARMS[name], train=short, dagger_episodes=episodes)
+        monkeypatch.setitem(competence.ARMS, name, arm)
+    # Listed before the recipe they start from: they are trained after it all the same.
+    names = ["dagger_finetune", "finetune_2500", "recipe"]
+    setups = competence.arm_setups(tmp_path, names, TINY, 2, TASKS, progress=False)
+    results = competence.run_arms(setups)
+    seeds = competence.seed_range(2, test=False)
+    payload = competence.competence_payload(setups, results, TINY, seeds, reduced=True)
+    assert set(payload["paired_vs_recipe"]) == {"dagger_finetune", "finetune_2500"}
+    delta = payload["paired_vs_control"]["dagger_finetune"]
+    assert delta["control"] == "finetune_2500" and delta["trials"] == 2
+    assert list(payload["paired_vs_control"]) == ["dagger_finetune"]
+    assert payload["arms"]["dagger_finetune"]["init_from"] == "recipe"
+    dagger = setups[0].pipeline
+    assert dagger.stage_result("dagger_rollouts")["episodes"] == 1
+    assert "dagger_finetune minus its control finetune_2500" in competence.competence_markdown(
+        payload
+    )
