@@ -7,16 +7,24 @@ Measured in one run on this machine, at the default "cpu" size:
   - backbone tokens;
   - the same chunk with the router steered to keep one routed view and `skip_threshold` on,
     so two of the three routed views are really not encoded.
-FLOPs per chunk (FlopCounterMode, meta device) at the "cpu" size and at pi0 size (SigLIP-So400m
-at 224 px per view, Gemma-2B backbone, 300M expert, horizon 50). Skipped-view prefix FLOPs are
-all-view FLOPs minus the encoder calls not made (meta tensors carry no weights to skip on; the
-tests check at tiny size that skipping removes exactly those encoder FLOPs).
+FLOPs per chunk (FlopCounterMode, meta device) at the "cpu" size, and of the real pi0
+architecture (`selvla.model.pi0`: transformers' SigLIP-So400m at 224 px per view, Gemma-2B and
+the Gemma-300M expert, horizon 50, 48 prompt tokens) that each preset's fusion maps to: pi0's
+own views along the sequence for the sequence presets, the routed pi0 (`RoutedPi0Model`) for the
+channel presets (channel_concat: the routed pi0 less its router). Skipped-view prefix FLOPs are
+all-view FLOPs minus the encoder calls (images, for pi0) not made (meta tensors carry no weights
+to skip on; the tests check at tiny size that skipping removes exactly those encoder FLOPs).
+GPU latency at pi0 size is not measured here: this machine has no GPU.
+`--pi0-flops-only` recounts just the pi0 FLOPs (and the targets) in the existing
+results/model_speed.json, keeping its timings and their provenance: counts need no quiet machine,
+timings do. That run's own provenance goes under "_meta_pi0_flops".
 Times are medians of this thread's CPU time (`time.thread_time`, torch on one thread): other
 processes on a shared machine do not inflate it. Wall-clock medians are recorded beside them.
 Writes results/model_speed.json.
 """
 
 import argparse
+import json
 import statistics
 import time
 from collections.abc import Callable
@@ -24,9 +32,13 @@ from typing import Any
 
 import torch
 
-from selvla.core.bench import format_table, write_results
+from selvla.core import atomic
+from selvla.core.bench import format_table, project_root, provenance, write_results
 from selvla.core.constants import ACTION, CAMERA_LABELS
-from selvla.model import POLICY_PRESETS, Policy, PolicyConfig, policy_config
+from selvla.model import POLICY_PRESETS, SIZES, Policy, PolicyConfig, policy_config
+from selvla.model.pi0 import PI0_SIZES, Pi0Model, Pi0RoutingConfig, RoutedPi0Model
+from selvla.model.pi0.flops import count_chunk_flops as count_pi0_chunk_flops
+from selvla.model.pi0.flops import meta_observation
 from selvla.model.profiling import (
     COMPONENTS,
     ComponentTimer,
@@ -39,6 +51,10 @@ from selvla.model.profiling import (
 
 ROUTED_KEEP = 1
 """Routed views kept in the skip scenario ("two of the three routed views skipped")."""
+PI0_SETTINGS = {
+    "pi0_size": "pi0 on transformers (selvla.model.pi0, horizon 50, 48 prompt tokens)",
+    "pi0_gpu_latency": "not measured: no GPU on this machine",
+}
 
 
 def observation(batch: dict[str, Any]) -> dict[str, Any]:
@@ -125,6 +141,59 @@ def flops(config: PolicyConfig) -> dict[str, float]:
     return out
 
 
+def meta_pi0(config: PolicyConfig) -> Pi0Model:
+    """The real pi0 that `config`'s fusion maps to, on the meta device: pi0 with every view
+    along the sequence, or the routed pi0 (its paper router where `config` has none)."""
+    size = PI0_SIZES["pi0"]
+    with torch.device("meta"):
+        if config.fusion == "sequence":
+            return Pi0Model(size).eval()
+        routing = Pi0RoutingConfig(
+            views=config.views,
+            anchor_view=config.anchor_view,
+            router=config.router if config.has_router else "wrist_prompt",
+            router_activation=config.router_activation,
+            router_hidden=SIZES["pi0"].router_hidden,
+        )
+        return RoutedPi0Model(size, routing).eval()
+
+
+def pi0_flops(config: PolicyConfig) -> dict[str, float]:
+    """GFLOPs per chunk per component of the real pi0 architecture, with the skipped-view prefix."""
+    model = meta_pi0(config)
+    counted = count_pi0_chunk_flops(model, meta_observation(model.config, len(config.views)))
+    if config.fusion == "channel" and not config.has_router:  # channel_concat: weights all 1
+        for key in ("router_gating", "prefix", "total"):
+            counted[key] -= counted["router"]
+    out: dict[str, float] = {
+        f"{k}_gflop": counted[k] / 1e9 for k in (*COMPONENTS, "prefix", "total")
+    }
+    out["prefix_tokens"] = counted["prefix_tokens"]
+    if config.has_router:
+        per_image = counted["encoders"] / counted["images_encoded"]
+        skipped = len(config.routed_views) - ROUTED_KEEP
+        out["prefix_skip2_gflop"] = (counted["prefix"] - skipped * per_image) / 1e9
+    return out
+
+
+def recount_pi0_flops() -> int:
+    """`--pi0-flops-only`: the pi0 FLOPs and the targets of every preset already in the file."""
+    path = project_root() / "results" / "model_speed.json"
+    payload = json.loads(path.read_text())
+    for name, row in payload["presets"].items():
+        row["pi0_flops"] = pi0_flops(policy_config(name))
+        print(f"counted {name}", flush=True)
+    payload["settings"] |= PI0_SETTINGS
+    summary = targets(payload["presets"])
+    payload["targets"] = summary.get("checks", {})
+    payload["_meta_pi0_flops"] = provenance()
+    atomic.write_json(path, payload)
+    if summary:
+        print(format_table(["target", "value", "limit", "met"], summary["rows"]))
+    print(f"wrote {path}")
+    return 0
+
+
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="selvla bench model", description=__doc__)
     parser.add_argument("--presets", nargs="*", default=list(POLICY_PRESETS))
@@ -134,8 +203,15 @@ def main(argv: list[str]) -> int:
     parser.add_argument(
         "--threads", type=int, default=1, help="torch CPU threads (1: robust on a shared machine)"
     )
+    parser.add_argument(
+        "--pi0-flops-only",
+        action="store_true",
+        help="recount only the pi0 FLOPs of results/model_speed.json, keeping its timings",
+    )
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
+    if args.pi0_flops_only:
+        return recount_pi0_flops()
     # One torch thread runs in this thread: its CPU time is the compute, whatever else runs on
     # the machine. With more threads only wall time covers the work.
     clock = time.thread_time if args.threads == 1 else time.perf_counter
@@ -164,7 +240,7 @@ def main(argv: list[str]) -> int:
         cpu = policy_config(name)
         row |= time_train_step(cpu, args.train_batch, args.train_steps, clock)
         row["cpu_flops"] = flops(cpu)
-        row["pi0_flops"] = flops(policy_config(name, size="pi0", horizon=50))
+        row["pi0_flops"] = pi0_flops(cpu)
         print(f"measured {name}", flush=True)
 
     header = ["preset", "tokens", "chunk ms", "enc", "router+gate", "backbone", "expert",
@@ -191,7 +267,7 @@ def main(argv: list[str]) -> int:
             "chunk_batch": 1,
             "flow_steps": 10,
             "cpu_size": "cpu",
-            "pi0_size": "pi0 (horizon 50)",
+            **PI0_SETTINGS,
             "skip_routed_views_kept": ROUTED_KEEP,
         },
         "presets": results,

@@ -1,7 +1,8 @@
 import pytest
 import torch
 
-from selvla.model.camera_router import CameraRouter
+from selvla.core.errors import InvalidValueError, UnknownNameError
+from selvla.model.camera_router import CameraRouter, RouterConfig
 from selvla.model.config import policy_config
 
 
@@ -68,3 +69,24 @@ def test_temperature_sharpens_the_softmax(generator):
     w_sharp, _ = route(r_sharp, sharp, available, generator=torch.Generator().manual_seed(1))
     w_soft, _ = route(r_soft, soft, available, generator=torch.Generator().manual_seed(1))
     assert (w_sharp.max(-1).values > w_soft.max(-1).values).all()
+
+
+@pytest.mark.parametrize("inputs", ["wrist_prompt", "wrist_state", "external_prompt"])
+def test_a_router_config_builds_the_policys_router(inputs, generator):
+    config = policy_config("router_wrist_prompt", size="tiny", router=inputs)
+    torch.manual_seed(0)
+    from_policy = CameraRouter(config)
+    torch.manual_seed(0)
+    from_router_config = CameraRouter(RouterConfig.of_policy(config))
+    assert from_router_config.reads_view == from_policy.reads_view
+    pairs = zip(
+        from_policy.state_dict().items(), from_router_config.state_dict().items(), strict=True
+    )
+    assert all(ka == kb and torch.equal(a, b) for (ka, a), (kb, b) in pairs)
+
+
+def test_a_router_config_names_a_wrong_input():
+    with pytest.raises(UnknownNameError, match="did you mean 'wrist_prompt'"):
+        RouterConfig(routed_views=("external",), width=8, hidden=8, inputs="wrist_promt")
+    with pytest.raises(InvalidValueError, match="needs 'external' routed"):
+        RouterConfig(routed_views=("thermal",), width=8, hidden=8, inputs="external_prompt")

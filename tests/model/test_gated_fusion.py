@@ -35,3 +35,13 @@ def test_a_zero_weight_view_contributes_exactly_nothing(generator):
     blanked[:, 1] = 0
     blanked[1, 2] = 0
     assert torch.equal(fusion(anchor, routed, weights), fusion(anchor, blanked, weights))
+
+
+def test_passing_the_anchor_through_returns_the_anchor_tokens(generator):
+    fusion = GatedChannelFusion(num_routed=3, width=8)
+    fusion.pass_anchor_through()
+    anchor = torch.randn(2, 5, 8, generator=generator)
+    routed = torch.randn(2, 3, 5, 8, generator=generator)
+    # F_fused = [I | 0 0 0] [F_anchor ; γ w F_routed] + 0 = F_anchor, whatever the weights.
+    assert torch.equal(fusion(anchor, routed, torch.rand(2, 3, generator=generator)), anchor)
+    assert torch.equal(fusion.gamma, torch.ones(3, 8))  # the gating itself is untouched

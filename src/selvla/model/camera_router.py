@@ -3,13 +3,19 @@
 x = [AttnPool(prompt tokens) ; MeanPool(anchor tokens)] → MLP → softmax (paper) or per-view
 sigmoid (multi-label, so that [1, 0, 1] is expressible). The ablations swap the inputs: anchor
 tokens + robot state, or external-view tokens + prompt. Unavailable views get weight exactly 0
-and the softmax is renormalised over the available ones. Knows nothing of fusion or actions.
+and the softmax is renormalised over the available ones. Built from a `RouterConfig`, which a
+`PolicyConfig` yields and which pi0's routing (`selvla.model.pi0`) fills at pi0's widths. Knows
+nothing of fusion or actions.
 """
+
+from dataclasses import dataclass
 
 import torch
 from torch import nn
 
-from selvla.model.config import PolicyConfig
+from selvla.core.constants import ANCHOR_VIEW, STATE_DIM
+from selvla.core.errors import InvalidValueError, check_name
+from selvla.model.config import ROUTER_ACTIVATIONS, ROUTER_INPUTS, PolicyConfig
 
 POOL_HEADS = 2
 """Learned queries of the prompt pooling: one can find the task, another the sensor words."""
@@ -41,28 +47,83 @@ class AttentionPool(nn.Module):
         return (attention.transpose(1, 2) @ tokens).flatten(1)
 
 
+@dataclass(frozen=True)
+class RouterConfig:
+    """What a `CameraRouter` is built from, whichever model it sits in front of.
+
+    Attributes:
+        routed_views: the K-1 views it weighs, in the order of its weights.
+        width: D of the view tokens and prompt tokens it reads (one width for both).
+        hidden: hidden width of its MLP.
+        inputs: a router input of `ROUTER_INPUTS` other than "none".
+        activation / temperature: "softmax" or "sigmoid", and the divisor of the logits.
+        anchor_view: the view it mean-pools, unless `inputs` is "external_prompt".
+        state_dim: the state vector the "wrist_state" ablation reads.
+    """
+
+    routed_views: tuple[str, ...]
+    width: int
+    hidden: int
+    inputs: str = "wrist_prompt"
+    activation: str = "softmax"
+    temperature: float = 1.0
+    anchor_view: str = ANCHOR_VIEW
+    state_dim: int = STATE_DIM
+
+    def __post_init__(self) -> None:
+        check_name("router input", self.inputs, [i for i in ROUTER_INPUTS if i != "none"])
+        check_name("router activation", self.activation, ROUTER_ACTIVATIONS)
+        if not self.routed_views:
+            raise InvalidValueError("a router needs at least one routed view")
+        if self.reads_view != self.anchor_view and self.reads_view not in self.routed_views:
+            raise InvalidValueError(f"router {self.inputs!r} needs {self.reads_view!r} routed")
+        if min(self.width, self.hidden, self.state_dim) <= 0 or self.temperature <= 0:
+            raise InvalidValueError("router width, hidden, state_dim and temperature must be > 0")
+
+    @property
+    def reads_view(self) -> str:
+        """The view whose tokens are mean-pooled."""
+        return "external" if self.inputs == "external_prompt" else self.anchor_view
+
+    @classmethod
+    def of_policy(cls, config: PolicyConfig) -> "RouterConfig":
+        """The router of a policy with `config.has_router`."""
+        return cls(
+            routed_views=config.routed_views,
+            width=config.dims.width,
+            hidden=config.dims.router_hidden,
+            inputs=config.router,
+            activation=config.router_activation,
+            temperature=config.router_temperature,
+            anchor_view=config.anchor_view,
+            state_dim=config.state_dim,
+        )
+
+
 class CameraRouter(nn.Module):
     """Importance weights W ∈ R^(K-1) of the routed views."""
 
-    def __init__(self, config: PolicyConfig) -> None:
+    def __init__(self, config: PolicyConfig | RouterConfig) -> None:
         super().__init__()
-        dims = config.dims
-        self.inputs = config.router
-        self.activation = config.router_activation
-        self.temperature = config.router_temperature
-        self.reads_view = "external" if self.inputs == "external_prompt" else config.anchor_view
+        if isinstance(config, PolicyConfig):
+            config = RouterConfig.of_policy(config)
+        width = config.width
+        self.inputs = config.inputs
+        self.activation = config.activation
+        self.temperature = config.temperature
+        self.reads_view = config.reads_view
         """The view whose tokens are mean-pooled."""
         if self.inputs == "wrist_state":
-            self.state_proj = nn.Linear(config.state_dim, dims.width)
-            context = dims.width
+            self.state_proj = nn.Linear(config.state_dim, width)
+            context = width
         else:
-            self.prompt_pool = AttentionPool(dims.width)
+            self.prompt_pool = AttentionPool(width)
             context = self.prompt_pool.out_width
         self.mlp = nn.Sequential(
-            nn.LayerNorm(context + dims.width),
-            nn.Linear(context + dims.width, dims.router_hidden),
+            nn.LayerNorm(context + width),
+            nn.Linear(context + width, config.hidden),
             nn.GELU(),
-            nn.Linear(dims.router_hidden, len(config.routed_views)),
+            nn.Linear(config.hidden, len(config.routed_views)),
         )
 
     def forward(

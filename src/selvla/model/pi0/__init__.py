@@ -1,14 +1,16 @@
 """pi0 on `transformers`' own PaliGemma, SigLIP and Gemma, loading LeRobot's pi0 checkpoints.
 
-The first slice of issue 15: the model (`model.Pi0Model`, its joint attention, masks, time
-embedding and Euler sampler) and the checkpoint reader and writer (`loader`, `checkpoint_layout`)
-for the layout of LeRobot 0.6 (huggingface/lerobot 7427f31801f9, v0.6.1-31, pyproject version
-0.6.2; unchanged since v0.6.0): the `model.safetensors` that `PI0Policy.save_pretrained` writes
-and the converted hub checkpoints (lerobot/pi0_base).
+Issue 15: the model (`model.Pi0Model`, its joint attention, masks, time embedding and Euler
+sampler), the checkpoint reader and writer (`loader`, `checkpoint_layout`) for the layout of
+LeRobot 0.6 (huggingface/lerobot 7427f31801f9, v0.6.1-31, pyproject version 0.6.2; unchanged
+since v0.6.0): the `model.safetensors` that `PI0Policy.save_pretrained` writes and the converted
+hub checkpoints (lerobot/pi0_base); and the routed pi0 (`routed_model.RoutedPi0Model`): the
+Camera Router and gated channel fusion in front of the prefix, loadable from a LeRobot pi0;
+and FLOP counts of a chunk per component on the meta device (`flops`, `selvla bench model`).
 
 Not wired in yet, and left to later slices: `--size pi0` of `selvla.model.config` (still the
-stand-in FLOP-count layers), the `Policy`, the Camera Router and gated fusion in front of the
-prefix, tokeniser, normalisation and image preprocessing, LoRA, the CLI and training.
+stand-in FLOP-count layers), the `Policy` and its routing loss, tokeniser, normalisation and
+image preprocessing, LoRA, the CLI and training.
 
 Needs `transformers` >= 5.4 at import and raises ImportError saying so where it is older. `peft`
 already brings some `transformers` in; `import selvla.model` does not import this package, so the
@@ -20,6 +22,8 @@ from selvla.model.pi0.config import PI0_SIZES, Pi0Config
 from selvla.model.pi0.loader import config_from_shapes, load_pi0, load_state_dict, save_pi0
 from selvla.model.pi0.model import Pi0Model
 from selvla.model.pi0.observation import Pi0Observation
+from selvla.model.pi0.routed_model import RoutedPi0Model, RoutedPrefix
+from selvla.model.pi0.routing_config import Pi0RoutingConfig
 
 __all__ = [
     "HUB",
@@ -29,6 +33,9 @@ __all__ = [
     "Pi0Config",
     "Pi0Model",
     "Pi0Observation",
+    "Pi0RoutingConfig",
+    "RoutedPi0Model",
+    "RoutedPrefix",
     "config_from_shapes",
     "load_pi0",
     "load_state_dict",

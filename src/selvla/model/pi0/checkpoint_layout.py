@@ -19,7 +19,8 @@ those names:
 Both carry two vocabulary heads pi0 never reads: `…paligemma.lm_head.weight` (beside the
 embedding) and `…gemma_expert.lm_head.weight` (a leftover of the expert's Gemma class). They are
 accepted and dropped on reading; written so that LeRobot's strict loader accepts our files.
-Knows nothing of tensors' values or of files.
+A routed pi0's own tensors (`router.*`, `fusion.*`) keep their module names in both layouts
+(behind `model.` in the lerobot one). Knows nothing of tensors' values or of files.
 """
 
 from collections.abc import Iterable

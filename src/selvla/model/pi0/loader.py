@@ -6,9 +6,17 @@ tensor the file has and nothing reads, or a shape that differs from the model's 
 are the one exception (`checkpoint_layout`). Sizes come from the tensors' shapes; what no shape
 holds (the KV and SigLIP head counts, the horizon) is an argument with pi0's value as default.
 Tensors are read one at a time and cast to the model's dtype, so a 3.5B checkpoint needs little
-more memory than the model. Knows nothing of policies, tokenisers or training.
+more memory than the model.
+
+A routed pi0 (`RoutedPi0Model`) adds the router's and the fusion's tensors (`router.*`,
+`fusion.*`, behind `model.` in the lerobot layout) and writes its `Pi0RoutingConfig` as JSON in
+the file's metadata (`ROUTING_METADATA`). Loading into a routed model, a file with none of those
+tensors (a LeRobot pi0 checkpoint) leaves them at their init; a file with any of them must have
+all of them, and every other key is checked as above. Knows nothing of policies, tokenisers or
+training.
 """
 
+import json
 import math
 import re
 from collections.abc import Callable, Mapping
@@ -20,14 +28,18 @@ from safetensors import safe_open
 from safetensors.torch import save_file
 
 from selvla.core import atomic
-from selvla.core.errors import CheckpointError, check_name, closest_name
+from selvla.core.errors import CheckpointError, InvalidValueError, check_name, closest_name
 from selvla.model.pi0 import checkpoint_layout as layout
 from selvla.model.pi0.config import Pi0Config
 from selvla.model.pi0.model import Pi0Model
+from selvla.model.pi0.routed_model import ROUTING_MODULES, RoutedPi0Model
+from selvla.model.pi0.routing_config import Pi0RoutingConfig
 
 Shapes = Mapping[str, tuple[int, ...]]
 MAX_LISTED = 5
 """Keys a missing / unexpected error lists before it counts the rest."""
+ROUTING_METADATA = "selvla.pi0_routing"
+"""The metadata key of a routed pi0's `Pi0RoutingConfig.to_dict()`, as JSON."""
 
 
 @dataclass(frozen=True)
@@ -147,6 +159,19 @@ def _check_heads(model: Pi0Model, unused: set[str], shapes: Shapes, source: str)
             raise CheckpointError(f"{source}: {key!r} has shape {list(shape)}, expected {wanted}")
 
 
+def _is_routing(name: str) -> bool:
+    return name.split(".", 1)[0] in ROUTING_MODULES
+
+
+def _targets(model: Pi0Model, found: Mapping[str, str]) -> dict[str, torch.Tensor]:
+    """The model's tensors by LeRobot name that the file must hold: all of them, but for the
+    router and fusion of a routed model when the file has none of theirs (they keep their init)."""
+    targets = {layout.lerobot_name(k): v for k, v in model.state_dict().items()}
+    if isinstance(model, RoutedPi0Model) and not any(map(_is_routing, found)):
+        return {name: t for name, t in targets.items() if not _is_routing(name)}
+    return targets
+
+
 def load_weights(
     model: Pi0Model, shapes: Shapes, read: Callable[[str], torch.Tensor], source: str
 ) -> None:
@@ -156,7 +181,7 @@ def load_weights(
     """
     kind = layout.detect_layout(shapes, source)
     found, unused = layout.lerobot_names(shapes, kind, source)
-    targets = {layout.lerobot_name(k): v for k, v in model.state_dict().items()}
+    targets = _targets(model, found)
     _check_keys({n: tuple(t.shape) for n, t in targets.items()}, found, shapes, kind, source)
     _check_heads(model, unused, shapes, source)
     with torch.no_grad():
@@ -170,15 +195,40 @@ def load_state_dict(model: Pi0Model, tensors: Mapping[str, torch.Tensor], source
     load_weights(model, shapes, tensors.__getitem__, source)
 
 
+def _file_routing(
+    metadata: Mapping[str, str] | None, shapes: Shapes, source: str
+) -> Pi0RoutingConfig | None:
+    """The routing a file was saved with; None for a plain pi0 file (no routing tensors)."""
+    names, _ = layout.lerobot_names(shapes, layout.detect_layout(shapes, source), source)
+    text = (metadata or {}).get(ROUTING_METADATA)
+    if text is None:
+        if any(map(_is_routing, names)):
+            raise CheckpointError(
+                f"{source}: has router and fusion tensors but no {ROUTING_METADATA!r} metadata; "
+                "pass routing=Pi0RoutingConfig(...) to say how it routes"
+            )
+        return None
+    try:
+        return Pi0RoutingConfig.from_dict(json.loads(text))
+    except (json.JSONDecodeError, InvalidValueError, TypeError) as error:
+        raise CheckpointError(f"{source}: {ROUTING_METADATA!r} metadata: {error}") from error
+
+
 def load_pi0(
     path: str | Path,
     *,
+    routing: Pi0RoutingConfig | None = None,
     horizon: int = 50,
     kv_heads: int = 1,
     vision_heads: int = 16,
     dtype: torch.dtype = torch.float32,
 ) -> Pi0Model:
-    """A `Pi0Model` sized by and loaded from a `model.safetensors` in either LeRobot layout."""
+    """A `Pi0Model` sized by and loaded from a `model.safetensors` in either LeRobot layout.
+
+    routing: build a `RoutedPi0Model` routing so (its router and fusion from the file if it has
+    them, else from their init: routing a LeRobot pi0). None: routed as the file's metadata
+    says when the file is a routed pi0's, else a plain `Pi0Model`.
+    """
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: no such pi0 checkpoint file")
@@ -188,7 +238,9 @@ def load_pi0(
         config = config_from_shapes(
             shapes, source, horizon=horizon, kv_heads=kv_heads, vision_heads=vision_heads
         )
-        model = Pi0Model(config).to(dtype)
+        routing = routing or _file_routing(file.metadata(), shapes, source)
+        model = Pi0Model(config) if routing is None else RoutedPi0Model(config, routing)
+        model = model.to(dtype)
         load_weights(model, shapes, file.get_tensor, source)
     return model
 
@@ -197,7 +249,9 @@ def save_pi0(model: Pi0Model, path: str | Path, kind: str = layout.LEROBOT) -> N
     """Write `model` as one safetensors file in layout `kind` (`lerobot` or `hub`), atomically.
 
     The unused heads are written too, so that LeRobot's strict loader takes the file: the text
-    head as a copy of the embedding (they were tied), the expert's as zeros.
+    head as a copy of the embedding (they were tied), the expert's as zeros. A routed model's
+    router and fusion are written too, with its routing config in the metadata (LeRobot's
+    loader, which knows neither, refuses such a file).
     """
     check_name("pi0 checkpoint layout", kind, layout.LAYOUTS)
     names = {layout.lerobot_name(k): v for k, v in model.state_dict().items()}
@@ -207,5 +261,8 @@ def save_pi0(model: Pi0Model, path: str | Path, kind: str = layout.LEROBOT) -> N
     if kind == layout.HUB:
         del names[layout.TEXT_EMBEDDING]  # the hub keeps the tied pair under the head's name only
     tensors = {layout.file_key(n, kind): v.contiguous() for n, v in names.items()}
+    metadata = {"format": "pt"}
+    if isinstance(model, RoutedPi0Model):
+        metadata[ROUTING_METADATA] = json.dumps(model.routing.to_dict())
     with atomic.atomic_path(path) as tmp:
-        save_file(tensors, str(tmp), metadata={"format": "pt"})
+        save_file(tensors, str(tmp), metadata=metadata)

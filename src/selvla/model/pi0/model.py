@@ -10,7 +10,9 @@ together under `attention_masks.pi0_attention`. Training runs prefix and suffix 
 pass; sampling fills a KV cache with the prefix once, then runs the suffix alone at each of the
 Euler steps of `selvla.model.flow_matching` (t = 1 noise → t = 0 actions, x_t = t·ε + (1-t)·a,
 target ε - a). One dtype for the whole model (mixed precision is the training loop's business).
-Knows nothing of checkpoint files, tokenisers, normalisation or the camera router.
+Knows nothing of checkpoint files, tokenisers, normalisation or the camera router (which
+`routed_model.RoutedPi0Model` puts in front of the prefix by overriding `embed_prefix` and
+`sample_actions`).
 """
 
 import torch
@@ -60,19 +62,25 @@ class Pi0Model(nn.Module):
         """The one dtype of every parameter; inputs are cast to it."""
         return self.state_proj.weight.dtype
 
+    def embed_images(self, pixels: torch.Tensor) -> torch.Tensor:
+        """pixels: [M, 3, S, S] in [-1, 1] → SigLIP tokens after the projector [M, N, D]."""
+        features = self.vlm.vision_tower(pixel_values=pixels.to(self.dtype)).last_hidden_state
+        return self.vlm.multi_modal_projector(features)
+
+    def embed_prompt(self, tokens: torch.Tensor) -> torch.Tensor:
+        """tokens: [B, L] ids → [B, L, D]; Gemma's embed_tokens multiplies by sqrt(D) itself
+        (transformers >= 5.4)."""
+        return self.vlm.language_model.embed_tokens(tokens).to(self.dtype)
+
     def embed_prefix(self, obs: Pi0Observation) -> tuple[torch.Tensor, torch.Tensor]:
         """Returns (prefix [B, P, D], valid [B, P] bool); an absent view's tokens are padding."""
         obs.check(self.config)
         batch, views = obs.image_masks.shape
-        pixels = obs.images.flatten(0, 1).to(self.dtype)
-        features = self.vlm.vision_tower(pixel_values=pixels).last_hidden_state
-        images = self.vlm.multi_modal_projector(features)  # [B·V, N, D]
+        images = self.embed_images(obs.images.flatten(0, 1))  # [B·V, N, D]
         tokens_per_view = images.shape[1]
         images = images.reshape(batch, views * tokens_per_view, -1)
         image_valid = obs.image_masks.repeat_interleave(tokens_per_view, dim=1)
-        # Gemma's embed_tokens multiplies by sqrt(D) itself (transformers >= 5.4).
-        prompt = self.vlm.language_model.embed_tokens(obs.tokens)
-        prefix = torch.cat([images, prompt.to(images.dtype)], dim=1)
+        prefix = torch.cat([images, self.embed_prompt(obs.tokens)], dim=1)
         return prefix, torch.cat([image_valid, obs.token_mask], dim=1)
 
     def embed_suffix(self, state: torch.Tensor, x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
@@ -99,11 +107,23 @@ class Pi0Model(nn.Module):
         assert prefix_out is not None and suffix_out is not None
         return prefix_out, suffix_out
 
+    def joint_velocity(
+        self,
+        prefix: torch.Tensor,
+        prefix_valid: torch.Tensor,
+        state: torch.Tensor,
+        x_t: torch.Tensor,
+        t: torch.Tensor,
+    ) -> torch.Tensor:
+        """Velocity from one joint pass over a given prefix [B, P, D], valid [B, P]:
+        state [B, state_dim], x_t [B, H, A], t [B] → v [B, H, A]."""
+        _, suffix_out = self.hidden_states(prefix, prefix_valid, self.embed_suffix(state, x_t, t))
+        return self.action_out_proj(suffix_out[:, 1:])
+
     def forward(self, obs: Pi0Observation, x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         """Velocity from one joint pass (training): x_t [B, H, A], t [B] → v [B, H, A]."""
         prefix, valid = self.embed_prefix(obs)
-        _, suffix_out = self.hidden_states(prefix, valid, self.embed_suffix(obs.state, x_t, t))
-        return self.action_out_proj(suffix_out[:, 1:])
+        return self.joint_velocity(prefix, valid, obs.state, x_t, t)
 
     def compute_loss(
         self, obs: Pi0Observation, actions: torch.Tensor, noise: torch.Tensor, t: torch.Tensor
@@ -141,9 +161,18 @@ class Pi0Model(nn.Module):
     def sample_actions(self, obs: Pi0Observation, noise: torch.Tensor) -> torch.Tensor:
         """noise ε: [B, H, A] → the action chunk [B, H, A] after `flow_steps` Euler steps."""
         prefix, valid = self.embed_prefix(obs)
-        cache = self.prefix_cache(prefix, valid)
+        return self.sample_from_prefix(prefix, valid, obs.state, noise)
+
+    @torch.no_grad()
+    def sample_from_prefix(
+        self, prefix: torch.Tensor, prefix_valid: torch.Tensor, state: torch.Tensor,
+        noise: torch.Tensor,
+    ) -> torch.Tensor:  # fmt: skip
+        """`sample_actions` from an embedded prefix [B, P, D], valid [B, P]: the prefix fills
+        the KV cache once, then each Euler step runs the suffix alone."""
+        cache = self.prefix_cache(prefix, prefix_valid)
 
         def velocity(x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-            return self.cached_velocity(cache, valid, obs.state, x_t, t)
+            return self.cached_velocity(cache, prefix_valid, state, x_t, t)
 
         return euler_sample(velocity, noise.to(prefix.dtype), self.config.flow_steps)
