@@ -4,9 +4,12 @@
 embedding, backbone, expert, and the fusion if both have it), strictly: a shared tensor whose
 shape differs is an error. `apply_lora` inserts `peft` LoRA adapters into every linear layer of
 the backbone and the action expert, freezes all base weights, and leaves the router, the gates
-γ and the fusion projection fully trainable. Knows nothing of training loops.
+γ and the fusion projection fully trainable; `add_adapters` and `train_only` are its two steps,
+which `selvla.model.pi0.lora` applies to pi0 too. Knows nothing of training loops.
 """
 
+import re
+from collections.abc import Iterable
 from typing import TYPE_CHECKING
 
 import torch
@@ -31,6 +34,35 @@ def count_parameters(module: nn.Module, trainable_only: bool = False) -> int:
     return sum(p.numel() for p in module.parameters() if p.requires_grad or not trainable_only)
 
 
+def add_adapters(module: nn.Module, targets: Iterable[str], rank: int, alpha: int) -> None:
+    """Insert a LoRA adapter (rank, scale alpha / rank, no dropout) into each nn.Linear of
+    `module` whose name (relative to `module`) is exactly one of `targets`: a full match, so
+    that a name never also catches another module ending in it ("state_proj" is not
+    "router.state_proj"). LoRA B starts at 0, so the module's function is unchanged."""
+    names = list(targets)
+    if not names:
+        raise InvalidValueError(f"no linear layer to adapt in {type(module).__name__}")
+    pattern = "|".join(re.escape(name) for name in names)
+    config = LoraConfig(r=rank, lora_alpha=alpha, lora_dropout=0.0, target_modules=pattern)
+    inject_adapter_in_model(config, module)
+
+
+def train_only(model: nn.Module, fully_trained: Iterable[str]) -> None:
+    """Freeze every parameter of `model` but the LoRA adapters' and those of the top-level
+    modules named in `fully_trained`."""
+    full = tuple(fully_trained)
+    for name, param in model.named_parameters():
+        param.requires_grad = "lora_" in name or name.split(".")[0] in full
+
+
+def report_trainable(model: nn.Module, rank: int) -> None:
+    trainable, total = count_parameters(model, True), count_parameters(model)
+    print(
+        f"LoRA rank {rank}: {trainable:,} trainable of {total:,} parameters "
+        f"({100 * trainable / total:.2f}%)"
+    )
+
+
 def apply_lora(
     policy: "Policy", rank: int = 16, alpha: int | None = None, verbose: bool = True
 ) -> "Policy":
@@ -48,17 +80,11 @@ def apply_lora(
     for name in LORA_TARGETS:
         module = getattr(policy, name)
         targets = [n for n, m in module.named_modules() if isinstance(m, nn.Linear)]
-        config = LoraConfig(r=rank, lora_alpha=alpha, lora_dropout=0.0, target_modules=targets)
-        inject_adapter_in_model(config, module)
-    for name, param in policy.named_parameters():
-        param.requires_grad = "lora_" in name or name.split(".")[0] in FULLY_TRAINED
+        add_adapters(module, targets, rank, alpha)
+    train_only(policy, FULLY_TRAINED)
     policy.lora = {"rank": rank, "alpha": alpha}
     if verbose:
-        trainable, total = count_parameters(policy, True), count_parameters(policy)
-        print(
-            f"LoRA rank {rank}: {trainable:,} trainable of {total:,} parameters "
-            f"({100 * trainable / total:.2f}%)"
-        )
+        report_trainable(policy, rank)
     return policy
 
 

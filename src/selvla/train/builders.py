@@ -1,18 +1,20 @@
-"""The builders `train` uses by default: SelVLA's LeRobot dataset and `Policy`, and `--init-from`.
+"""The builders `train` uses by default: SelVLA's LeRobot dataset and `Policy`, `--init-from`,
+and the routed pi0 of `--init-from-pi0`.
 
 The loop in `selvla.train.trainer` takes its dataset and policy from builder functions, so that
 the tests can train a stand-in; this module is where the real ones live, and the only part of
-`selvla.train` that knows `selvla.data`'s layout or `selvla.model`'s Policy.
+`selvla.train` that knows `selvla.data`'s layout, `selvla.model`'s Policy or `selvla.model.pi0`.
 """
 
 from pathlib import Path
 from typing import Any, cast
 
+import torch
 from torch import nn
 
 from selvla.core.constants import ACTION, OBS_PRIVILEGED, image_key
 from selvla.core.delta_actions import DELTA_ACTION
-from selvla.core.errors import DatasetError
+from selvla.core.errors import CheckpointError, DatasetError
 from selvla.data import Dataset, DatasetReader
 from selvla.data.normalizer import DEFAULT_MODES, Normalizer
 from selvla.model import Policy, apply_lora, load_base_weights
@@ -37,7 +39,9 @@ def check_dataset(config: TrainConfig, data_path: Path) -> dict[str, Any]:
                 f"it has: {', '.join(reader.views)}"
             )
         shape = reader.features[image_key(view)]["shape"]
-        if tuple(shape[:2]) != (policy_config.dims.image_size,) * 2:
+        # pi0 resizes every view to its own side, as LeRobot's pi0 does.
+        resized = config.init_from_pi0 is not None
+        if not resized and tuple(shape[:2]) != (policy_config.dims.image_size,) * 2:
             raise DatasetError(
                 f"dataset {data_path} has {view} images of {shape[0]}x{shape[1]} px, model size "
                 f"{config.size!r} expects {policy_config.dims.image_size}x"
@@ -76,7 +80,10 @@ def default_dataset(config: TrainConfig, data_path: Path) -> Any:
 
 def default_policy(config: TrainConfig, stats: dict[str, Any]) -> nn.Module:
     """A fresh `Policy` of `config`, normalising with the dataset's `stats` (a delta-action
-    policy's relative chunks with quantiles, as the absolute actions)."""
+    policy's relative chunks with quantiles, as the absolute actions); with `init_from_pi0`,
+    `pi0_policy`'s routed pi0."""
+    if config.init_from_pi0 is not None:
+        return pi0_policy(config, stats)
     policy_config = config.policy_config()
     modes = dict(DEFAULT_MODES)
     if policy_config.delta_actions:
@@ -103,3 +110,69 @@ def init_from_base(
         # LoRA targets the real Policy's backbone and action expert, as --init-from does.
         policy = apply_lora(cast(Policy, policy), rank=lora_rank) or policy
     return policy, init_info
+
+
+def check_pi0_start(config: TrainConfig) -> None:
+    """Fail before any work if `init_from_pi0`'s file is missing or its tokenizer unreadable."""
+    from selvla.model.pi0 import load_tokenizer
+
+    assert config.init_from_pi0 is not None and config.tokenizer is not None  # TrainConfig checks
+    if not Path(config.init_from_pi0).is_file():
+        raise CheckpointError(
+            f"pi0 checkpoint {config.init_from_pi0} is not a file: pass a LeRobot pi0 "
+            "model.safetensors (PI0Policy.save_pretrained's, or a converted hub checkpoint's)"
+        )
+    load_tokenizer(config.tokenizer)
+
+
+def gpu_recipe(config: TrainConfig) -> bool:
+    """Whether the run trains pi0 on a GPU: then in bf16 autocast, with gradient checkpointing
+    (pi0 is 3.3B parameters; on a CPU both would only cost time)."""
+    return config.init_from_pi0 is not None and torch.cuda.is_available()
+
+
+def mixed_precision(config: TrainConfig) -> str | None:
+    """Accelerate's mixed_precision: "bf16" under `gpu_recipe`, else None (Accelerate's own
+    default, which `accelerate launch --mixed_precision` sets)."""
+    return "bf16" if gpu_recipe(config) else None
+
+
+def pi0_policy(config: TrainConfig, stats: dict[str, Any]) -> nn.Module:
+    """The routed pi0 loaded from `config.init_from_pi0` (router and fusion from their init), its
+    inputs read with `config.tokenizer` and normalised with the dataset's `stats` (SelVLA's
+    modes), trained with the preset's λ and focal constants; LoRA with `lora`, and gradient
+    checkpointing under `gpu_recipe`."""
+    from selvla.model.pi0 import (
+        Pi0Inputs,
+        Pi0LossConfig,
+        Pi0Policy,
+        Pi0RoutingConfig,
+        RoutedPi0Model,
+        apply_pi0_lora,
+        load_pi0,
+    )
+
+    assert config.init_from_pi0 is not None and config.tokenizer is not None  # TrainConfig checks
+    policy_config = config.policy_config()
+    routing = Pi0RoutingConfig(
+        views=policy_config.views,
+        anchor_view=policy_config.anchor_view,
+        router=policy_config.router,
+        router_activation=policy_config.router_activation,
+        router_temperature=policy_config.router_temperature,
+        skip_threshold=policy_config.skip_threshold,
+    )
+    model = load_pi0(config.init_from_pi0, routing=routing, horizon=config.horizon)
+    assert isinstance(model, RoutedPi0Model)  # routing given: always routed
+    normalizer = Normalizer.from_stats(stats, modes=dict(DEFAULT_MODES))
+    inputs = Pi0Inputs(model.config, routing, config.tokenizer, normalizer)
+    loss = Pi0LossConfig(
+        routing_weight=config.routing_loss_weight,
+        focal_alpha=policy_config.focal_alpha,
+        focal_gamma=policy_config.focal_gamma,
+        time_beta=policy_config.time_beta,
+    )
+    if config.lora:
+        apply_pi0_lora(model, rank=config.lora_rank)
+    model.gradient_checkpointing = gpu_recipe(config)
+    return Pi0Policy(model, inputs, loss)

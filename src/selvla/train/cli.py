@@ -25,8 +25,15 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int)
     p.add_argument("--num-workers", type=int)
     p.add_argument("--init-from", help="run folder of a trained base policy (stage two)")
-    p.add_argument("--lora", action="store_true", help="LoRA fine-tune (needs --init-from)")
+    p.add_argument(
+        "--lora", action="store_true", help="LoRA fine-tune (needs --init-from or --init-from-pi0)"
+    )
     p.add_argument("--lora-rank", type=int)
+    p.add_argument(
+        "--init-from-pi0",
+        help="a LeRobot pi0 model.safetensors: train the routed pi0 from it (--size pi0)",
+    )
+    p.add_argument("--tokenizer", help="local tokenizer folder of that pi0 (PaliGemma's)")
     p.add_argument(
         "--policy-overrides",
         type=json.loads,
@@ -54,6 +61,8 @@ def main(argv: list[str]) -> int:
             "num_workers",
             "init_from",
             "lora_rank",
+            "init_from_pi0",
+            "tokenizer",
             "policy_overrides",
         )
         if getattr(args, key) is not None

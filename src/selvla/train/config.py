@@ -81,8 +81,13 @@ class TrainConfig:
         num_workers: DataLoader worker processes (0 keeps resume exact and is fastest for the
             in-memory frame cache).
         init_from: run folder whose policy initialises this one (paper III-A stage two).
-        lora: wrap the backbone and action expert in LoRA adapters (requires `init_from`).
+        lora: wrap the backbone and action expert in LoRA adapters (requires `init_from` or
+            `init_from_pi0`).
         lora_rank: LoRA rank.
+        init_from_pi0: a LeRobot pi0 `model.safetensors` (either of its layouts); the run then
+            trains the routed pi0 of `selvla.model.pi0` (router and fusion fresh) instead of
+            SelVLA's own policy. Needs size "pi0", a router preset and `tokenizer`.
+        tokenizer: local tokenizer folder of that pi0 (PaliGemma's), for `init_from_pi0`.
     """
 
     policy: str = "router_wrist_prompt"
@@ -109,6 +114,8 @@ class TrainConfig:
     init_from: str | None = None
     lora: bool = False
     lora_rank: int = 16
+    init_from_pi0: str | None = None
+    tokenizer: str | None = None
 
     def __post_init__(self) -> None:
         check_name("policy preset", self.policy, POLICY_PRESETS)
@@ -140,11 +147,35 @@ class TrainConfig:
             )
         if self.grad_clip < 0 or self.weight_decay < 0:
             raise InvalidValueError("train config grad_clip and weight_decay must be >= 0")
-        if self.lora and self.init_from is None:
+        if self.lora and self.init_from is None and self.init_from_pi0 is None:
             raise InvalidValueError(
-                "train config lora=True needs init_from=RUN: LoRA fine-tunes a trained base policy"
+                "train config lora=True needs init_from=RUN or init_from_pi0=FILE: LoRA "
+                "fine-tunes a trained base policy"
             )
+        self._check_pi0()
         self.policy_config()  # a bad view, size or override fails here, before any work
+
+    def _check_pi0(self) -> None:
+        """`init_from_pi0` trains the routed pi0: pi0 size, a router, its tokenizer, no base run."""
+        if self.init_from_pi0 is None:
+            if self.tokenizer is not None:
+                raise InvalidValueError("train config tokenizer is read only with init_from_pi0")
+            if self.size == "pi0":
+                # SelVLA's own policy at pi0 size has stand-in layers, for FLOP counts only.
+                raise InvalidValueError(
+                    'train config size="pi0" trains a pretrained pi0: pass init_from_pi0=FILE '
+                    "(--init-from-pi0, a LeRobot pi0 model.safetensors) and tokenizer=FOLDER"
+                )
+            return
+        needs = {
+            f'size="pi0", not {self.size!r}': self.size == "pi0",
+            "tokenizer=FOLDER (that pi0's own, e.g. PaliGemma's)": self.tokenizer is not None,
+            f"a router preset, not {self.policy!r}": self.has_router,
+            "no init_from as well": self.init_from is None,
+        }
+        missing = [need for need, met in needs.items() if not met]
+        if missing:
+            raise InvalidValueError(f"train config init_from_pi0 needs {'; '.join(missing)}")
 
     def policy_config(self) -> PolicyConfig:
         """The resolved model config this run trains (views, size, horizon, λ)."""

@@ -32,7 +32,14 @@ from selvla.core.constants import image_key
 from selvla.core.errors import DatasetError
 from selvla.core.versioned import VERSION_KEY
 from selvla.train import checkpoint
-from selvla.train.builders import check_dataset, default_dataset, default_policy, init_from_base
+from selvla.train.builders import (
+    check_dataset,
+    check_pi0_start,
+    default_dataset,
+    default_policy,
+    init_from_base,
+    mixed_precision,
+)
 from selvla.train.config import TrainConfig
 from selvla.train.ema import EMA
 from selvla.train.run_folder import (
@@ -78,6 +85,8 @@ def preflight(
     resume_from = check_run_folder(config, run_dir, resume=resume)
     if config.init_from is not None:
         check_base_run(Path(config.init_from))
+    if config.init_from_pi0 is not None:
+        check_pi0_start(config)
     return resume_from, check_data(config, data_path)
 
 
@@ -329,7 +338,7 @@ def train(
     data_path, out = Path(data_path), Path(out_dir)
     resume_from, data_info = preflight(config, data_path, out, resume=resume, check_data=check_data)
     started = time.perf_counter()
-    accelerator = Accelerator()
+    accelerator = Accelerator(mixed_precision=mixed_precision(config))
     state = TrainState.build(config, data_path, accelerator, build_dataset, build_policy)
     if resume_from is not None:
         state.restore(resume_from)

@@ -13,6 +13,7 @@ Knows nothing of images, prompts, actions or time.
 from collections.abc import Sequence
 
 import torch
+from torch.utils.checkpoint import checkpoint
 from transformers.models.gemma.modeling_gemma import (
     GemmaDecoderLayer,
     GemmaModel,
@@ -82,12 +83,15 @@ def joint_forward(
     mask: torch.Tensor,
     positions: torch.Tensor,
     cache: KVCache | None = None,
+    recompute: bool = False,
 ) -> tuple[Streams, KVCache]:
     """Every layer of the VLM and the expert, then each model's final RMSNorm.
 
     models: (VLM, expert); streams: as `Streams`; mask: [B, T, T_past + T] bool (query, key);
     positions: [B, T] long RoPE positions of the present tokens; cache: the prefix's keys and
-    values when the prefix itself is absent (the Euler step), else None.
+    values when the prefix itself is absent (the Euler step), else None. recompute: gradient
+    checkpointing, one layer at a time (its activations are recomputed in the backward pass
+    instead of kept, as LeRobot's pi0 does with `gradient_checkpointing`).
     Returns (the normed streams, the keys and values this call computed, one per layer).
     """
     first = next(x for x in streams if x is not None)
@@ -97,7 +101,12 @@ def joint_forward(
     layer_pairs = zip(*(model.layers for model in models), strict=True)
     for index, layers in enumerate(layer_pairs):
         past = None if cache is None else cache[index]
-        streams, kv = joint_layer(layers, streams, additive, rotary, past)
+        if recompute:
+            streams, kv = checkpoint(
+                joint_layer, layers, streams, additive, rotary, past, use_reentrant=False
+            )
+        else:
+            streams, kv = joint_layer(layers, streams, additive, rotary, past)
         new_cache.append(kv)
     normed = [None if x is None else m.norm(x) for m, x in zip(models, streams, strict=True)]
     return normed, new_cache

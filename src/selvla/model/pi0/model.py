@@ -52,6 +52,11 @@ class Pi0Model(nn.Module):
         self.action_time_mlp_in = nn.Linear(2 * width, width)
         self.action_time_mlp_out = nn.Linear(width, width)
         self.action_out_proj = nn.Linear(width, config.action_dim)
+        self.lora: dict[str, int] | None = None
+        """{"rank", "alpha"} once `lora.apply_pi0_lora` has inserted adapters, else None."""
+        self.gradient_checkpointing = False
+        """Recompute each joint layer in the backward pass instead of keeping its activations
+        (training with gradients only); the training loop turns it on for a GPU."""
 
     @property
     def _models(self) -> tuple[GemmaModel, GemmaModel]:
@@ -103,7 +108,10 @@ class Pi0Model(nn.Module):
         """The joint pass: prefix [B, P, D], prefix_valid [B, P], suffix [B, 1 + H, W] →
         (prefix out [B, P, D], suffix out [B, 1 + H, W]), both after their final RMSNorm."""
         mask, positions = pi0_attention(prefix_valid, suffix.shape[1] - 1)
-        (prefix_out, suffix_out), _ = joint_forward(self._models, [prefix, suffix], mask, positions)
+        recompute = self.gradient_checkpointing and self.training and torch.is_grad_enabled()
+        (prefix_out, suffix_out), _ = joint_forward(
+            self._models, [prefix, suffix], mask, positions, recompute=recompute
+        )
         assert prefix_out is not None and suffix_out is not None
         return prefix_out, suffix_out
 
