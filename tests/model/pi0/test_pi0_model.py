@@ -146,3 +146,16 @@ def test_a_wrong_input_shape_is_named(tiny_model, make_observation, noise):
         tiny_model.sample_actions(small, noise)
     with pytest.raises(InvalidValueError, match=r"noisy actions: expected float\[B, 4, 7\]"):
         tiny_model.sample_actions(obs, noise[:, :2])
+
+
+@torch.no_grad()
+def test_a_bfloat16_model_keeps_the_time_and_the_integration_in_float32(
+    fresh_model, make_observation, noise
+):
+    model = fresh_model.to(torch.bfloat16)
+    obs = make_observation()
+    state, x_t = obs.state, noise
+    # 0.9 and its bf16 rounding 0.8984375 are different times: so are their suffixes.
+    near = torch.tensor([0.9, 0.9]), torch.tensor([0.8984375, 0.8984375])
+    assert differs(*(model.embed_suffix(state, x_t, t).float() for t in near))
+    assert model.sample_actions(obs, noise).dtype == torch.float32

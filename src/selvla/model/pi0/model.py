@@ -96,7 +96,10 @@ class Pi0Model(nn.Module):
                 f"pi0 noisy actions: expected float[B, {c.horizon}, {c.action_dim}], "
                 f"got {list(x_t.shape)}"
             )
-        time = time_embedding(t.to(self.dtype), c.expert_width, c.min_period, c.max_period)
+        # From float32 t whatever the weights' dtype, as LeRobot does: in bf16, t = 0.9 would
+        # be 0.8984 and the embedding's fast sines far off.
+        time = time_embedding(t.float(), c.expert_width, c.min_period, c.max_period)
+        time = time.to(self.dtype)
         actions = self.action_in_proj(x_t.to(self.dtype))
         mixed = torch.cat([actions, time[:, None].expand_as(actions)], dim=-1)
         actions = self.action_time_mlp_out(F.silu(self.action_time_mlp_in(mixed)))
@@ -183,4 +186,5 @@ class Pi0Model(nn.Module):
         def velocity(x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
             return self.cached_velocity(cache, prefix_valid, state, x_t, t)
 
-        return euler_sample(velocity, noise.to(prefix.dtype), self.config.flow_steps)
+        # The integration runs in float32 whatever the weights' dtype, as LeRobot's does.
+        return euler_sample(velocity, noise.float(), self.config.flow_steps)
