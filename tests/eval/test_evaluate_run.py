@@ -1,6 +1,7 @@
 """`evaluate_run` on the real simulator with a tiny trained run: one short episode."""
 
 import json
+import re
 
 import pytest
 
@@ -67,3 +68,19 @@ def test_policy_checkpoint_of_another_format_version_is_refused(tiny_run, tmp_pa
 def test_missing_run_is_a_clear_error(tmp_path):
     with pytest.raises(CheckpointError, match=r"config\.json is missing"):
         evaluate_run(tmp_path / "nothing", ("battery_sorting",), trials=1)
+
+
+def test_a_policy_folder_of_neither_kind_is_refused_by_name(tiny_run, tmp_path):
+    import shutil
+
+    run = tmp_path / "odd"
+    shutil.copytree(tiny_run, run)
+    meta_path = run / "policy" / "config.json"
+    meta = json.loads(meta_path.read_text())
+    meta_path.write_text(json.dumps({"format_version": 1, "normalizer": meta["normalizer"]}))
+    folder = re.escape(str(run / "policy"))
+    with pytest.raises(CheckpointError, match=f"{folder} holds neither SelVLA's policy nor"):
+        evaluate_run(run, ("battery_sorting",), out_dir=tmp_path / "e", trials=1)
+    meta_path.unlink()
+    with pytest.raises(CheckpointError, match=f"{folder} is not an exported policy folder"):
+        evaluate_run(run, ("battery_sorting",), out_dir=tmp_path / "e", trials=1)

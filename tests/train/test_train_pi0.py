@@ -1,16 +1,26 @@
 """`selvla train --size pi0 --init-from-pi0 FILE --lora --tokenizer DIR` on a tiny random pi0:
 the same loop, the routed pi0 with LoRA adapters, an exact resume, an exported policy that
-reloads, and the refusals before any work."""
+reloads, a closed-loop `selvla eval` and a `selvla serve` of the run, and the refusals before any
+work."""
 
 import json
 
+import numpy as np
 import pytest
 import torch
 from safetensors.torch import load_file
 from tokenizers import Tokenizer, models, pre_tokenizers
 
 from selvla.cli import main
-from selvla.core.constants import ACTION, CAMERA_LABELS
+from selvla.core.constants import (
+    ACTION,
+    CAMERA_LABELS,
+    OBS_STATE,
+    ROUTED_VIEWS,
+    TASK,
+    VIEWS,
+    image_key,
+)
 from selvla.core.errors import CheckpointError, InvalidValueError
 from selvla.data import Dataset
 from selvla.model.pi0 import PI0_SIZES, Pi0Model, Pi0Policy, save_pi0
@@ -57,7 +67,7 @@ def test_the_cli_fine_tunes_a_pi0_with_lora(tiny_dataset, pi0_start, tmp_path, c
     assert "trained 2 steps" in capsys.readouterr().out
     record = json.loads((out / "config.json").read_text())
     assert record["train"]["init_from_pi0"] == str(path) and record["train"]["lora"]
-    assert record["policy_config"]["width"] == PI0_SIZES["tiny"].width
+    assert record["policy_config"]["pi0"]["width"] == PI0_SIZES["tiny"].width
 
 
 def test_two_steps_then_resume_equals_uninterrupted(tiny_dataset, pi0_start, tmp_path):
@@ -88,6 +98,67 @@ def test_the_exported_policy_reloads_and_acts(tiny_dataset, pi0_start, tmp_path)
     actions, weights = policy.predict_action_chunk(batch)
     assert actions.shape == (1, 4, 7) and bool(torch.isfinite(actions).all())
     assert weights.shape == (1, 3)
+
+
+@pytest.fixture(scope="module")
+def pi0_run(tiny_dataset, pi0_start, tmp_path_factory):
+    """A finished two-step pi0 run, as the resume test trains it."""
+    out = tmp_path_factory.mktemp("pi0_run") / "run"
+    train(pi0_config(pi0_start), tiny_dataset, out, progress=False)
+    return out
+
+
+def test_selvla_eval_runs_a_pi0_run_closed_loop(pi0_run, tmp_path):
+    from selvla.eval.evaluator import evaluate_run
+
+    results = evaluate_run(
+        pi0_run, ("battery_sorting",), out_dir=tmp_path, progress=False, trials=1, max_steps=4,
+        execute_steps=2, record_trials=0, timeline_trials=1,
+    )  # fmt: skip
+    task = results["tasks"]["battery_sorting"]
+    assert task["episodes"][0]["steps"] == 4 and task["router"]["steps"] == 4
+    assert set(task["subtasks"]) == {"normal_battery_on_conveyor", "hot_battery_in_bin"}
+    assert results["rollout"]["image_size"] == 32  # the data's side, not SigLIP's 28
+    assert results["rollout"]["views"] == list(VIEWS)
+    assert results["meta"]["policy_config"]["name"] == "pi0"
+    assert {"results.json", "results.md", "timeline_battery_sorting.png"} <= {
+        p.name for p in tmp_path.iterdir()
+    }
+
+
+def test_selvla_serve_serves_a_pi0_run_as_local_inference_acts(pi0_run):
+    from selvla.eval import protocol
+    from selvla.eval.remote import PolicyClient
+    from selvla.serve import PolicyServer, ServeSettings
+    from selvla.serve.cli import load_run
+
+    settings = ServeSettings(port=0, watchdog=False)
+    policy, meta = load_run(pi0_run, settings)
+    assert (meta.views, meta.routed_views, meta.preset) == (VIEWS, ROUTED_VIEWS, "pi0")
+    assert (meta.image_size, meta.horizon, meta.action_dim, meta.state_dim) == (32, 4, 7, 7)
+    assert meta.run == pi0_run.name and meta.max_message_bytes > 4 * 32 * 32 * 3
+    assert not meta.privileged and not meta.previous_action
+    g = np.random.default_rng(0)
+    obs = {image_key(v): g.integers(0, 256, (32, 32, 3), dtype=np.uint8) for v in VIEWS}
+    obs[OBS_STATE] = g.normal(size=7).astype(np.float32)
+    obs[TASK] = "pick the battery"
+    noise = g.normal(size=(4, 7)).astype(np.float32)
+    with PolicyServer(policy, settings, meta).running() as url, PolicyClient(url) as client:
+        reply = client.infer({**obs, protocol.NOISE: noise})
+    batch = {k: torch.from_numpy(v[None]) for k, v in obs.items() if k != TASK}
+    local, weights = policy.predict_action_chunk(
+        {**batch, TASK: [obs[TASK]]}, noise=torch.from_numpy(noise[None])
+    )
+    np.testing.assert_array_equal(reply[protocol.ACTIONS], local[0].numpy())
+    np.testing.assert_allclose(reply[protocol.ROUTER_WEIGHTS], weights[0].numpy())
+
+
+def test_selvla_explain_refuses_a_pi0_run_and_says_why(pi0_run):
+    from selvla.eval.explain import load_routed_run
+    from selvla.eval.rollout import VALIDATION_SEED_START
+
+    with pytest.raises(InvalidValueError, match="explains only SelVLA's own policy"):
+        load_routed_run(pi0_run, [VALIDATION_SEED_START])
 
 
 def test_bad_pi0_runs_are_refused_before_any_work(tiny_dataset, pi0_start, tmp_path):

@@ -15,19 +15,22 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
 
 from selvla.core import atomic
 from selvla.core.constants import PHASES
-from selvla.core.errors import InvalidValueError, check_name
+from selvla.core.errors import CheckpointError, InvalidValueError, check_name
 from selvla.core.inference import InferencePolicy
 from selvla.eval.report import summarize, summarize_task, to_markdown
 from selvla.eval.rollout import EVAL_SEED_START, RolloutConfig, TrialResult, rollout_task
 from selvla.eval.timeline import TimelineEpisode, plot_timelines
 from selvla.eval.video import annotate, write_video
+
+if TYPE_CHECKING:
+    from selvla.model.policy import LoadedPolicy
 
 
 @dataclass
@@ -140,6 +143,20 @@ def check_unseen_seeds(run: Path, record: dict[str, Any], config: RolloutConfig)
         )
 
 
+def run_image_size(run: Path, record: dict[str, Any], policy: "LoadedPolicy") -> int:
+    """The side to render a run's views at: the one its data had (its `read_run` record), else
+    (older runs) the side its policy encodes."""
+    from selvla.model.policy import encoded_image_size
+
+    size = record.get("image_size") or encoded_image_size(policy)
+    if not size:
+        raise CheckpointError(
+            f"run {run} does not record the image size it was trained at, and its "
+            f"{policy.config.name} policy resizes any image: no size to render at"
+        )
+    return int(size)
+
+
 def evaluate_run(
     run_dir: str | Path,
     tasks: tuple[str, ...] | str = "all",
@@ -151,14 +168,15 @@ def evaluate_run(
     **rollout: Any,
 ) -> dict[str, Any]:
     """Evaluate the exported policy of a training run folder (the final one, or the one
-    exported at `policy_step`, also while the run still trains).
+    exported at `policy_step`, also while the run still trains): SelVLA's own or a routed pi0
+    (`load_policy`).
 
     Reads the run's resolved config for the image size and the training seeds, refuses
     evaluation seeds that overlap them, and writes into `out_dir` (default `RUN/eval`).
     `rollout` holds `RolloutConfig` fields (trials, num_envs, execute_steps,
     temporal_ensemble, ...).
     """
-    from selvla.model import Policy
+    from selvla.model.policy import load_policy
     from selvla.sim import TASK_NAMES
     from selvla.train.run_folder import policy_dir, read_run
 
@@ -166,9 +184,9 @@ def evaluate_run(
     record = read_run(run, policy_step)
     names = TASK_NAMES if tasks == "all" else ((tasks,) if isinstance(tasks, str) else tasks)
     names = tuple(check_name("task", t, TASK_NAMES) for t in names)
-    policy = Policy.from_pretrained(policy_dir(run, policy_step), device=device).eval()
+    policy = load_policy(policy_dir(run, policy_step), device=device)
     config = RolloutConfig(
-        image_size=int(record.get("image_size") or policy.config.dims.image_size),
+        image_size=run_image_size(run, record, policy),
         views=tuple(policy.config.views),
         **rollout,
     )

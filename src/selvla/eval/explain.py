@@ -34,7 +34,7 @@ from selvla.core.errors import InvalidValueError, check_name
 from selvla.eval.attention import PhaseOverlap, region_masks
 from selvla.eval.explain_figure import pick_key_frames, plot_key_frames, write_overlay_video
 from selvla.eval.rollout import VALIDATION_SEED_START, RecedingHorizon, obs_to_batch
-from selvla.model.policy import Policy
+from selvla.model.policy import Policy, load_policy
 from selvla.model.saliency import METHODS, deletion_check, router_weight_fn, saliency
 from selvla.sim import make_env
 from selvla.sim.segmentation import GRIPPER, OBJECT_REGIONS, WristSegmentation, region_geoms
@@ -260,7 +260,16 @@ def load_routed_run(
             f"seeds {overlap[:5]} were training seeds of {run}; explain unseen layouts "
             f"(e.g. --seed {VALIDATION_SEED_START})"
         )
-    return Policy.from_pretrained(policy_dir(run, step)).eval(), record
+    policy = load_policy(policy_dir(run, step))
+    if not isinstance(policy, Policy):
+        # saliency differentiates a router weight through SelVLA's own image encoder and router
+        # (`selvla.model.saliency`); a routed pi0's router reads SigLIP tokens instead.
+        raise InvalidValueError(
+            f"run {run} trained a {policy.config.name} policy: router saliency explains only "
+            "SelVLA's own policy (it differentiates through its image encoder and router; a "
+            "routed pi0's router reads SigLIP tokens, which it does not reach)"
+        )
+    return policy, record
 
 
 def _key_frame_rows(episode: ExplainedEpisode, frames: np.ndarray) -> list[dict[str, Any]]:

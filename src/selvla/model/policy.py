@@ -1,14 +1,17 @@
 """The policy: encoders → (router + gated channel fusion | sequence concat) → backbone → expert.
 
 Owns the wiring of the components, the narrow interface (`compute_loss`, `predict_action_chunk`,
-`reset`) and checkpoints. State and actions are normalised here with the normaliser the policy
-carries in its checkpoint. Knows nothing of datasets on disk, training loops or the simulator.
+`reset`) and checkpoints, and `load_policy`, which opens any exported policy folder for inference
+(this policy's or a routed pi0's, `selvla.model.pi0`, imported only for such a folder). State
+and actions are normalised here with the normaliser the policy carries in its checkpoint. Knows
+nothing of datasets on disk, training loops or the simulator.
 """
 
+import json
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeAlias
 
 import torch
 from safetensors.torch import load_file, save_file
@@ -33,11 +36,20 @@ from selvla.model.losses import binary_focal_loss, flow_matching_loss, router_ac
 from selvla.model.observation import Observation, parse_observation
 from selvla.model.prompt_tokenizer import HashedWordTokenizer, PromptEmbedding
 
+if TYPE_CHECKING:
+    # Only the type checker imports pi0 here: it needs `transformers`, which this policy does not.
+    from selvla.model.pi0.policy import Pi0Policy
+
 FORMAT_VERSION = 1
 """Bumped whenever a checkpoint written by older code would load into different behaviour."""
 
 CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"
+POLICY_KEY = "policy"
+"""The `config.json` entry of this policy's config: what `load_policy` knows its folders by."""
+PI0_KEY = "pi0"
+"""`selvla.model.pi0.policy.PI0_KEY`, the entry of a routed pi0's sizes, named again here so that
+telling the folders apart imports no `transformers` (a test pins the two equal)."""
 
 
 @dataclass
@@ -332,7 +344,7 @@ class Policy(nn.Module):
             directory / CONFIG_FILE,
             {
                 VERSION_KEY: FORMAT_VERSION,
-                "policy": self.config.to_dict(),
+                POLICY_KEY: self.config.to_dict(),
                 "normalizer": self.normalizer.config(),
                 "lora": self.lora,
             },
@@ -348,7 +360,7 @@ class Policy(nn.Module):
         if not weights_path.is_file():
             raise CheckpointError(f"checkpoint file {weights_path} is missing")
         policy = cls(
-            PolicyConfig.from_dict(meta["policy"]), Normalizer.from_config(meta["normalizer"])
+            PolicyConfig.from_dict(meta[POLICY_KEY]), Normalizer.from_config(meta["normalizer"])
         )
         if meta.get("lora"):
             apply_lora(policy, verbose=False, **meta["lora"])
@@ -365,3 +377,43 @@ class Policy(nn.Module):
                 f"unexpected {sorted(unexpected)[:5]}"
             )
         return policy.to(device)
+
+
+LoadedPolicy: TypeAlias = "Policy | Pi0Policy"
+"""What `load_policy` returns: an `InferencePolicy` whose `config` names its views, anchor and
+routed views, horizon, the robot's action and state dims, preset name, and whether it reads
+`observation.privileged` or `observation.previous_action`."""
+
+
+def load_policy(directory: str | Path, device: str | torch.device = "cpu") -> LoadedPolicy:
+    """The policy an exported folder holds, in eval mode on `device`.
+
+    The folder's `config.json` says which: SelVLA's own (`Policy.save_pretrained` writes its
+    config under "policy") or a routed pi0 (`Pi0Policy.save_pretrained` writes pi0's sizes
+    under "pi0"). Anything else is a `CheckpointError` naming the folder.
+    """
+    directory = Path(directory)
+    path = directory / CONFIG_FILE
+    if not path.is_file():
+        raise CheckpointError(f"{directory} is not an exported policy folder: no {CONFIG_FILE}")
+    try:
+        meta = json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise CheckpointError(f"{path} is not valid JSON ({error})") from error
+    keys = sorted(meta) if isinstance(meta, dict) else []
+    if POLICY_KEY in keys:
+        return Policy.from_pretrained(directory, device).eval()
+    if PI0_KEY in keys:
+        from selvla.model.pi0.policy import Pi0Policy
+
+        return Pi0Policy.from_pretrained(directory, device).eval()
+    raise CheckpointError(
+        f"{directory} holds neither SelVLA's policy nor a routed pi0: its {CONFIG_FILE} has "
+        f"no {POLICY_KEY!r} or {PI0_KEY!r} entry (keys: {keys})"
+    )
+
+
+def encoded_image_size(policy: LoadedPolicy) -> int | None:
+    """The image side `policy` encodes, or None for a routed pi0, which resizes any image to
+    SigLIP's side itself (so only the run that trained it can say what it was trained on)."""
+    return policy.config.dims.image_size if isinstance(policy, Policy) else None

@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from selvla.core.constants import TASK
-from selvla.model import Policy
+from selvla.model.policy import LoadedPolicy
 from selvla.serve.request import Request
 
 
@@ -69,7 +69,7 @@ class InferenceQueue:
 
     def __init__(
         self,
-        policy: Policy,
+        policy: LoadedPolicy,
         max_batch: int = 1,
         window_ms: float = 0.0,
         clients: Callable[[], int] | None = None,

@@ -5,10 +5,14 @@ import logging
 import os
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from selvla.core.bench import provenance
-from selvla.eval.protocol import API_KEY_ENV
+from selvla.eval.protocol import API_KEY_ENV, ServerMetadata
 from selvla.serve.server import PolicyServer, ServeSettings, server_metadata
+
+if TYPE_CHECKING:
+    from selvla.model.policy import LoadedPolicy
 
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 
@@ -39,10 +43,28 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: list[str]) -> int:
-    from selvla.model import Policy
+def load_run(
+    run: Path, settings: ServeSettings, device: str = "cpu"
+) -> tuple["LoadedPolicy", ServerMetadata]:
+    """A finished run's exported policy (SelVLA's own or a routed pi0) on `device`, and the
+    metadata it is served with (images at the size the run was trained on)."""
+    from selvla.eval.evaluator import run_image_size
+    from selvla.model.policy import load_policy
     from selvla.train.run_folder import POLICY_DIR, read_run
 
+    record = read_run(run)  # a clear error for a folder that is not a finished run
+    policy = load_policy(run / POLICY_DIR, device=device)
+    metadata = server_metadata(
+        policy,
+        settings,
+        image_size=run_image_size(run, record, policy),
+        run=run.name,
+        commit=provenance()["commit"],
+    )
+    return policy, metadata
+
+
+def main(argv: list[str]) -> int:
     args = parser().parse_args(argv)
     settings = ServeSettings(
         host=args.host,
@@ -55,9 +77,7 @@ def main(argv: list[str]) -> int:
         watchdog=not args.no_watchdog,
     )
     run = Path(args.run)
-    read_run(run)  # a clear error for a folder that is not a finished run
-    policy = Policy.from_pretrained(run / POLICY_DIR, device=args.device).eval()
-    metadata = server_metadata(policy, settings, run=run.name, commit=provenance()["commit"])
+    policy, metadata = load_run(run, settings, args.device)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     if settings.host not in LOOPBACK and settings.api_key is None:
         print(

@@ -12,7 +12,8 @@ Security: binds 127.0.0.1 unless told otherwise; with an API key every handshake
 `Authorization: Api-Key <key>` is answered 401 before any model work; frames over
 `max_message_bytes` close the connection (1009) before they are parsed.
 
-Knows the policy only through `selvla.model.Policy.predict_action_chunk`.
+Knows the policy only through `predict_action_chunk` and its `config` (`selvla.model.policy.
+LoadedPolicy`: SelVLA's own or a routed pi0).
 """
 
 import asyncio
@@ -38,7 +39,7 @@ from selvla.core.errors import InvalidValueError
 from selvla.eval import protocol
 from selvla.eval.protocol import ServerMetadata
 from selvla.eval.watchdog import SensorWatchdog
-from selvla.model import Policy
+from selvla.model.policy import LoadedPolicy, encoded_image_size
 from selvla.serve.batcher import InferenceQueue, Result
 from selvla.serve.request import parse_request
 
@@ -81,27 +82,41 @@ class ServeSettings:
             raise InvalidValueError("an empty API key protects nothing; omit it instead")
 
 
-def message_limit(policy: Policy, settings: ServeSettings) -> int:
-    """The frame size limit: the setting, or twice the largest valid request plus 64 KiB."""
+def message_limit(policy: LoadedPolicy, settings: ServeSettings, image_size: int) -> int:
+    """The frame size limit: the setting, or twice the largest valid request (views of side
+    `image_size`) plus 64 KiB."""
     if settings.max_message_bytes:
         return settings.max_message_bytes
     cfg = policy.config
-    s = cfg.dims.image_size
+    s = image_size
     largest = len(cfg.views) * s * s * 3 + 4 * (cfg.horizon * cfg.action_dim + cfg.state_dim)
     return 2 * largest + 64 * 1024
 
 
 def server_metadata(
-    policy: Policy, settings: ServeSettings, *, run: str = "", commit: str = "unknown"
+    policy: LoadedPolicy,
+    settings: ServeSettings,
+    *,
+    image_size: int | None = None,
+    run: str = "",
+    commit: str = "unknown",
 ) -> ServerMetadata:
-    """What the server sends each client first."""
+    """What the server sends each client first. `image_size`: the side of a request's images,
+    the one the policy was trained at; by default the side SelVLA's policy encodes (a routed
+    pi0 resizes any image, so its run's size must be given: `run_image_size`)."""
+    size = image_size or encoded_image_size(policy)
+    if size is None:
+        raise InvalidValueError(
+            f"a {policy.config.name} policy resizes any image: give the image size its run was "
+            "trained at (image_size=)"
+        )
     cfg = policy.config
     return ServerMetadata(
         views=tuple(cfg.views), anchor_view=cfg.anchor_view, routed_views=tuple(cfg.routed_views),
-        image_size=cfg.dims.image_size, horizon=cfg.horizon, action_dim=cfg.action_dim,
+        image_size=size, horizon=cfg.horizon, action_dim=cfg.action_dim,
         state_dim=cfg.state_dim, fps=FPS, preset=cfg.name, run=run, commit=commit,
         privileged=cfg.privileged, previous_action=cfg.previous_action,
-        max_message_bytes=message_limit(policy, settings),
+        max_message_bytes=message_limit(policy, settings, size),
         watchdog=settings.watchdog, max_batch=settings.max_batch,
     )  # fmt: skip
 
@@ -123,7 +138,9 @@ def _reply(result: Result, request_masks: dict[str, bool], flags: dict[str, str]
 class PolicyServer:
     """Serves `policy` to any number of clients; `serve_forever()` or `running()` (a thread)."""
 
-    def __init__(self, policy: Policy, settings: ServeSettings, metadata: ServerMetadata) -> None:
+    def __init__(
+        self, policy: LoadedPolicy, settings: ServeSettings, metadata: ServerMetadata
+    ) -> None:
         self.policy = policy.eval()
         self.settings = settings
         self.metadata = metadata

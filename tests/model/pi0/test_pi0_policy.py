@@ -1,5 +1,8 @@
 """The routed pi0 as a policy: a batch of the data contract in, a loss or a chunk in raw units
-out; a saved folder (weights, LoRA, normaliser, tokenizer) reloads into the same policy."""
+out; a saved folder (weights, LoRA, normaliser, tokenizer) reloads into the same policy, and
+`load_policy` opens it as the closed loop's `ConfiguredPolicy`."""
+
+import json
 
 import pytest
 import torch
@@ -7,7 +10,9 @@ from tiny_inputs import CONFIG, ROUTING, make_batch, make_normalizer, save_token
 
 from selvla.core.constants import ACTION, CAMERA_LABELS
 from selvla.core.errors import InvalidValueError
+from selvla.core.inference import ConfiguredPolicy
 from selvla.model.pi0 import Pi0Inputs, Pi0Policy, apply_pi0_lora
+from selvla.model.policy import load_policy
 
 
 @pytest.fixture(scope="module")
@@ -61,5 +66,32 @@ def test_a_policy_needs_action_statistics_and_noise_of_its_shape(policy, tmp_pat
     with pytest.raises(InvalidValueError, match="normaliser with action statistics"):
         Pi0Policy(policy.model, Pi0Inputs(CONFIG, ROUTING, policy.inputs.tokenizer))
     obs = {k: v for k, v in make_batch().items() if k != ACTION}
-    with pytest.raises(InvalidValueError, match=r"noise: expected float\[2, 4, 10\]"):
-        policy.predict_action_chunk(obs, torch.zeros(2, 4, 7))
+    with pytest.raises(
+        InvalidValueError, match=r"noise: expected float\[2, 4, 10\] or float\[2, 4, 7\]"
+    ):
+        policy.predict_action_chunk(obs, torch.zeros(2, 4, 5))
+
+
+def test_noise_of_the_robot_s_dims_starts_the_padded_dims_at_zero(policy):
+    obs = {k: v for k, v in make_batch().items() if k != ACTION}
+    noise = torch.randn(2, CONFIG.horizon, 7)
+    actions, _ = policy.predict_action_chunk(obs, noise)
+    padded = torch.nn.functional.pad(noise, (0, CONFIG.action_dim - 7))
+    torch.testing.assert_close(actions, policy.predict_action_chunk(obs, padded)[0])
+
+
+def test_load_policy_opens_a_pi0_folder_as_a_configured_policy(policy, tmp_path):
+    from selvla.model import policy as selvla_policy
+    from selvla.model.pi0 import policy as pi0_policy
+
+    assert selvla_policy.PI0_KEY == pi0_policy.PI0_KEY
+    loaded = load_policy(policy.save_pretrained(tmp_path / "saved"))
+    assert isinstance(loaded, Pi0Policy) and not loaded.training
+    assert isinstance(loaded, ConfiguredPolicy)
+    config = loaded.config
+    assert config.views == ROUTING.views and config.routed_views == ROUTING.routed_views
+    assert (config.anchor_view, config.horizon) == (ROUTING.anchor_view, CONFIG.horizon)
+    assert (config.action_dim, config.state_dim) == (7, 7)  # the robot's, not pi0's padded 10
+    assert not config.privileged and not config.previous_action
+    saved = json.loads(json.dumps(config.to_dict()))
+    assert saved["pi0"]["action_dim"] == 10 and saved["routing"]["views"] == list(ROUTING.views)

@@ -26,7 +26,7 @@ from selvla.model.pi0.loader import config_from_shapes, load_pi0, load_state_dic
 from selvla.model.pi0.lora import apply_pi0_lora, lora_targets, merge_pi0_lora
 from selvla.model.pi0.model import Pi0Model
 from selvla.model.pi0.observation import Pi0Observation
-from selvla.model.pi0.policy import Pi0Policy
+from selvla.model.pi0.policy import Pi0Policy, Pi0PolicyConfig
 from selvla.model.pi0.routed_model import RoutedPi0Model, RoutedPrefix
 from selvla.model.pi0.routing_config import Pi0RoutingConfig
 from selvla.model.pi0.training_loss import Pi0LossConfig, Pi0TrainingBatch, routed_pi0_loss
@@ -43,6 +43,7 @@ __all__ = [
     "Pi0Model",
     "Pi0Observation",
     "Pi0Policy",
+    "Pi0PolicyConfig",
     "Pi0RoutingConfig",
     "Pi0TrainingBatch",
     "RoutedPi0Model",

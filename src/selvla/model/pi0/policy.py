@@ -13,6 +13,7 @@ started from. Knows nothing of training loops or datasets on disk.
 
 import dataclasses
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +22,7 @@ from safetensors.torch import load_file, save_file
 from torch import nn
 
 from selvla.core import atomic
-from selvla.core.constants import ACTION
+from selvla.core.constants import ACTION, OBS_STATE, STATE_DIM
 from selvla.core.errors import CheckpointError, InvalidValueError
 from selvla.core.versioned import VERSION_KEY, read_versioned_json
 from selvla.data.normalizer import Normalizer
@@ -37,6 +38,56 @@ FORMAT_VERSION = 1
 CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"
 TOKENIZER_DIR = "tokenizer"
+PI0_KEY = "pi0"
+"""The `config.json` entry of pi0's sizes; `selvla.model.policy.load_policy` knows a pi0 folder
+by it (it names the same key without importing this module, which needs `transformers`)."""
+POLICY_NAME = "pi0"
+"""`Pi0PolicyConfig.name`: what `selvla serve` names as the preset of a routed pi0."""
+
+
+@dataclass(frozen=True)
+class Pi0PolicyConfig:
+    """What a caller of a `Pi0Policy` reads of it, with the meaning `selvla.model.PolicyConfig`
+    gives the same names: the data contract's views and the robot's own sizes, not pi0's padded
+    ones (those are `pi0`'s).
+
+    Attributes:
+        pi0: the model's sizes (padded state and action dims, SigLIP's image side, ...).
+        routing: the views, the router and the skip threshold.
+        action_dim / state_dim: A and the state's dims of the robot, before pi0's zero padding.
+        name: named as the preset by `selvla serve`.
+        privileged / previous_action: a routed pi0 reads neither (SelVLA's ceiling does).
+    """
+
+    pi0: Pi0Config
+    routing: Pi0RoutingConfig
+    action_dim: int
+    state_dim: int
+    name: str = POLICY_NAME
+    privileged: bool = False
+    previous_action: bool = False
+
+    @property
+    def views(self) -> tuple[str, ...]:
+        """Every view the policy consumes, anchor first as the routing orders them."""
+        return self.routing.views
+
+    @property
+    def anchor_view(self) -> str:
+        return self.routing.anchor_view
+
+    @property
+    def routed_views(self) -> tuple[str, ...]:
+        """The order of the router weights [B, K-1]."""
+        return self.routing.routed_views
+
+    @property
+    def horizon(self) -> int:
+        """H, actions per chunk."""
+        return self.pi0.horizon
+
+    def to_dict(self) -> dict[str, Any]:
+        return {**dataclasses.asdict(self), "routing": self.routing.to_dict()}
 
 
 class Pi0Policy(nn.Module):
@@ -59,8 +110,10 @@ class Pi0Policy(nn.Module):
         self.action_dim = self.normalizer.shapes[ACTION][0]
 
     @property
-    def config(self) -> Pi0Config:
-        return self.model.config
+    def config(self) -> Pi0PolicyConfig:
+        """The views and the robot's sizes; pi0's own sizes are `config.pi0`."""
+        state = self.normalizer.shapes.get(OBS_STATE, (STATE_DIM,))
+        return Pi0PolicyConfig(self.model.config, self.model.routing, self.action_dim, state[0])
 
     @property
     def device(self) -> torch.device:
@@ -81,7 +134,11 @@ class Pi0Policy(nn.Module):
     def predict_action_chunk(
         self, obs: Mapping[str, Any], noise: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """obs: the batch dict without actions; noise: [B, H, A_pad] or None (global RNG).
+        """obs: the batch dict without actions (the keys pi0 does not read are ignored).
+
+        noise: None (drawn from the global RNG over pi0's A_pad dims), [B, H, A_pad], or
+        [B, H, A] as SelVLA's policy takes it (and `selvla serve` requests carry): the robot's
+        dims, the padded dims starting from 0, so that the same noise gives the same chunk.
         Returns (actions [B, H, A] float32 in raw units, router weights [B, K-1]); routed
         views under the routing's skip threshold are not encoded."""
         observation = self.inputs.observation(obs, self.device)
@@ -90,8 +147,13 @@ class Pi0Policy(nn.Module):
         shape = (len(observation.state), model.config.horizon, model.config.action_dim)
         if noise is None:
             noise = torch.randn(shape, device=self.device)
+        elif tuple(noise.shape) == (*shape[:2], self.action_dim):
+            noise = torch.nn.functional.pad(noise, (0, shape[2] - self.action_dim))
         elif tuple(noise.shape) != shape:
-            raise InvalidValueError(f"noise: expected float{list(shape)}, got {list(noise.shape)}")
+            raise InvalidValueError(
+                f"noise: expected float{list(shape)} or float{[*shape[:2], self.action_dim]}, "
+                f"got {list(noise.shape)}"
+            )
         chunk = model.sample_from_prefix(
             prefix.tokens, prefix.valid, observation.state, noise.to(self.device)
         )
@@ -109,7 +171,7 @@ class Pi0Policy(nn.Module):
             directory / CONFIG_FILE,
             {
                 VERSION_KEY: FORMAT_VERSION,
-                "pi0": dataclasses.asdict(self.config),
+                PI0_KEY: dataclasses.asdict(self.model.config),
                 "routing": self.model.routing.to_dict(),
                 "lora": self.model.lora,
                 "normalizer": self.normalizer.config(),
@@ -129,7 +191,7 @@ class Pi0Policy(nn.Module):
         meta = read_versioned_json(config_path, FORMAT_VERSION)
         if not weights_path.is_file():
             raise CheckpointError(f"pi0 policy file {weights_path} is missing")
-        config = Pi0Config(**meta["pi0"])
+        config = Pi0Config(**meta[PI0_KEY])
         model = RoutedPi0Model(config, Pi0RoutingConfig.from_dict(meta["routing"]))
         if meta["lora"]:
             apply_pi0_lora(model, verbose=False, **meta["lora"])
