@@ -7,7 +7,6 @@ and actions are normalised here with the normaliser the policy carries in its ch
 nothing of datasets on disk, training loops or the simulator.
 """
 
-import json
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,7 +20,7 @@ from selvla.core import atomic
 from selvla.core.constants import ACTION, OBS_STATE
 from selvla.core.delta_actions import DELTA_ACTION, from_delta, to_delta
 from selvla.core.errors import CheckpointError, InvalidValueError
-from selvla.core.versioned import VERSION_KEY, read_versioned_json
+from selvla.core.versioned import VERSION_KEY, read_json, read_versioned_json
 from selvla.data.normalizer import Normalizer
 from selvla.model.action_expert import ActionExpert
 from selvla.model.augmentation import RandomShift
@@ -393,13 +392,7 @@ def load_policy(directory: str | Path, device: str | torch.device = "cpu") -> Lo
     under "pi0"). Anything else is a `CheckpointError` naming the folder.
     """
     directory = Path(directory)
-    path = directory / CONFIG_FILE
-    if not path.is_file():
-        raise CheckpointError(f"{directory} is not an exported policy folder: no {CONFIG_FILE}")
-    try:
-        meta = json.loads(path.read_text())
-    except json.JSONDecodeError as error:
-        raise CheckpointError(f"{path} is not valid JSON ({error})") from error
+    meta = read_json(directory / CONFIG_FILE, f"{directory} is not an exported policy folder")
     keys = sorted(meta) if isinstance(meta, dict) else []
     if POLICY_KEY in keys:
         return Policy.from_pretrained(directory, device).eval()

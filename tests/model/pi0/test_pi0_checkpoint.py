@@ -6,6 +6,7 @@ library's own mapping, so that a change to the mapping cannot silently change th
 
 import pytest
 import torch
+from checkpoint_files import reload, saved
 from safetensors.torch import load_file, save_file
 
 from selvla.core.errors import CheckpointError
@@ -15,9 +16,7 @@ from selvla.model.pi0 import (
     PI0_SIZES,
     Pi0Model,
     config_from_shapes,
-    load_pi0,
     load_state_dict,
-    save_pi0,
 )
 from selvla.model.pi0.checkpoint_layout import lerobot_name
 
@@ -51,16 +50,6 @@ def pi0_names(config):
         names.add(f"{gemma}norm.weight")
     names |= {f"{m}.{p}" for m in PROJECTIONS for p in BOTH}
     return names | {EMBEDDING, TEXT_HEAD, EXPERT_HEAD}
-
-
-def saved(model, tmp_path, kind):
-    path = tmp_path / f"{kind}.safetensors"
-    save_pi0(model, path, kind)
-    return path
-
-
-def reload(path, config, **kwargs):
-    return load_pi0(path, horizon=config.horizon, vision_heads=config.vision_heads, **kwargs)
 
 
 def outputs(model, obs, noise):

@@ -10,6 +10,7 @@ import dataclasses
 
 import pytest
 import torch
+from checkpoint_files import reload, saved
 from safetensors.torch import load_file, save_file
 
 from selvla.core.errors import CheckpointError, UnknownNameError
@@ -19,25 +20,13 @@ from selvla.model.pi0 import (
     Pi0Model,
     Pi0RoutingConfig,
     RoutedPi0Model,
-    load_pi0,
     load_state_dict,
-    save_pi0,
 )
 
 ROUTING = Pi0RoutingConfig(router_hidden=16)
 ROUTING_NAMES = {"fusion.gamma", "fusion.project.weight", "fusion.project.bias"}
 ROUTING_NAMES |= {f"router.prompt_pool.scores.{p}" for p in ("weight", "bias")}
 ROUTING_NAMES |= {f"router.mlp.{i}.{p}" for i in (0, 1, 3) for p in ("weight", "bias")}
-
-
-def saved(model, tmp_path, kind=LEROBOT):
-    path = tmp_path / f"{kind}.safetensors"
-    save_pi0(model, path, kind)
-    return path
-
-
-def reload(path, config, **kwargs):
-    return load_pi0(path, horizon=config.horizon, vision_heads=config.vision_heads, **kwargs)
 
 
 def same_tensors(a, b, names):

@@ -12,7 +12,7 @@ loss), the preprocessing of the data contract's batches (`inputs`: images, local
 normalised and padded vectors), PEFT LoRA (`lora`) and the policy the training loop trains
 (`policy.Pi0Policy`, `selvla train --size pi0 --init-from-pi0 FILE --tokenizer DIR --lora`).
 
-Not wired in: `selvla eval` of a pi0 run (the closed loop loads only SelVLA's own `Policy`).
+`selvla eval` and `selvla serve` open its runs through `selvla.model.policy.load_policy`.
 
 Needs `transformers` >= 5.4 at import and raises ImportError saying so where it is older. `peft`
 already brings some `transformers` in; `import selvla.model` does not import this package, so the
