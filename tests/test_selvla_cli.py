@@ -25,3 +25,17 @@ def test_bench_competence_refuses_a_results_name_that_is_not_a_file_stem(capsys)
     with pytest.raises(SystemExit):
         main(["bench", "competence", "--results", "../table1", "--arms", "recipe"])
     assert "--results '../table1': expected a file stem" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--data", "demos"], "--data 'demos': expected NAME=DIR"),
+        (["--rollouts", "-1"], "--rollouts -1: expected >= 0"),
+        (["--results", "a/b"], "--results 'a/b': expected a file stem"),
+    ],
+)
+def test_bench_dagger_labels_names_a_bad_argument(capsys, args, message):
+    with pytest.raises(SystemExit):
+        main(["bench", "dagger_labels", *args])
+    assert message in capsys.readouterr().err

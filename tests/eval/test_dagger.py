@@ -11,6 +11,8 @@ from selvla.data.collect import CollectPlan, collect
 from selvla.data.reader import DatasetReader
 from selvla.data.writer import WriterConfig
 from selvla.eval.dagger import DAGGER_FIRST_SEED, DaggerExpert
+from selvla.sim.ik import ArmIK
+from selvla.sim.recovering_expert import LAG_M
 
 HORIZON = 16
 
@@ -46,8 +48,15 @@ def test_the_policy_acts_and_the_expert_labels(rollout):
     _, episode = rollout
     # The arm stayed where the policy held it ...
     assert np.abs(episode.state[:, :6] - episode.state[0, :6]).max() < 0.02
-    # ... while every label says where the recovering expert would go from there.
-    assert np.abs(episode.action[:, :6] - episode.state[:, :6]).max() > 0.1
+    # ... while every label says where the recovering expert would go from there: towards the
+    # first battery, and no farther ahead of the still tool than the plan's wait allows (a plan
+    # that did not wait ran 58 mm ahead before it snapped back to the tool).
+    ik = ArmIK()
+    ahead = [
+        np.linalg.norm(ik.tcp_position(label) - ik.tcp_position(state))
+        for label, state in zip(episode.action[:, :6], episode.state[:, :6], strict=True)
+    ]
+    assert 0.02 < max(ahead) < LAG_M + 0.01
     assert not all(episode.success.values())
     assert len(episode) == 300  # the task's cap: holding still never ends it
     assert episode.images["wrist"].shape == (300, 16, 16, 3)

@@ -4,7 +4,7 @@ the scripted expert cannot get out of."""
 import numpy as np
 import pytest
 
-from selvla.sim import make_env
+from selvla.sim import make_env, robot
 from selvla.sim.tasks.base import SEGMENT, Carried, resume_pick_and_place, set_free_pose
 from selvla.sim.tasks.battery_sorting import BATTERIES, HALF
 from selvla.sim.tasks.valve_operation import ValveOperation
@@ -20,12 +20,13 @@ def _expert_rollout(env, seed):
             return np.stack(actions), info
 
 
+@pytest.mark.parametrize("seed", [3, 11])
 @pytest.mark.parametrize("task", ["battery_sorting", "wire_selection", "valve_operation"])
-def test_on_its_own_rollouts_it_acts_exactly_as_the_scripted_expert(task):
+def test_on_its_own_rollouts_it_acts_exactly_as_the_scripted_expert(task, seed):
     scripted = make_env(task, views=()).unwrapped
     recovering = make_env(task, views=(), expert="recovering").unwrapped
-    ours, info = _expert_rollout(recovering, 3)
-    theirs, _ = _expert_rollout(scripted, 3)
+    ours, info = _expert_rollout(recovering, seed)
+    theirs, _ = _expert_rollout(scripted, seed)
     assert np.array_equal(ours, theirs)
     assert all(info["subtask_success"].values())
 
@@ -85,6 +86,24 @@ def _objects(**first):
 )
 def test_pick_and_place_resumes_where_the_world_is(index, first, strayed, expected):
     assert resume_pick_and_place(index, _objects(**first), strayed) == expected
+
+
+def test_a_valve_the_policy_opened_and_let_go_sends_the_expert_on_to_the_button():
+    env = make_env("valve_operation", views=(), expert="recovering").unwrapped
+    env.reset(seed=3)
+    while True:  # the expert grips the hot lever and turns it open
+        _, _, _, _, info = env.step(env.expert_action())
+        if env.expert.phase == "rotating" and info["subtask_success"]["hot_valve_open"]:
+            break
+    # Another actor lets go and pulls the arm back home, 20 cm and more from the lever.
+    away = np.array([*robot.HOME_QPOS, 0.0], dtype=np.float32)
+    phases = []
+    for _ in range(12):
+        env.step(away)
+        phases.append(env.expert.phase)
+    assert phases[-1] == "transporting"  # not turning a lever it no longer holds
+    assert "lifting" not in phases  # nor going back to the lever first
+    np.testing.assert_array_equal(env.expert_action()[6], 1.0)  # the pads close for the press
 
 
 def test_the_valve_stage_indices_name_its_plan():

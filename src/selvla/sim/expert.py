@@ -121,10 +121,14 @@ class ScriptedExpert:
 
     def observe(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         """Advance the stage machine after one control step of the env."""
-        self.k += 1
+        self.k += 0 if self._plan_waits(data) else 1
         if self._stage_done(model, data) and self.index < len(self.stages) - 1:
             self.index += 1
             self._start_stage(model, data)
+
+    def _plan_waits(self, data: mujoco.MjData) -> bool:
+        """Whether the plan's clock stands still this step; the scripted expert's never does."""
+        return False
 
     # --- the policy ----------------------------------------------------------------------------
     def _waypoint(self) -> tuple[np.ndarray, float]:

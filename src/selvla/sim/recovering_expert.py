@@ -4,14 +4,15 @@
 cannot label a state that another actor (a policy, noise) led to: its waypoints run ahead of a
 slow tool, a move that never arrives ends by timeout and the gripper closes on nothing, and a
 dropped object is never picked up again. DAgger needs a label for every state a policy visits
-(`selvla.eval.dagger`), so the `RecoveringExpert` changes four things:
+(`selvla.eval.dagger`), so the `RecoveringExpert` changes five things:
 
 - **Progress read from the world.** After every step it asks the task which stage the world calls
   for (`Task.resume`: what the fingers hold, whether an object is already lifted, over its
   destination or placed, the valve's grip and hinge). When the answer differs from its own stage
   for `CONFIRM_STEPS` steps in a row (a grasp detector's debounce), it jumps there: a dropped
   battery is approached and grasped again, a slipped lever is grasped again, a battery the policy
-  already carries is carried on.
+  already carries is carried on. Likewise an approach the policy cut short, the tool strayed
+  from it and already above the next move's goal (within `ABOVE_M`), goes on to that move.
 - **A move ends when the tool arrives**: within the expert's tolerance, or within `NEAR_M`
   once the move is overdue; never by the clock alone, far from its goal, so the gripper does
   not close on nothing, and until the tool is near the label keeps saying where to go.
@@ -21,10 +22,17 @@ dropped object is never picked up again. DAgger needs a label for every state a 
 - **Such a plan moves at cruise speed from its first step** (the expert's tool speed along the
   path, the yaw at its yaw rate), so a label in a strayed state says "head for the goal", not
   the minimum-jerk profile's near-standstill start.
+- **The plan waits for a lagging tool.** While the tool trails the waypoint commanded at the
+  previous step by more than `LAG_M` or `LAG_RAD`, the plan's clock stands still, so a label
+  never runs more than about one step ahead of a slow tool. Without it the labels of a slow
+  policy ran ahead until the tool "strayed" and then snapped back to it (a sawtooth), and a turn,
+  never planned afresh, ran on alone: one DAgger round on such labels took the recipe's policy
+  from 31 % to 2 % (README, competence).
 
-On its own clean rollouts none of this fires: its tracking lag peaks at ~21 mm under REPLAN_M,
-no world check contradicts it, no move outlasts its timeout. A test checks that it then acts
-exactly as `ScriptedExpert` does, so it could record the same demonstrations.
+On its own clean rollouts none of this fires: its tracking lag peaks at ~21 mm and 0.11 rad (the
+valve turn under load; 6 episodes per task) under LAG_M, LAG_RAD and REPLAN_M, no world check
+contradicts it, no move outlasts its timeout. A test checks that it then acts exactly as
+`ScriptedExpert` does, so it could record the same demonstrations.
 
 Knows nothing of rendering, datasets or policies; the task supplies the plan and `resume`.
 """
@@ -45,6 +53,17 @@ NEAR_M = 0.025
 """An overdue move ends once the tool is this close (m) to its goal: noise or a policy that
 never settles within the expert's 8 mm still gets on with the task."""
 
+LAG_M = 0.03
+"""The plan waits while the tool is farther than this (m) from the waypoint commanded at the
+previous step: ~1.4x the expert's own worst tracking lag (21 mm)."""
+
+LAG_RAD = 0.2
+"""The plan waits while the tool's yaw is farther than this (rad) from the yaw commanded at the
+previous step: ~1.9x the expert's own worst yaw lag (0.11 rad, turning the valve lever)."""
+
+ABOVE_M = 0.03
+"""A tool this close (m, horizontally) to the goal of the move after an approach is above it."""
+
 REPLAN_M = 0.04
 """The tool has strayed once it is this far (m) from the waypoint commanded at the previous
 step: about twice the expert's own worst tracking lag (21 mm at full speed, measured over the
@@ -56,7 +75,7 @@ class RecoveringExpert(ScriptedExpert):
 
     def reset(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         self._cruise = False
-        self._commanded: np.ndarray | None = None
+        self._commanded: tuple[np.ndarray, float] | None = None
         self._wanted, self._streak = 0, 0
         super().reset(model, data)
 
@@ -82,6 +101,8 @@ class RecoveringExpert(ScriptedExpert):
         strayed = self._strayed(data)
         super().observe(model, data)
         wanted = self.task.resume(model, data, self.index, strayed)
+        if wanted == self.index and strayed and self._above_next_move(model, data):
+            wanted = self.index + 1
         if wanted == self.index:
             self._streak = 0
         else:
@@ -93,11 +114,32 @@ class RecoveringExpert(ScriptedExpert):
         elif strayed and not self.stage.turn:  # a turn planned afresh would turn again
             self._plan_from_tool(model, data)
 
+    def _above_next_move(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
+        """Whether the stage is an approach, the next one a move, and the tool within ABOVE_M
+        of that move's goal, horizontally."""
+        if self.stage.phase != "approaching" or self.index + 1 == len(self.stages):
+            return False
+        after = self.stages[self.index + 1]
+        if after.goal is None or after.turn:
+            return False
+        goal = np.asarray(after.goal(model, data)[0])
+        return bool(np.linalg.norm(data.site(robot.TCP_SITE).xpos[:2] - goal[:2]) < ABOVE_M)
+
     def _strayed(self, data: mujoco.MjData) -> bool:
         """Whether the tool is farther than REPLAN_M from the waypoint of the previous step."""
+        return self._commanded is not None and self._distance(data) > REPLAN_M
+
+    def _plan_waits(self, data: mujoco.MjData) -> bool:
+        """Whether the tool trails the previous step's waypoint by more than LAG_M or LAG_RAD."""
         if self._commanded is None:
             return False
-        return bool(np.linalg.norm(data.site(robot.TCP_SITE).xpos - self._commanded) > REPLAN_M)
+        yaw_error = math.remainder(self._commanded[1] - tool_yaw(data), math.tau)
+        return self._distance(data) > LAG_M or abs(yaw_error) > LAG_RAD
+
+    def _distance(self, data: mujoco.MjData) -> float:
+        """Distance (m) of the tool from the waypoint commanded at the previous step."""
+        assert self._commanded is not None
+        return float(np.linalg.norm(data.site(robot.TCP_SITE).xpos - self._commanded[0]))
 
     def _plan_from_tool(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         self.goal_pos = data.site(robot.TCP_SITE).xpos.copy()
@@ -119,5 +161,6 @@ class RecoveringExpert(ScriptedExpert):
     def action(self) -> np.ndarray:
         """float32[7]: 6 target joint angles (rad) + gripper command for the current step."""
         action = super().action()
-        self._commanded = self._waypoint()[0].copy()
+        position, yaw = self._waypoint()
+        self._commanded = position.copy(), yaw
         return action

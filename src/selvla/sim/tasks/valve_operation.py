@@ -72,7 +72,7 @@ millimetres high. Pushed by the arm's position servo, the soft travel limit yiel
 HOLD_STEPS = 20
 """Control steps (1.3 s) the button must stay pressed to count as held."""
 
-_ADJUSTING, _GRASPING, _ROTATING, _RELEASING = range(1, 5)
+_ADJUSTING, _GRASPING, _ROTATING, _RELEASING, _LIFTING, _TRANSPORTING = range(1, 7)
 """Indices of those stages in `ValveOperation.plan()`."""
 
 SPEC = TaskSpec(
@@ -247,13 +247,17 @@ class ValveOperation(Task):
         return [*body.xpos[:2], LEVER_Z], float(math.atan2(xmat[1, 0], xmat[0, 0]))
 
     def resume(self, model: mujoco.MjModel, data: mujoco.MjData, index: int, strayed: bool) -> int:
-        """Before the turn, a hot valve already open (the policy turned it) skips to releasing,
-        and a hot lever already gripped to the turn; during the turn, a grip lost before the
-        valve opened goes back to adjusting onto the lever (as it lies now) to grasp again."""
+        """Once the hot valve is open (the policy may have turned it), the lever is let go: a
+        stage before the turn, or the turn itself once the fingers are off the lever, goes on to
+        releasing, or straight to the button when the tool has strayed from the lever (the
+        policy let go and left; so do releasing and lifting then). Before the turn, a hot lever
+        already gripped goes to the turn; during the turn, a grip lost before the valve opened
+        goes back to adjusting onto the lever (as it lies now) to grasp again."""
         opened = self.happened("hot_valve_open") or self._opened(data, self.hot)
-        if index < _ROTATING and opened:
-            return _RELEASING
-        if index < _GRASPING and gripped(data, self._lever_geoms[self.hot], self._fingers):
+        held = gripped(data, self._lever_geoms[self.hot], self._fingers)
+        if opened and index < _TRANSPORTING and (index < _ROTATING or not held):
+            return _TRANSPORTING if strayed and not held else max(index, _RELEASING)
+        if index < _GRASPING and held:
             return _ROTATING
         if index == _ROTATING and not opened and not self._held_before[self.hot]:
             return _ADJUSTING
