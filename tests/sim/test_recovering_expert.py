@@ -5,6 +5,8 @@ import numpy as np
 import pytest
 
 from selvla.sim import make_env, robot
+from selvla.sim.ik import ArmIK
+from selvla.sim.recovering_expert import CONFIRM_STEPS
 from selvla.sim.tasks.base import SEGMENT, Carried, resume_pick_and_place, set_free_pose
 from selvla.sim.tasks.battery_sorting import BATTERIES, HALF
 from selvla.sim.tasks.valve_operation import ValveOperation
@@ -104,6 +106,26 @@ def test_a_valve_the_policy_opened_and_let_go_sends_the_expert_on_to_the_button(
     assert phases[-1] == "transporting"  # not turning a lever it no longer holds
     assert "lifting" not in phases  # nor going back to the lever first
     np.testing.assert_array_equal(env.expert_action()[6], 1.0)  # the pads close for the press
+
+
+def test_a_grasp_the_policy_begins_near_the_goal_is_labelled_closed():
+    env = make_env("battery_sorting", views=(), expert="recovering").unwrapped
+    env.reset(seed=3)
+    while env.expert.phase != "adjusting":
+        env.step(env.expert_action())
+    # Another actor stops 18 mm above the grasp pose (the expert's move ends within 8 mm) ...
+    arm = env.data.qpos[env.expert._arm_qpos]
+    hover = ArmIK().solve(
+        arm, env.expert.goal_pos + np.array([0.0, 0.0, 0.018]), env.expert.goal_yaw
+    )
+    for _ in range(10):
+        env.step(np.array([*hover, 0.0], dtype=np.float32))
+    assert env.expert.phase == "adjusting"
+    # ... and closes the gripper there.
+    for _ in range(CONFIRM_STEPS + 1):
+        env.step(np.array([*hover, 1.0], dtype=np.float32))
+    assert env.expert.phase == "grasping"
+    assert env.expert_action()[6] == 1.0  # the label closes with it, not "open and go on"
 
 
 def test_the_valve_stage_indices_name_its_plan():

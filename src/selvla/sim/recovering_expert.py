@@ -12,10 +12,16 @@ dropped object is never picked up again. DAgger needs a label for every state a 
   for `CONFIRM_STEPS` steps in a row (a grasp detector's debounce), it jumps there: a dropped
   battery is approached and grasped again, a slipped lever is grasped again, a battery the policy
   already carries is carried on. Likewise an approach the policy cut short, the tool strayed
-  from it and already above the next move's goal (within `ABOVE_M`), goes on to that move.
+  from it and already above the next move's goal (within `ABOVE_M`), goes on to that move, and
+  a move onto a grasp goes on to the grasp once the policy closes the gripper within `NEAR_M`
+  of the move's goal (the label then closes with it instead of telling it to open).
 - **A move ends when the tool arrives**: within the expert's tolerance, or within `NEAR_M`
   once the move is overdue; never by the clock alone, far from its goal, so the gripper does
-  not close on nothing, and until the tool is near the label keeps saying where to go.
+  not close on nothing, and until the tool is near the label keeps saying where to go. A move
+  planned from the tool (another actor drove it) that only leads on to another move (an
+  approach, a lift, a transport: a via point) ends within `NEAR_M` at once: held to the
+  expert's 8 mm there, a policy that hovers 1-2 cm off the pre-grasp pose was labelled "stay
+  here" until it left, and learnt to hover.
 - **Plans from where the tool is.** After a jump, and whenever the tool strays more than
   `REPLAN_M` from the waypoint the expert commanded at the previous step, the stage is planned
   afresh from the measured tool pose (the IK warm-started from the measured joint angles).
@@ -89,10 +95,16 @@ class RecoveringExpert(ScriptedExpert):
         if stage.goal is None or stage.until is not None:
             return super()._stage_done(model, data)
         error = float(np.linalg.norm(data.site(robot.TCP_SITE).xpos - self.goal_pos))
+        if self._cruise and self._leads_to_a_move() and error < NEAR_M:
+            return True
         overdue = self.k >= self.duration + self.timeout
         return self.k >= self.duration + 1 and (
             error < self.tolerance or (overdue and error < NEAR_M)
         )
+
+    def _leads_to_a_move(self) -> bool:
+        """Whether a stage follows this one and moves the tool (has a goal of its own)."""
+        return self.index + 1 < len(self.stages) and self.stages[self.index + 1].goal is not None
 
     def observe(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         """Advance the stage machine after one control step; then jump to the stage the world
@@ -101,7 +113,9 @@ class RecoveringExpert(ScriptedExpert):
         strayed = self._strayed(data)
         super().observe(model, data)
         wanted = self.task.resume(model, data, self.index, strayed)
-        if wanted == self.index and strayed and self._above_next_move(model, data):
+        if wanted == self.index and (
+            self._grasp_begun(model, data) or (strayed and self._above_next_move(model, data))
+        ):
             wanted = self.index + 1
         if wanted == self.index:
             self._streak = 0
@@ -124,6 +138,20 @@ class RecoveringExpert(ScriptedExpert):
             return False
         goal = np.asarray(after.goal(model, data)[0])
         return bool(np.linalg.norm(data.site(robot.TCP_SITE).xpos[:2] - goal[:2]) < ABOVE_M)
+
+    def _grasp_begun(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
+        """Whether the stage is a move with the gripper open, the next one a grasp, and the
+        gripper commanded closed with the tool within NEAR_M of the move's goal."""
+        if self.index + 1 == len(self.stages) or self.stage.goal is None:
+            return False
+        after = self.stages[self.index + 1]
+        grasp_next = after.goal is None and after.gripper >= robot.GRIPPER_THRESHOLD
+        return (
+            grasp_next
+            and self.stage.gripper < robot.GRIPPER_THRESHOLD
+            and robot.commanded_closed(data)
+            and float(np.linalg.norm(data.site(robot.TCP_SITE).xpos - self.goal_pos)) < NEAR_M
+        )
 
     def _strayed(self, data: mujoco.MjData) -> bool:
         """Whether the tool is farther than REPLAN_M from the waypoint of the previous step."""

@@ -9,6 +9,7 @@ frame's +z points out of the palm towards the finger tips; the fingers close alo
 `tcp` site sits between the finger pads.
 """
 
+import mujoco
 import numpy as np
 
 ARM_JOINTS = ("j1", "j2", "j3", "j4", "j5", "j6")
@@ -183,6 +184,11 @@ def gripper_target(closed: float) -> float:
     """Finger actuator target (m) for the binary gripper state (`binary_gripper`: 0 = open,
     1 = closed)."""
     return FINGER_SQUEEZE if closed else FINGER_OPEN
+
+
+def commanded_closed(data: mujoco.MjData) -> bool:
+    """Whether the gripper is commanded closed now (its finger actuators' target)."""
+    return bool(data.ctrl[6] == gripper_target(1.0))
 
 
 def standalone_xml() -> str:
