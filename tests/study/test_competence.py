@@ -128,6 +128,20 @@ def test_a_finetuning_arm_starts_from_the_run_it_names(tmp_path):
     assert not competence.ARMS["recipe"].builds_on()
 
 
+def test_a_second_dagger_round_aggregates_the_first_rounds_data(tmp_path):
+    names = ["dagger_finetune_2", "dagger_finetune", "recipe"]
+    setups = {
+        s.name: s for s in competence.arm_setups(tmp_path, names, competence.Recipe(), 2, TASKS)
+    }
+    preset = competence.Recipe().preset
+    second, first = setups["dagger_finetune_2"].pipeline, setups["dagger_finetune"].pipeline
+    assert second.config.dagger_policy == first.run_dir(preset) / "policy"
+    assert second.config.dagger_onto == first.train_data  # demonstrations and the first round
+    assert second.config.train_overrides["init_from"] == str(first.run_dir(preset))
+    assert first.config.dagger_onto is None  # the first round merges onto the demonstrations
+    assert [competence._build_depth(n) for n in names] == [2, 1, 0]
+
+
 def test_a_dagger_finetuning_round_is_paired_with_its_control(tmp_path, monkeypatch):
     # Two fine-tuning steps and one rollout per task instead of the study's 2,500 and 50.
     short = {**competence.FINETUNE, "steps": 2, "warmup_steps": 0}

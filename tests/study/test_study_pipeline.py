@@ -152,3 +152,18 @@ def test_a_dagger_round_trains_on_the_demonstrations_and_the_labelled_rollouts(t
     assert dagger.train("rgb_only")["result"]["steps"] == 2
     described = json.loads((tmp_path / "dagger" / "pipeline.json").read_text())
     assert described["dagger"] == {"policy": str(driver), "episodes": 1}
+    # A second round aggregates: its rollout is merged onto what the first round trained on.
+    second = Pipeline(
+        PipelineConfig(
+            root=tmp_path / "second",
+            train_overrides=train,
+            dagger_policy=dagger.run_dir("rgb_only") / "policy",
+            dagger_episodes=1,
+            dagger_onto=dagger.train_data,
+            **common,
+        )
+    )
+    second.claim()
+    assert second.dagger()["merged"]["episodes"] == 3
+    seeds = [e.seed for e in DatasetReader(second.train_data).episodes]
+    assert seeds == [0, DAGGER_FIRST_SEED, DAGGER_FIRST_SEED]

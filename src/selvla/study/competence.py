@@ -208,13 +208,24 @@ ARMS = {
         init_from=BASELINE_ARM,
         control="finetune_2500",
     ),
+    "dagger_finetune_2": Arm(
+        "a second DAgger round: 50 rollouts per task of dagger_finetune's policy, labelled by "
+        "the recovering expert, added to the data that policy trained on (the demonstrations "
+        "and the first round's rollouts); its policy trained 2,500 steps more on them",
+        train=FINETUNE,
+        dagger_from="dagger_finetune",
+        init_from="dagger_finetune",
+        control="dagger_finetune",
+    ),
 }
 """The levers measured; each changes one thing of the recipe, except `history_100`, which
 combines two that were measured alone, and the DAgger arms, a round on top of another arm,
 paired with their `control` as well as with the recipe: `dagger_100` trains afresh on
 `demos_100`'s data and rollouts (two 10k-step trainings in a row, ~3.5 h here), and
 `dagger_finetune` fine-tunes the recipe's policy (~1 h after the recipe), beside
-`finetune_2500`, the same fine-tuning without the rollouts."""
+`finetune_2500`, the same fine-tuning without the rollouts. `dagger_finetune_2` is a second
+round on top of `dagger_finetune` (~35 min after it), its rollouts aggregated with the first
+round's; its control, `dagger_finetune`, lacks the round and its 2,500 steps of training."""
 
 
 @dataclass(frozen=True)
@@ -252,6 +263,9 @@ def arm_setups(
             if arm.dagger_from is None
             else root / "arms" / owners[arm.dagger_from] / "runs" / recipe.preset / POLICY_DIR
         )
+        dagger_onto = None  # a later round aggregates: onto what its driver trained on
+        if arm.dagger_from is not None and ARMS[arm.dagger_from].dagger_from is not None:
+            dagger_onto = root / "arms" / owners[arm.dagger_from] / "dagger_data"
         train = _merged(recipe.train, arm.train)
         if arm.init_from is not None:
             train["init_from"] = str(root / "arms" / owners[arm.init_from] / "runs" / recipe.preset)
@@ -272,6 +286,7 @@ def arm_setups(
             runs_dir=root / "arms" / owners[name] / "runs",
             dagger_policy=dagger_policy,
             dagger_episodes=arm.dagger_episodes,
+            dagger_onto=dagger_onto,
             max_steps=recipe.max_steps,
             progress=progress,
         )
@@ -301,15 +316,14 @@ def _merged(base: dict[str, Any], change: dict[str, Any]) -> dict[str, Any]:
 def run_arms(setups: list[ArmSetup]) -> dict[str, dict[str, Any]]:
     """Collect, train (arms that own their run) and evaluate every arm; {arm: {task: summary}}.
 
-    Datasets are collected first, then runs trained (those of arms built on another arm last,
-    after the runs they need: `Arm.builds_on`), then arms evaluated, so that an arm that
+    Datasets are collected first, then runs trained (an arm built on others after the runs it
+    needs, `Arm.builds_on`, however deep), then arms evaluated, so that an arm that
     evaluates another's run finds it trained when both are in `setups`. An arm built on one not
     in `setups` needs that arm trained before."""
     for setup in setups:
         setup.pipeline.claim()
         setup.pipeline.collect()
-    built_on_last = sorted(setups, key=lambda s: bool(ARMS[s.name].builds_on()))
-    for setup in built_on_last:
+    for setup in sorted(setups, key=lambda s: _build_depth(s.name)):
         if setup.trains:
             setup.pipeline.dagger()
             setup.pipeline.train(setup.pipeline.config.presets[0])
@@ -320,6 +334,11 @@ def run_arms(setups: list[ArmSetup]) -> dict[str, dict[str, Any]]:
             task: pipeline.evaluate(preset, task)["result"] for task in pipeline.config.tasks
         }
     return results
+
+
+def _build_depth(name: str) -> int:
+    """0 for an arm trained on its own, else one more than the deepest arm it builds on."""
+    return max((1 + _build_depth(other) for other in ARMS[name].builds_on()), default=0)
 
 
 def curve_steps(setup: ArmSetup) -> list[int]:

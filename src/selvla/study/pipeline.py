@@ -86,6 +86,9 @@ class PipelineConfig:
             state, and the preset trains on the demonstrations and the rollouts together.
             None = demonstrations only.
         dagger_episodes: rollouts per task of the DAgger round.
+        dagger_onto: the dataset the round's rollouts are merged onto: the data the driving
+            policy was trained on, when that already holds an earlier round's rollouts (DAgger
+            aggregates every round); None = the demonstrations.
         progress: show progress bars.
     """
 
@@ -108,6 +111,7 @@ class PipelineConfig:
     runs_dir: Path | None = None
     dagger_policy: Path | None = None
     dagger_episodes: int = 50
+    dagger_onto: Path | None = None
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -185,7 +189,12 @@ class Pipeline:
         if c.action_noise:
             described["action_noise"] = c.action_noise
         if c.dagger_policy is not None:
-            described["dagger"] = {"policy": str(c.dagger_policy), "episodes": c.dagger_episodes}
+            onto = {} if c.dagger_onto is None else {"onto": str(c.dagger_onto)}
+            described["dagger"] = {
+                "policy": str(c.dagger_policy),
+                "episodes": c.dagger_episodes,
+                **onto,
+            }
         return described
 
     def stage(self, name: str, work: Callable[[], Any]) -> dict[str, Any]:
@@ -328,7 +337,10 @@ class Pipeline:
             "dagger_merge",
             lambda: {
                 "episodes": merge(
-                    self.train_data, [self.data, self.dagger_rollouts], writer, config.progress
+                    self.train_data,
+                    [config.dagger_onto or self.data, self.dagger_rollouts],
+                    writer,
+                    config.progress,
                 )
             },
         )
