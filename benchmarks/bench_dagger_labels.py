@@ -7,8 +7,12 @@ demonstrations, an earlier DAgger round's rollouts) and fresh DAgger rollouts of
 labelled by the recovering expert as the code labels them now (`--rollouts` per task, layouts
 from `DAGGER_FIRST_SEED`, the seeds the DAgger round uses; no training, no evaluation seeds).
 
-Labels fit to train on sit near the demonstrations' numbers. Writes `results/<--results>.json`
-(default dagger_labels) with every statistic per source and task.
+Labels fit to train on sit near the demonstrations' numbers. `--fit NAME=POLICY` (repeatable)
+also measures how well trained policies fit each source's labels open loop
+(`selvla.eval.offline.action_error_by_phase` on every `--fit-stride`-th frame: tool-tip error in
+mm, gripper error): a policy trained on rollouts whose labels contradict the demonstrations fits
+the demonstrations worse than its control. Writes `results/<--results>.json` (default
+dagger_labels) with every statistic per source and task.
 """
 
 import argparse
@@ -20,15 +24,17 @@ from typing import Any
 import torch
 
 from selvla.core.bench import format_table, write_results
+from selvla.data.dataset import Dataset
 from selvla.data.label_stats import dataset_label_statistics, episode_label_statistics
 from selvla.data.reader import DatasetReader
 from selvla.eval.dagger import DAGGER_FIRST_SEED, DaggerExpert
-from selvla.model.policy import load_policy
+from selvla.eval.offline import action_error_by_phase
+from selvla.model.policy import Policy, load_policy
 from selvla.sim import TASK_NAMES
 
 DEFAULT_DATA = (
     "demos=runs/competence/data/50_h264-lossless",
-    "dagger_v1=runs/competence/arms/dagger_finetune_v1/dagger_rollouts",
+    "dagger=runs/competence/arms/dagger_finetune/dagger_rollouts",
 )
 DEFAULT_POLICY = "runs/competence/arms/recipe/runs/router_wrist_prompt/policy"
 
@@ -39,17 +45,40 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--policy", default=DEFAULT_POLICY, help="policy folder whose rollouts to label")
     p.add_argument("--rollouts", type=int, default=10, help="fresh rollouts per task; 0 = none")
     p.add_argument("--tasks", nargs="+", default=list(TASK_NAMES), choices=TASK_NAMES)
+    p.add_argument("--fit", action="append", default=[], help="NAME=POLICY_DIR to fit open loop")
+    p.add_argument("--fit-stride", type=int, default=24, help="every this many frames, for --fit")
     p.add_argument("--results", default="dagger_labels", help="results file stem")
     return p
 
 
-def parse_data(items: list[str]) -> dict[str, Path]:
+def parse_pairs(items: list[str], flag: str) -> dict[str, Path]:
+    """{NAME: Path(DIR)} of `NAME=DIR` items; ValueError naming `flag` for a malformed one."""
     out = {}
     for item in items:
         name, sep, folder = item.partition("=")
         if not sep or not name or not folder:
-            raise ValueError(f"--data {item!r}: expected NAME=DIR")
+            raise ValueError(f"{flag} {item!r}: expected NAME=DIR")
         out[name] = Path(folder)
+    return out
+
+
+def open_loop_fit(policies: dict[str, Path], data: dict[str, Path], stride: int) -> dict:
+    """{policy: {source: tool-tip error (mm) and gripper error, overall and per task}}."""
+    out: dict[str, dict[str, Any]] = {}
+    for name, folder in policies.items():
+        policy = Policy.from_pretrained(folder).eval()
+        out[name] = {}
+        for source, root in data.items():
+            dataset = Dataset(root, policy.config.views, policy.config.horizon)
+            errors = action_error_by_phase(policy, dataset, stride=stride)
+            keys = ("frames", "tool_tip_error_mm", "gripper_error")
+            out[name][source] = {
+                **{key: errors[key] for key in keys},
+                "tasks": {t: {k: v[k] for k in keys} for t, v in errors["tasks"].items()},
+            }
+            fit = out[name][source]
+            print(f"fit {name} on {source}: {fit['tool_tip_error_mm']:.1f} mm, gripper "
+                  f"{fit['gripper_error']:.3f}", flush=True)  # fmt: skip
     return out
 
 
@@ -87,8 +116,11 @@ def main(argv: list[str]) -> int:
         parser().error(f"--rollouts {args.rollouts}: expected >= 0")
     if not re.fullmatch(r"[A-Za-z0-9_-]+", args.results):
         parser().error(f"--results {args.results!r}: expected a file stem of letters, digits, _, -")
+    if args.fit_stride < 1:
+        parser().error(f"--fit-stride {args.fit_stride}: expected >= 1")
     try:
-        data = parse_data(args.data or list(DEFAULT_DATA))
+        data = parse_pairs(args.data or list(DEFAULT_DATA), "--data")
+        fit = parse_pairs(args.fit, "--fit")
     except ValueError as error:
         parser().error(str(error))
     torch.set_num_threads(1)
@@ -108,6 +140,10 @@ def main(argv: list[str]) -> int:
         "data": {name: str(folder) for name, folder in data.items()},
         "sources": sources,
     }
+    if fit:
+        payload["fit"] = open_loop_fit(fit, data, args.fit_stride)
+        payload["fit_policies"] = {name: str(folder) for name, folder in fit.items()}
+        payload["fit_stride"] = args.fit_stride
     print(f"wrote {write_results(args.results, payload)}")
     return 0
 

@@ -33,6 +33,8 @@ def test_bench_competence_refuses_a_results_name_that_is_not_a_file_stem(capsys)
         (["--data", "demos"], "--data 'demos': expected NAME=DIR"),
         (["--rollouts", "-1"], "--rollouts -1: expected >= 0"),
         (["--results", "a/b"], "--results 'a/b': expected a file stem"),
+        (["--fit", "recipe"], "--fit 'recipe': expected NAME=DIR"),
+        (["--fit-stride", "0"], "--fit-stride 0: expected >= 1"),
     ],
 )
 def test_bench_dagger_labels_names_a_bad_argument(capsys, args, message):
