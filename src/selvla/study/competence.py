@@ -208,6 +208,15 @@ ARMS = {
         init_from=BASELINE_ARM,
         control="finetune_2500",
     ),
+    "dagger_finetune_10": Arm(
+        "dagger_finetune with 10 rollouts per task instead of 50 (a fifth of the rollout "
+        "frames): does the harm scale with the rollouts' share of the data?",
+        train=FINETUNE,
+        dagger_from=BASELINE_ARM,
+        dagger_episodes=10,
+        init_from=BASELINE_ARM,
+        control="finetune_2500",
+    ),
     "dagger_finetune_2": Arm(
         "a second DAgger round: 50 rollouts per task of dagger_finetune's policy, labelled by "
         "the recovering expert, added to the data that policy trained on (the demonstrations "
