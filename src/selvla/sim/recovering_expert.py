@@ -32,8 +32,9 @@ dropped object is never picked up again. DAgger needs a label for every state a 
   previous step by more than `LAG_M` or `LAG_RAD`, the plan's clock stands still, so a label
   never runs more than about one step ahead of a slow tool. Without it the labels of a slow
   policy ran ahead until the tool "strayed" and then snapped back to it (a sawtooth), and a turn,
-  never planned afresh, ran on alone: one DAgger round on such labels took the recipe's policy
-  from 31 % to 2 % (README, competence).
+  never planned afresh, ran on alone. (One DAgger round on such labels took the recipe's policy
+  from 31 % to 2 %; with this and the via points, to 8 %: the README's competence section
+  measures why the round still fails.)
 
 On its own clean rollouts none of this fires: its tracking lag peaks at ~21 mm and 0.11 rad (the
 valve turn under load; 6 episodes per task) under LAG_M, LAG_RAD and REPLAN_M, no world check
