@@ -10,7 +10,7 @@ from selvla.core.errors import InvalidValueError
 from selvla.data.collect import CollectPlan, collect
 from selvla.data.reader import DatasetReader
 from selvla.data.writer import WriterConfig
-from selvla.eval.dagger import DAGGER_FIRST_SEED, DaggerExpert
+from selvla.eval.dagger import DAGGER_FIRST_SEED, GRIPPER_LABELS, DaggerExpert
 from selvla.sim.ik import ArmIK
 from selvla.sim.recovering_expert import LAG_M
 
@@ -70,6 +70,30 @@ def test_the_policy_is_queried_every_executed_chunk_with_what_a_closed_loop_know
     assert torch.equal(first[OBS_PREVIOUS_ACTION], first[OBS_STATE])  # after the reset
     assert first[OBS_PRIVILEGED].shape == (1, 1)
     assert later[OBS_PREVIOUS_ACTION][0, 6] == 0.0  # the action executed last
+
+
+class ClosedStillPolicy(StillPolicy):
+    """StillPolicy with the gripper closed."""
+
+    def predict_action_chunk(self, obs):
+        chunk, _ = super().predict_action_chunk(obs)
+        chunk[..., 6] = 1.0
+        return chunk, None
+
+
+def test_with_executed_gripper_labels_the_expert_labels_the_arm_only():
+    labels = {}
+    for source in GRIPPER_LABELS:
+        expert = DaggerExpert(ClosedStillPolicy(), max_steps=20, gripper_label=source)
+        try:
+            labels[source] = expert("battery_sorting", DAGGER_FIRST_SEED, views=("wrist",))
+        finally:
+            expert.close()
+    assert (labels["expert"].action[:, 6] == 0.0).all()  # approaching: "open"
+    assert (labels["executed"].action[:, 6] == 1.0).all()  # what the policy did
+    np.testing.assert_array_equal(labels["executed"].action[:, :6], labels["expert"].action[:, :6])
+    with pytest.raises(ValueError, match="executed"):
+        DaggerExpert(StillPolicy(), gripper_label="policy")
 
 
 def test_dagger_rollouts_take_no_action_noise():

@@ -24,10 +24,14 @@ import torch
 
 from selvla.core.constants import ENV_OBS_AGENT_POS, VIEWS
 from selvla.core.episode import Episode
-from selvla.core.errors import InvalidValueError
+from selvla.core.errors import InvalidValueError, check_name
 from selvla.core.inference import InferencePolicy
 from selvla.eval.rollout import RecedingHorizon, obs_to_batch
 from selvla.sim import WorkCellEnv, make_env, run_expert
+from selvla.sim.robot import binary_gripper
+
+GRIPPER_LABELS = ("expert", "executed")
+"""Where a DAgger frame's gripper label comes from (`DaggerExpert(gripper_label=...)`)."""
 
 DAGGER_FIRST_SEED = 20_000
 """Layouts of DAgger rollouts count up from here per task: training seeds, apart from the
@@ -45,14 +49,24 @@ class DaggerExpert:
         execute_steps: actions of each predicted chunk executed before the policy is queried
             again (the evaluator's receding horizon).
         max_steps: rollout cap in control steps; None = each task's own.
+        gripper_label: "expert", every label is the recovering expert's; or "executed", the
+            expert labels the arm only and each frame's gripper label is the gripper command
+            the policy executed there (binary), which tells whether the expert's gripper labels
+            are what harms a round.
     """
 
     def __init__(
-        self, policy: InferencePolicy, execute_steps: int = 8, max_steps: int | None = None
+        self,
+        policy: InferencePolicy,
+        execute_steps: int = 8,
+        max_steps: int | None = None,
+        gripper_label: str = "expert",
     ) -> None:
         if execute_steps < 1:
             raise InvalidValueError(f"DAgger execute_steps={execute_steps}: expected >= 1")
+        check_name("gripper_label", gripper_label, GRIPPER_LABELS)
         self.policy, self.execute_steps, self.max_steps = policy, int(execute_steps), max_steps
+        self.gripper_label = gripper_label
         self._env: WorkCellEnv | None = None
         self._key: tuple[Any, ...] | None = None
 
@@ -83,11 +97,17 @@ class DaggerExpert:
             self._env, self._key = cast(WorkCellEnv, env.unwrapped), key
         assert self._env is not None
         self.policy.reset()
-        return run_expert(task, seed, env=self._env, actor=self._actor(self._env, views))
+        executed: list[float] = []
+        actor = self._actor(self._env, views, executed)
+        episode = run_expert(task, seed, env=self._env, actor=actor)
+        if self.gripper_label == "executed":
+            episode.action[:, 6] = [binary_gripper(g) for g in executed[: len(episode)]]
+        return episode
 
-    def _actor(self, env: WorkCellEnv, views: tuple[str, ...]) -> Any:
+    def _actor(self, env: WorkCellEnv, views: tuple[str, ...], executed: list[float]) -> Any:
         """One episode's actor: the policy's chunks, `execute_steps` actions of each, clipped to
-        the action space as the evaluator clips them."""
+        the action space as the evaluator clips them; appends each executed gripper command to
+        `executed`."""
         queue = RecedingHorizon(self.execute_steps)
         space = cast(gym.spaces.Box, env.action_space)
         low, high = space.low, space.high
@@ -115,6 +135,7 @@ class DaggerExpert:
                     actions, _ = self.policy.predict_action_chunk(batch)
                 queue.add(0, actions[0].detach().cpu().numpy().astype(np.float32))
             previous[0] = np.clip(queue.action(0), low, high).astype(np.float32)
+            executed.append(float(previous[0][6]))
             return previous[0]
 
         return act

@@ -93,6 +93,8 @@ class Arm:
         dagger_from: one DAgger round (`PipelineConfig.dagger_policy`) with the final policy of
             this arm's run driving the rollouts; None = demonstrations only.
         dagger_episodes: rollouts per task of that round.
+        dagger_gripper_label: where that round's gripper labels come from
+            (`PipelineConfig.dagger_gripper_label`).
         init_from: fine-tune: training starts from the final policy of this arm's run
             (`TrainConfig.init_from`) instead of from scratch; None = from scratch.
         control: the arm this one is also paired with, the one that differs from it only in
@@ -108,6 +110,7 @@ class Arm:
     curve_every: int = 0
     dagger_from: str | None = None
     dagger_episodes: int = 50
+    dagger_gripper_label: str = "expert"
     init_from: str | None = None
     control: str | None = None
 
@@ -122,7 +125,11 @@ class Arm:
     def trained_on(self, recipe: "Recipe") -> tuple[Any, ...]:
         """What this arm's policy is trained on and from: its demonstrations, DAgger round and
         starting policy."""
-        dagger = None if self.dagger_from is None else (self.dagger_from, self.dagger_episodes)
+        dagger = (
+            None
+            if self.dagger_from is None
+            else (self.dagger_from, self.dagger_episodes, self.dagger_gripper_label)
+        )
         return (*self.data(recipe), dagger, self.init_from)
 
     def builds_on(self) -> tuple[str, ...]:
@@ -217,6 +224,16 @@ ARMS = {
         init_from=BASELINE_ARM,
         control="finetune_2500",
     ),
+    "dagger_finetune_10_arm": Arm(
+        "dagger_finetune_10 with the expert labelling the arm only: each rollout frame's "
+        "gripper label is the gripper command the policy executed there",
+        train=FINETUNE,
+        dagger_from=BASELINE_ARM,
+        dagger_episodes=10,
+        dagger_gripper_label="executed",
+        init_from=BASELINE_ARM,
+        control="finetune_2500",
+    ),
     "dagger_finetune_2": Arm(
         "a second DAgger round: 50 rollouts per task of dagger_finetune's policy, labelled by "
         "the recovering expert, added to the data that policy trained on (the demonstrations "
@@ -295,6 +312,7 @@ def arm_setups(
             runs_dir=root / "arms" / owners[name] / "runs",
             dagger_policy=dagger_policy,
             dagger_episodes=arm.dagger_episodes,
+            dagger_gripper_label=arm.dagger_gripper_label,
             dagger_onto=dagger_onto,
             max_steps=recipe.max_steps,
             progress=progress,

@@ -86,6 +86,8 @@ class PipelineConfig:
             state, and the preset trains on the demonstrations and the rollouts together.
             None = demonstrations only.
         dagger_episodes: rollouts per task of the DAgger round.
+        dagger_gripper_label: where the rollouts' gripper labels come from
+            (`DaggerExpert(gripper_label=...)`): "expert" or "executed".
         dagger_onto: the dataset the round's rollouts are merged onto: the data the driving
             policy was trained on, when that already holds an earlier round's rollouts (DAgger
             aggregates every round); None = the demonstrations.
@@ -111,6 +113,7 @@ class PipelineConfig:
     runs_dir: Path | None = None
     dagger_policy: Path | None = None
     dagger_episodes: int = 50
+    dagger_gripper_label: str = "expert"
     dagger_onto: Path | None = None
     progress: bool = True
 
@@ -190,6 +193,8 @@ class Pipeline:
             described["action_noise"] = c.action_noise
         if c.dagger_policy is not None:
             onto = {} if c.dagger_onto is None else {"onto": str(c.dagger_onto)}
+            if c.dagger_gripper_label != "expert":
+                onto["gripper_label"] = c.dagger_gripper_label
             described["dagger"] = {
                 "policy": str(c.dagger_policy),
                 "episodes": c.dagger_episodes,
@@ -320,7 +325,9 @@ class Pipeline:
 
         def rollouts() -> dict[str, Any]:
             policy = Policy.from_pretrained(driver).eval()
-            expert = DaggerExpert(policy, config.execute_steps, config.max_steps)
+            expert = DaggerExpert(
+                policy, config.execute_steps, config.max_steps, config.dagger_gripper_label
+            )
             plan = CollectPlan(
                 config.tasks, config.dagger_episodes, DAGGER_FIRST_SEED, keep_failed=True
             )
