@@ -101,11 +101,11 @@ def _per_task(
 ) -> dict[str, dict[str, Any]]:
     """`label_statistics` of each task's frames; `tasks` names the task of each frame."""
     names = np.asarray(tasks)
-    return {
-        task: label_statistics(state[rows], action[rows], phase[rows], episode[rows])
-        for task in dict.fromkeys(tasks)
-        for rows in [names == task]
-    }
+    out = {}
+    for task in dict.fromkeys(tasks):
+        rows = names == task
+        out[task] = label_statistics(state[rows], action[rows], phase[rows], episode[rows])
+    return out
 
 
 def dataset_label_statistics(reader: DatasetReader) -> dict[str, dict[str, Any]]:

@@ -52,6 +52,7 @@ import numpy as np
 from selvla.core.constants import FPS
 from selvla.sim import robot
 from selvla.sim.expert import ScriptedExpert, tool_yaw
+from selvla.sim.tasks.base import Stage
 
 CONFIRM_STEPS = 3
 """Control steps (0.2 s) the world must call for another stage before the expert jumps there."""
@@ -96,16 +97,18 @@ class RecoveringExpert(ScriptedExpert):
         if stage.goal is None or stage.until is not None:
             return super()._stage_done(model, data)
         error = float(np.linalg.norm(data.site(robot.TCP_SITE).xpos - self.goal_pos))
-        if self._cruise and self._leads_to_a_move() and error < NEAR_M:
-            return True
+        after = self._next_stage
+        if self._cruise and after is not None and after.goal is not None and error < NEAR_M:
+            return True  # a via point: the next stage moves on from here
         overdue = self.k >= self.duration + self.timeout
         return self.k >= self.duration + 1 and (
             error < self.tolerance or (overdue and error < NEAR_M)
         )
 
-    def _leads_to_a_move(self) -> bool:
-        """Whether a stage follows this one and moves the tool (has a goal of its own)."""
-        return self.index + 1 < len(self.stages) and self.stages[self.index + 1].goal is not None
+    @property
+    def _next_stage(self) -> Stage | None:
+        """The stage after the current one; None in the last."""
+        return self.stages[self.index + 1] if self.index + 1 < len(self.stages) else None
 
     def observe(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         """Advance the stage machine after one control step; then jump to the stage the world
@@ -132,10 +135,8 @@ class RecoveringExpert(ScriptedExpert):
     def _above_next_move(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
         """Whether the stage is an approach, the next one a move, and the tool within ABOVE_M
         of that move's goal, horizontally."""
-        if self.stage.phase != "approaching" or self.index + 1 == len(self.stages):
-            return False
-        after = self.stages[self.index + 1]
-        if after.goal is None or after.turn:
+        after = self._next_stage
+        if self.stage.phase != "approaching" or after is None or after.goal is None or after.turn:
             return False
         goal = np.asarray(after.goal(model, data)[0])
         return bool(np.linalg.norm(data.site(robot.TCP_SITE).xpos[:2] - goal[:2]) < ABOVE_M)
@@ -143,12 +144,11 @@ class RecoveringExpert(ScriptedExpert):
     def _grasp_begun(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
         """Whether the stage is a move with the gripper open, the next one a grasp, and the
         gripper commanded closed with the tool within NEAR_M of the move's goal."""
-        if self.index + 1 == len(self.stages) or self.stage.goal is None:
+        after = self._next_stage
+        if after is None or self.stage.goal is None or after.goal is not None:
             return False
-        after = self.stages[self.index + 1]
-        grasp_next = after.goal is None and after.gripper >= robot.GRIPPER_THRESHOLD
         return (
-            grasp_next
+            after.gripper >= robot.GRIPPER_THRESHOLD
             and self.stage.gripper < robot.GRIPPER_THRESHOLD
             and robot.commanded_closed(data)
             and float(np.linalg.norm(data.site(robot.TCP_SITE).xpos - self.goal_pos)) < NEAR_M
