@@ -32,6 +32,23 @@ def test_one_short_episode_writes_its_files(tiny_run, tmp_path):
     assert saved["meta"]["train"]["policy"] == "router_wrist_prompt"
 
 
+def test_a_noise_temperature_is_evaluated_and_recorded(tiny_run, tmp_path):
+    results = evaluate_run(
+        tiny_run,
+        ("battery_sorting",),
+        out_dir=tmp_path,
+        progress=False,
+        trials=1,
+        max_steps=2,
+        record_trials=0,
+        timeline_trials=0,
+        noise_temperature=0.0,
+    )
+    assert results["meta"]["policy_config"]["noise_temperature"] == 0.0
+    with pytest.raises(InvalidValueError, match=re.escape("noise_temperature=2.0")):
+        evaluate_run(tiny_run, ("battery_sorting",), out_dir=tmp_path, noise_temperature=2.0)
+
+
 def test_eval_seeds_that_were_training_seeds_are_refused(tiny_run, tmp_path):
     with pytest.raises(InvalidValueError, match="training seeds"):
         evaluate_run(tiny_run, ("battery_sorting",), out_dir=tmp_path, trials=1, seed_start=0)

@@ -118,6 +118,28 @@ def test_predictions_are_deterministic_given_the_noise(normalizer, generator):
     assert torch.equal(a1, a2) and torch.equal(w1, w2)
 
 
+def test_noise_temperature_scales_the_drawn_noise(normalizer, generator):
+    obs = obs_of(
+        synthetic_batch(make("router_wrist_prompt", normalizer).config, 2, generator=generator)
+    )
+    cold = make("router_wrist_prompt", normalizer, noise_temperature=0.0).eval()
+    chunks = [cold.predict_action_chunk(obs)[0] for _ in range(2)]
+    assert torch.equal(chunks[0], chunks[1])  # deterministic: the flow starts at zero
+    assert torch.equal(chunks[0], cold.predict_action_chunk(obs, noise=torch.zeros(2, 6, 7))[0])
+    half = make("router_wrist_prompt", normalizer, noise_temperature=0.5).eval()
+    torch.manual_seed(3)
+    drawn = half.predict_action_chunk(obs)[0]
+    torch.manual_seed(3)
+    scaled = half.predict_action_chunk(obs, noise=0.5 * torch.randn(2, 6, 7))[0]
+    assert torch.allclose(drawn, scaled)
+    given = torch.randn(2, 6, 7, generator=generator)  # given noise is used as it is
+    warm = make("router_wrist_prompt", normalizer).eval()
+    assert torch.equal(
+        half.predict_action_chunk(obs, noise=given)[0],
+        warm.predict_action_chunk(obs, noise=given)[0],
+    )
+
+
 # ---- hard skipping -----------------------------------------------------------------------
 
 

@@ -51,6 +51,8 @@ def test_a_typo_in_a_preset_or_field_gets_the_closest_name():
         {"routing_loss_weight": -1.0},
         {"skip_threshold": 1.0},
         {"horizon": 0},
+        {"noise_temperature": -0.1},
+        {"noise_temperature": 1.5},
         {"views": ("external", "thermal")},  # no anchor
         {"views": ("wrist", "wrist")},
         {"fusion": "sequence"},  # a router needs channel fusion

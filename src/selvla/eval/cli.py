@@ -29,6 +29,13 @@ def parser() -> argparse.ArgumentParser:
         help="ACT's temporal ensembling with weights exp(-M*i), oldest chunk i=0 (ACT: "
         "--temporal-ensemble 0.01 --execute-steps 1, a query every step); default off",
     )
+    p.add_argument(
+        "--noise-temperature",
+        type=float,
+        metavar="T",
+        help="scale of the sampler's starting noise in [0, 1] (0: deterministic chunks); "
+        "default: the policy's own (1, pi0's)",
+    )
     p.add_argument("--max-steps", type=int, help="episode cap (default: the task's)")
     p.add_argument("--seed-start", type=int, default=EVAL_SEED_START)
     p.add_argument("--videos", type=int, default=2, help="trials per task recorded as video")
@@ -75,6 +82,7 @@ def main(argv: list[str]) -> int:
         out_dir=args.out,
         progress=not args.no_progress,
         device=args.device,
+        noise_temperature=args.noise_temperature,
         **_rollout(args),
     )
     print(to_markdown(results, title=f"Evaluation of {args.run}"))
@@ -84,6 +92,11 @@ def main(argv: list[str]) -> int:
 def _main_remote(args: argparse.Namespace) -> int:
     from selvla.eval.remote import evaluate_remote
 
+    if args.noise_temperature is not None:
+        raise InvalidValueError(
+            "--noise-temperature is a setting of a local policy; with --server the served "
+            "policy samples with its own"
+        )
     if args.out is None and args.run is None:
         raise InvalidValueError("--server needs --out (or --run, whose eval folder is used)")
     out = args.out or f"{args.run}/eval_remote"

@@ -13,7 +13,7 @@ as an `InferencePolicy`.
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -143,6 +143,20 @@ def check_unseen_seeds(run: Path, record: dict[str, Any], config: RolloutConfig)
         )
 
 
+def with_noise_temperature(policy: "LoadedPolicy", temperature: float) -> "LoadedPolicy":
+    """`policy` sampling from noise scaled by `temperature` (`PolicyConfig.noise_temperature`,
+    validated there); a routed pi0 has no such setting and is refused."""
+    from selvla.model.policy import Policy
+
+    if not isinstance(policy, Policy):
+        raise InvalidValueError(
+            f"noise_temperature={temperature}: a setting of SelVLA's own policy; this run "
+            f"holds a {type(policy).__name__}, which samples pi0's noise as it was trained"
+        )
+    policy.config = replace(policy.config, noise_temperature=float(temperature))
+    return policy
+
+
 def run_image_size(run: Path, record: dict[str, Any], policy: "LoadedPolicy") -> int:
     """The side to render a run's views at: the one its data had (its `read_run` record), else
     (older runs) the side its policy encodes."""
@@ -165,6 +179,7 @@ def evaluate_run(
     progress: bool = True,
     device: str = "cpu",
     policy_step: int | None = None,
+    noise_temperature: float | None = None,
     **rollout: Any,
 ) -> dict[str, Any]:
     """Evaluate the exported policy of a training run folder (the final one, or the one
@@ -174,7 +189,8 @@ def evaluate_run(
     Reads the run's resolved config for the image size and the training seeds, refuses
     evaluation seeds that overlap them, and writes into `out_dir` (default `RUN/eval`).
     `rollout` holds `RolloutConfig` fields (trials, num_envs, execute_steps,
-    temporal_ensemble, ...).
+    temporal_ensemble, ...). `noise_temperature` replaces the policy's own
+    (`PolicyConfig.noise_temperature`; SelVLA's policy only) for this evaluation.
     """
     from selvla.model.policy import load_policy
     from selvla.sim import TASK_NAMES
@@ -185,6 +201,8 @@ def evaluate_run(
     names = TASK_NAMES if tasks == "all" else ((tasks,) if isinstance(tasks, str) else tasks)
     names = tuple(check_name("task", t, TASK_NAMES) for t in names)
     policy = load_policy(policy_dir(run, policy_step), device=device)
+    if noise_temperature is not None:
+        policy = with_noise_temperature(policy, noise_temperature)
     config = RolloutConfig(
         image_size=run_image_size(run, record, policy),
         views=tuple(policy.config.views),

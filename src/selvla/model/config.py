@@ -154,6 +154,10 @@ class PolicyConfig:
             get weight 0; 0 disables hard skipping (the paper's soft gating).
         horizon: H, action steps per chunk (16 at 15 Hz ~ 1 s).
         flow_steps: Euler steps at inference (pi0: 10).
+        noise_temperature: scale of the noise the sampler starts from when the caller gives
+            none: 1 samples the distribution the flow was trained on (pi0); below 1 samples
+            nearer its mode, and 0 makes the chunk a deterministic function of the observation.
+            An inference setting: training never reads it.
         time_beta: (a, b) of the Beta distribution flow-matching times are drawn from.
         state_dim / action_dim: robot dimensions.
         token_grid: image tokens per side of one view (N = token_grid^2); 0 keeps the model
@@ -190,6 +194,7 @@ class PolicyConfig:
     skip_threshold: float = 0.0
     horizon: int = 16
     flow_steps: int = 10
+    noise_temperature: float = 1.0
     time_beta: tuple[float, float] = (1.5, 1.0)
     state_dim: int = STATE_DIM
     action_dim: int = ACTION_DIM
@@ -226,6 +231,10 @@ class PolicyConfig:
             raise InvalidValueError(f"skip_threshold={self.skip_threshold} must lie in [0, 1)")
         if self.horizon < 1 or self.flow_steps < 1:
             raise InvalidValueError("horizon and flow_steps must be >= 1")
+        if not 0 <= self.noise_temperature <= 1:
+            raise InvalidValueError(
+                f"noise_temperature={self.noise_temperature} must lie in [0, 1] (1 = pi0's)"
+            )
         if len(self.time_beta) != 2 or min(self.time_beta) <= 0:
             raise InvalidValueError(f"time_beta={self.time_beta} must be two positive numbers")
         self._check_token_grid()

@@ -294,7 +294,8 @@ class Policy(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Sample one action chunk with `flow_steps` Euler steps; the prefix is computed once.
 
-        obs: the batch dict without actions. noise: [B, H, A] or None (drawn from the global RNG).
+        obs: the batch dict without actions. noise: [B, H, A], or None: drawn from the global
+        RNG and scaled by `config.noise_temperature`.
         Routed views whose weight is under `config.skip_threshold` get weight 0 and, with `skip`,
         are not encoded at all (without it: encoded and multiplied by 0, the reference path).
         Returns (actions [B, H, A] float32 in raw units, router weights [B, K-1] or None).
@@ -304,7 +305,7 @@ class Policy(nn.Module):
         prefix = self.embed_prefix(parsed, skip_threshold=cfg.skip_threshold, hard=skip)
         shape = (parsed.batch_size, cfg.horizon, cfg.action_dim)
         if noise is None:
-            noise = torch.randn(shape, device=self.device)
+            noise = torch.randn(shape, device=self.device) * cfg.noise_temperature
         elif tuple(noise.shape) != shape:
             raise InvalidValueError(
                 f"noise: expected float32{list(shape)}, got {list(noise.shape)}"

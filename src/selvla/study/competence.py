@@ -82,7 +82,8 @@ class Arm:
     Attributes:
         about: what the lever is, for the report.
         train: `TrainConfig` overrides on top of the recipe's (`policy_overrides` included).
-        rollout: closed-loop execution overrides (`execute_steps`, `temporal_ensemble`).
+        rollout: closed-loop execution overrides (`execute_steps`, `temporal_ensemble`,
+            `noise_temperature`).
         episodes_per_task: demonstrations per task; None = the recipe's.
         codec: the dataset's codec; None = the recipe's.
         action_noise: DART σ of the demonstrations (`CollectPlan.action_noise`); None = the
@@ -153,6 +154,16 @@ ARMS = {
     "temporal_ensemble": Arm(
         "ACT's temporal ensembling (m = 0.01), the policy queried every step",
         rollout={"temporal_ensemble": 0.01, "execute_steps": 1},
+    ),
+    "noise_0": Arm(
+        "deterministic sampling: the recipe's policy starts its flow from zero noise "
+        "(noise temperature 0) instead of a standard normal draw",
+        rollout={"noise_temperature": 0.0},
+    ),
+    "noise_0.5": Arm(
+        "the recipe's policy starts its flow from noise of half the standard deviation "
+        "(noise temperature 0.5)",
+        rollout={"noise_temperature": 0.5},
     ),
     "tokens_8x8": Arm(
         "8x8 = 64 tokens per 64 px view instead of 4x4 (about half the training speed)",
@@ -305,6 +316,7 @@ def arm_setups(
             trials=trials,
             execute_steps=arm.rollout.get("execute_steps", recipe.execute_steps),
             temporal_ensemble=arm.rollout.get("temporal_ensemble"),
+            noise_temperature=arm.rollout.get("noise_temperature"),
             eval_seed_start=EVAL_SEED_START if test else VALIDATION_SEED_START,
             codec=codec,
             action_noise=noise,

@@ -67,6 +67,8 @@ class PipelineConfig:
             between policy queries).
         temporal_ensemble: ACT's temporal ensembling coefficient m for evaluation
             (`RolloutConfig.temporal_ensemble`); None = receding-horizon execution.
+        noise_temperature: the sampler's noise scale for evaluation
+            (`PolicyConfig.noise_temperature`); None = each policy's own.
         record_trials: trials per task recorded as video.
         max_steps: evaluation episode cap; None = each task's own (tests shorten it).
         eval_seed_start: first closed-loop seed of every task: `EVAL_SEED_START` (the test
@@ -104,6 +106,7 @@ class PipelineConfig:
     num_envs: int = 1
     execute_steps: int = 8
     temporal_ensemble: float | None = None
+    noise_temperature: float | None = None
     record_trials: int = 1
     max_steps: int | None = None
     eval_seed_start: int = EVAL_SEED_START
@@ -189,6 +192,8 @@ class Pipeline:
         # Only when set, so that roots claimed before the field existed still resume.
         if c.temporal_ensemble is not None:
             described["temporal_ensemble"] = c.temporal_ensemble
+        if c.noise_temperature is not None:
+            described["noise_temperature"] = c.noise_temperature
         if c.action_noise:
             described["action_noise"] = c.action_noise
         if c.dagger_policy is not None:
@@ -399,6 +404,7 @@ class Pipeline:
                 num_envs=self.config.num_envs,
                 execute_steps=self.config.execute_steps,
                 temporal_ensemble=self.config.temporal_ensemble,
+                noise_temperature=self.config.noise_temperature,
                 record_trials=self.config.record_trials,
                 max_steps=self.config.max_steps,
             )
