@@ -118,6 +118,30 @@ def test_predictions_are_deterministic_given_the_noise(normalizer, generator):
     assert torch.equal(a1, a2) and torch.equal(w1, w2)
 
 
+def test_flow_samples_draw_k_targets_from_one_backbone_pass(normalizer, generator):
+    batch = synthetic_batch(make("router_wrist_prompt", normalizer).config, 3, generator=generator)
+    one, four = (make("router_wrist_prompt", normalizer, flow_samples=k) for k in (1, 4))
+    four.load_state_dict(one.state_dict())
+    rows = []
+    backbone_calls, h1 = count_calls(four.backbone)
+    h2 = four.action_expert.register_forward_hook(lambda _m, args, _o: rows.append(len(args[0])))
+    torch.manual_seed(5)
+    loss4, _ = four.compute_loss(batch)
+    h1.remove(), h2.remove()
+    assert len(backbone_calls) == 1 and rows == [12]
+    # The same draws as one pass per repeated row: the loss of a batch whose rows appear k times.
+    repeated = {
+        key: value.repeat_interleave(4, 0) if torch.is_tensor(value) else
+        [item for item in value for _ in range(4)]
+        for key, value in batch.items()
+    }  # fmt: skip
+    torch.manual_seed(5)
+    loss1, _ = one.compute_loss(repeated)
+    assert torch.allclose(loss1, loss4, atol=1e-6)
+    loss4.backward()
+    assert all(p.grad is not None for p in four.trainable_parameters() if p.requires_grad)
+
+
 def test_noise_temperature_scales_the_drawn_noise(normalizer, generator):
     obs = obs_of(
         synthetic_batch(make("router_wrist_prompt", normalizer).config, 2, generator=generator)

@@ -53,6 +53,7 @@ def test_a_typo_in_a_preset_or_field_gets_the_closest_name():
         {"horizon": 0},
         {"noise_temperature": -0.1},
         {"noise_temperature": 1.5},
+        {"flow_samples": 0},
         {"views": ("external", "thermal")},  # no anchor
         {"views": ("wrist", "wrist")},
         {"fusion": "sequence"},  # a router needs channel fusion

@@ -159,6 +159,11 @@ class PolicyConfig:
             nearer its mode, and 0 makes the chunk a deterministic function of the observation.
             An inference setting: training never reads it.
         time_beta: (a, b) of the Beta distribution flow-matching times are drawn from.
+        flow_samples: noise and time draws per observation in the flow-matching loss. The
+            prefix (views, router, backbone) is computed once per observation and its keys and
+            values are repeated, so one backbone pass supervises this many velocity targets
+            (the action expert, a small part of a training step, runs on all of them). 1 is
+            pi0's. Training only.
         state_dim / action_dim: robot dimensions.
         token_grid: image tokens per side of one view (N = token_grid^2); 0 keeps the model
             size's own (image_size / 16 for the conv stem: 4x4 at 64 px). The conv stem also
@@ -196,6 +201,7 @@ class PolicyConfig:
     flow_steps: int = 10
     noise_temperature: float = 1.0
     time_beta: tuple[float, float] = (1.5, 1.0)
+    flow_samples: int = 1
     state_dim: int = STATE_DIM
     action_dim: int = ACTION_DIM
     token_grid: int = 0
@@ -235,6 +241,8 @@ class PolicyConfig:
             raise InvalidValueError(
                 f"noise_temperature={self.noise_temperature} must lie in [0, 1] (1 = pi0's)"
             )
+        if not isinstance(self.flow_samples, int) or self.flow_samples < 1:
+            raise InvalidValueError(f"flow_samples={self.flow_samples!r} must be an int >= 1")
         if len(self.time_beta) != 2 or min(self.time_beta) <= 0:
             raise InvalidValueError(f"time_beta={self.time_beta} must be two positive numbers")
         self._check_token_grid()

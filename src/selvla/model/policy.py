@@ -260,13 +260,17 @@ class Policy(nn.Module):
         assert obs.actions is not None
         prefix = self.embed_prefix(obs, hard=False)
         actions = self._encode_actions(obs.actions, obs.state)
-        noise = torch.randn_like(actions)
-        t = sample_time(len(actions), cfg.time_beta, actions.device)
-        noisy, target = interpolate(actions, noise, t)
-        velocity = self.action_expert(noisy, t, prefix.cache, prefix.mask)
         is_pad = obs.action_is_pad
         if is_pad is None:
             is_pad = torch.zeros(actions.shape[:2], dtype=torch.bool, device=actions.device)
+        k = cfg.flow_samples  # each observation's prefix serves k noise and time draws
+        cache = [(keys.repeat_interleave(k, 0), values.repeat_interleave(k, 0))
+                 for keys, values in prefix.cache]  # fmt: skip
+        actions, is_pad = actions.repeat_interleave(k, 0), is_pad.repeat_interleave(k, 0)
+        noise = torch.randn_like(actions)
+        t = sample_time(len(actions), cfg.time_beta, actions.device)
+        noisy, target = interpolate(actions, noise, t)
+        velocity = self.action_expert(noisy, t, cache, prefix.mask.repeat_interleave(k, 0))
         loss_action = flow_matching_loss(velocity, target, is_pad)
         loss = loss_action
         metrics = {"loss_action": float(loss_action.detach())}

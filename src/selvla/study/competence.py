@@ -165,6 +165,19 @@ ARMS = {
         "(noise temperature 0.5)",
         rollout={"noise_temperature": 0.5},
     ),
+    "flow_samples_4": Arm(
+        "4 noise and time draws per observation in the flow-matching loss, the prefix computed "
+        "once (about 1.5x the time per training step)",
+        train={"policy_overrides": {"flow_samples": 4}},
+    ),
+    "combined": Arm(
+        "the levers that each gained alone, together: ema_0.999, delta_actions, "
+        "previous_action and flow_samples_4",
+        train={
+            "ema_decay": 0.999,
+            "policy_overrides": {"delta_actions": True, "previous_action": True, "flow_samples": 4},
+        },
+    ),
     "tokens_8x8": Arm(
         "8x8 = 64 tokens per 64 px view instead of 4x4 (about half the training speed)",
         train={"policy_overrides": {"token_grid": 8}},
