@@ -172,11 +172,13 @@ ARMS = {
     ),
     "combined": Arm(
         "the levers that each gained alone, together: ema_0.999, delta_actions, "
-        "previous_action and flow_samples_4",
+        "previous_action, flow_samples_4 and noise_0.5",
         train={
             "ema_decay": 0.999,
             "policy_overrides": {"delta_actions": True, "previous_action": True, "flow_samples": 4},
         },
+        rollout={"noise_temperature": 0.5},
+        control="noise_0.5",
     ),
     "tokens_8x8": Arm(
         "8x8 = 64 tokens per 64 px view instead of 4x4 (about half the training speed)",
