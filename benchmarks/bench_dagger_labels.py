@@ -23,7 +23,7 @@ from typing import Any
 
 import torch
 
-from selvla.core.bench import format_table, write_results
+from selvla.core.bench import format_table, parse_named_paths, write_results
 from selvla.data.dataset import Dataset
 from selvla.data.label_stats import dataset_label_statistics, episode_label_statistics
 from selvla.data.reader import DatasetReader
@@ -49,17 +49,6 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--fit-stride", type=int, default=24, help="every this many frames, for --fit")
     p.add_argument("--results", default="dagger_labels", help="results file stem")
     return p
-
-
-def parse_pairs(items: list[str], flag: str) -> dict[str, Path]:
-    """{NAME: Path(DIR)} of `NAME=DIR` items; ValueError naming `flag` for a malformed one."""
-    out = {}
-    for item in items:
-        name, sep, folder = item.partition("=")
-        if not sep or not name or not folder:
-            raise ValueError(f"{flag} {item!r}: expected NAME=DIR")
-        out[name] = Path(folder)
-    return out
 
 
 def open_loop_fit(policies: dict[str, Path], data: dict[str, Path], stride: int) -> dict:
@@ -119,8 +108,8 @@ def main(argv: list[str]) -> int:
     if args.fit_stride < 1:
         parser().error(f"--fit-stride {args.fit_stride}: expected >= 1")
     try:
-        data = parse_pairs(args.data or list(DEFAULT_DATA), "--data")
-        fit = parse_pairs(args.fit, "--fit")
+        data = parse_named_paths(args.data or list(DEFAULT_DATA), "--data")
+        fit = parse_named_paths(args.fit, "--fit")
     except ValueError as error:
         parser().error(str(error))
     torch.set_num_threads(1)

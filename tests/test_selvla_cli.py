@@ -41,3 +41,18 @@ def test_bench_dagger_labels_names_a_bad_argument(capsys, args, message):
     with pytest.raises(SystemExit):
         main(["bench", "dagger_labels", *args])
     assert message in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--policy", "recipe"], "--policy 'recipe': expected NAME=DIR"),
+        (["--temperatures", "1", "1.5"], "--temperatures [1.0, 1.5]: each must lie in [0, 1]"),
+        (["--stride", "0"], "--stride 0: expected >= 1"),
+        (["--results", "a/b"], "--results 'a/b': expected a file stem"),
+    ],
+)
+def test_bench_sampling_names_a_bad_argument(capsys, args, message):
+    with pytest.raises(SystemExit):
+        main(["bench", "sampling", *args])
+    assert message in capsys.readouterr().err

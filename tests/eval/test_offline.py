@@ -1,6 +1,7 @@
 """The open-loop probe (`selvla.eval.offline`) on the tiny trained run and its fixture data."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -52,6 +53,17 @@ def test_error_by_phase_covers_every_strided_frame_and_repeats_exactly(tiny_run,
     assert 0 < first["error"] < float("inf")
     router = first["tasks"]["battery_sorting"]["router"]  # labels all 1: any top view agrees
     assert router["steps"] == first["frames"] and router["top1_in_oracle"] == 1.0
+
+
+def test_the_spread_of_two_draws_is_the_sampler_s_share(tiny_run, policy):
+    dataset = _dataset(tiny_run, policy)
+    warm = action_error_by_phase(policy, dataset, stride=3, batch_size=4)
+    cold = Policy.from_pretrained(tiny_run / POLICY_DIR).eval()
+    cold.config = replace(cold.config, noise_temperature=0.0)
+    frozen = action_error_by_phase(cold, dataset, stride=3, batch_size=4)
+    assert warm["tool_tip_spread_mm"] > 0  # two noise draws, two chunks
+    assert frozen["tool_tip_spread_mm"] == 0  # no noise: one chunk per observation
+    assert frozen["tool_tip_error_mm"] != warm["tool_tip_error_mm"]
 
 
 def _chunk(*joint_vectors: np.ndarray, gripper: float = 0.0) -> torch.Tensor:

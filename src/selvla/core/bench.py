@@ -68,6 +68,18 @@ def write_results(name: str, payload: dict[str, Any]) -> Path:
     return path
 
 
+def parse_named_paths(items: Sequence[str], flag: str) -> dict[str, Path]:
+    """{NAME: Path(DIR)} of a benchmark's repeatable `NAME=DIR` options; ValueError naming
+    `flag` and the malformed item."""
+    out = {}
+    for item in items:
+        name, sep, folder = item.partition("=")
+        if not sep or not name or not folder:
+            raise ValueError(f"{flag} {item!r}: expected NAME=DIR")
+        out[name] = Path(folder)
+    return out
+
+
 def format_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
     """A plain-text table; floats printed with 3 significant digits, None (undefined) as —."""
 

@@ -3,7 +3,9 @@
 Closed-loop success compounds every error of a rollout, so near the floor it cannot tell a
 policy that reads the thermal camera from one that guesses. This measures each policy's sampled
 action chunk against the expert's next H actions on unseen layouts, phase by phase: a sensor
-that decides only some phases shows up in those phases. Every policy gets the same noise.
+that decides only some phases shows up in those phases. Every policy gets the same noise,
+scaled by its own `noise_temperature`; a second, independent draw measures how much of the error
+is the sampler's: two chunks of a well-fitted flow on a deterministic expert's data agree.
 
 Normalised error weighs every joint by the inverse of its spread in the demonstrations, so it
 is also reported in physical units: per joint in rad, the gripper in command units, and the tool
@@ -87,7 +89,14 @@ def tool_tip_error_mm(
     return _rms_over_valid_steps(distance_mm.pow(2), is_pad).float()
 
 
-_METRICS = ("frames", "error", "joint_error_rad", "gripper_error", "tool_tip_error_mm")
+_METRICS = (
+    "frames",
+    "error",
+    "joint_error_rad",
+    "gripper_error",
+    "tool_tip_error_mm",
+    "tool_tip_spread_mm",
+)
 
 
 @dataclass
@@ -97,17 +106,19 @@ class _Frames:
     errors: list[float] = field(default_factory=list)
     joint_errors: list[np.ndarray] = field(default_factory=list)  # [A] raw units each
     tip_errors_mm: list[float] = field(default_factory=list)
+    tip_spreads_mm: list[float] = field(default_factory=list)
     labels: list[np.ndarray] = field(default_factory=list)
 
     def extend(self, other: "_Frames") -> None:
         self.errors += other.errors
         self.joint_errors += other.joint_errors
         self.tip_errors_mm += other.tip_errors_mm
+        self.tip_spreads_mm += other.tip_spreads_mm
         self.labels += other.labels
 
     def summary(self) -> dict[str, Any]:
         """Means over the frames: "frames", "error" (normalised), "joint_error_rad" [6],
-        "gripper_error" (command units), "tool_tip_error_mm"."""
+        "gripper_error" (command units), "tool_tip_error_mm", "tool_tip_spread_mm"."""
         if not self.errors:  # nothing measured (an empty dataset)
             return dict.fromkeys(_METRICS, float("nan")) | {
                 "frames": 0,
@@ -120,6 +131,7 @@ class _Frames:
             "joint_error_rad": [float(v) for v in joints[:ARM_DOF]],
             "gripper_error": float(joints[ARM_DOF]),
             "tool_tip_error_mm": float(np.mean(self.tip_errors_mm)),
+            "tool_tip_spread_mm": float(np.mean(self.tip_spreads_mm)),
         }
 
 
@@ -140,7 +152,9 @@ def action_error_by_phase(
     Returns {"tasks": {task: {"phases": {phase: {METRICS, "labels": {view: share}}}, METRICS,
     "router"}}, METRICS}, where METRICS are the frame means of `_Frames.summary`: "frames",
     "error" (`chunk_error`, normalised), "joint_error_rad" (`joint_error` of the 6 joints, rad),
-    "gripper_error" (command units) and "tool_tip_error_mm" (`tool_tip_error_mm`). "router" is
+    "gripper_error" (command units), "tool_tip_error_mm" (`tool_tip_error_mm`) and
+    "tool_tip_spread_mm" (the same distance between the chunks of two independent noise draws,
+    each scaled by the policy's `noise_temperature`: the error the sampler alone adds). "router" is
     `weight_agreement` of the router's weights with the labels on these true phases (None
     without a router).
     """
@@ -160,23 +174,30 @@ def action_error_by_phase(
     subset = torch.utils.data.Subset(dataset, range(0, len(dataset), stride))
     loader = torch.utils.data.DataLoader(subset, batch_size=batch_size, shuffle=False)
     generator = torch.Generator().manual_seed(seed)
+    twin_generator = torch.Generator().manual_seed(seed + 1)  # the second draw's own stream
     frames: dict[tuple[str, str], _Frames] = defaultdict(_Frames)
     # per task, per frame: (router weights [K-1], oracle labels [K-1])
     routed: dict[str, list[tuple[np.ndarray, np.ndarray]]] = defaultdict(list)
     for batch in loader:
         target, is_pad = batch[ACTION], batch[ACTION_IS_PAD]
-        noise = torch.randn(target.shape, generator=generator)
+        noise, twin_noise = (
+            torch.randn(target.shape, generator=g) * policy.config.noise_temperature
+            for g in (generator, twin_generator)
+        )
         predicted, weights = policy.predict_action_chunk(batch, noise=noise.to(policy.device))
         predicted = predicted.cpu()
+        twin, _ = policy.predict_action_chunk(batch, noise=twin_noise.to(policy.device))
         error = chunk_error(policy, predicted, target, is_pad)
         joints = joint_error(predicted, target, is_pad)
         tips = tool_tip_error_mm(predicted, target, is_pad)
+        spreads = tool_tip_error_mm(predicted, twin.cpu(), is_pad)
         for i, value in enumerate(error.tolist()):
             task = dataset.reader.episode(int(batch[EPISODE_INDEX][i])).task_name
             entry = frames[(task, PHASES[int(batch[PHASE][i])])]
             entry.errors.append(value)
             entry.joint_errors.append(joints[i].numpy())
             entry.tip_errors_mm.append(float(tips[i]))
+            entry.tip_spreads_mm.append(float(spreads[i]))
             entry.labels.append(batch[CAMERA_LABELS][i].numpy())
             if weights is not None:
                 routed[task].append((weights[i].cpu().numpy(), batch[CAMERA_LABELS][i].numpy()))
