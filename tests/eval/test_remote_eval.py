@@ -1,6 +1,7 @@
 """Closed-loop evaluation through a policy server equals local evaluation (same noise seed)."""
 
 import json
+from dataclasses import replace
 
 import pytest
 import torch
@@ -66,6 +67,19 @@ def test_remote_actions_equal_local_actions(served, faults):
     if faults:
         assert local[0].watchdog_flags == {"thermal": 4}
         assert (remote_chunks[-1][1][0, 1:] == 0).all()  # thermal and tactile weights forced to 0
+
+
+def test_remote_sampling_follows_the_served_noise_temperature(tiny_run):
+    policy = Policy.from_pretrained(tiny_run / "policy").eval()
+    policy.config = replace(policy.config, noise_temperature=0.5)
+    settings = ServeSettings(port=0)
+    server = PolicyServer(policy, settings, server_metadata(policy, settings))
+    local_chunks, _ = rollout(policy)
+    with server.running() as url, PolicyClient(url) as client:
+        assert client.metadata.noise_temperature == 0.5
+        remote_chunks, _ = rollout(RemotePolicy(client))
+    for (a, _), (b, _) in zip(local_chunks, remote_chunks, strict=True):
+        assert torch.equal(a, b)
 
 
 def test_selvla_eval_server_writes_the_usual_results(served, tiny_run, tmp_path):

@@ -99,6 +99,9 @@ class ServerMetadata:
         max_message_bytes: larger frames close the connection (code 1009).
         watchdog: whether the server's sensor watchdog masks black, saturated, frozen views.
         max_batch: requests of several clients run in one forward pass, up to this many.
+        noise_temperature: the scale of the noise the policy's sampler starts from when a
+            request brings none (`PolicyConfig.noise_temperature`); a client that sends its own
+            noise scales a standard normal draw by it to sample as the server would.
         protocol: `PROTOCOL`.
     """
 
@@ -118,6 +121,7 @@ class ServerMetadata:
     max_message_bytes: int
     watchdog: bool
     max_batch: int
+    noise_temperature: float
     protocol: str = PROTOCOL
 
     def to_dict(self) -> dict[str, Any]:

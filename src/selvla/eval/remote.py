@@ -3,10 +3,10 @@
 `PolicyClient` is one websocket connection speaking `selvla.eval.protocol` (openpi's protocol;
 openpi's own `WebsocketClientPolicy` is interchangeable with it for `infer`). `RemotePolicy`
 makes a client an `InferencePolicy`, so the evaluator runs a remote policy exactly as a local
-one: it draws each chunk's flow-matching noise [B, H, A] from the global RNG, as local
-inference does, and sends it with the request, so with the same seed remote and local
-evaluation execute the same actions. A view whose mask is False is left out of the request
-(the protocol's "missing sensor").
+one: it draws each chunk's flow-matching noise [B, H, A] from the global RNG and scales it by
+the server's `noise_temperature`, as local inference does, and sends it with the request, so
+with the same seed remote and local evaluation execute the same actions. A view whose mask is
+False is left out of the request (the protocol's "missing sensor").
 
 Knows nothing of models; the simulator only through the evaluator.
 """
@@ -147,7 +147,8 @@ class RemotePolicy:
         meta = self.client.metadata
         size = len(obs[OBS_STATE])
         # The same draw local inference makes (`Policy.predict_action_chunk`, noise=None).
-        noise = torch.randn((size, meta.horizon, meta.action_dim)).numpy()
+        noise = torch.randn((size, meta.horizon, meta.action_dim)) * meta.noise_temperature
+        noise = noise.numpy()
         for row in range(size):  # all sent first: the server reads the next while it computes
             self.client.send(row_request(obs, row, meta, noise[row]))
         self.last_replies = self._receive(size)

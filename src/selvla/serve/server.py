@@ -118,6 +118,7 @@ def server_metadata(
         privileged=cfg.privileged, previous_action=cfg.previous_action,
         max_message_bytes=message_limit(policy, settings, size),
         watchdog=settings.watchdog, max_batch=settings.max_batch,
+        noise_temperature=getattr(cfg, "noise_temperature", 1.0),  # a routed pi0 has none: 1
     )  # fmt: skip
 
 
