@@ -18,6 +18,9 @@ GPU latency at pi0 size is not measured here: this machine has no GPU.
 `--pi0-flops-only` recounts just the pi0 FLOPs (and the targets) in the existing
 results/model_speed.json, keeping its timings and their provenance: counts need no quiet machine,
 timings do. That run's own provenance goes under "_meta_pi0_flops".
+`--flow-samples K [K ...]` times only the paper preset's training step at each number of flow
+draws per observation (`PolicyConfig.flow_samples`) and writes
+results/model_speed_flow_samples.json: what the competence arm `flow_samples_4` costs per step.
 Times are medians of this thread's CPU time (`time.thread_time`, torch on one thread): other
 processes on a shared machine do not inflate it. Wall-clock medians are recorded beside them.
 Writes results/model_speed.json.
@@ -35,6 +38,7 @@ import torch
 from selvla.core import atomic
 from selvla.core.bench import format_table, project_root, provenance, write_results
 from selvla.core.constants import ACTION, CAMERA_LABELS
+from selvla.core.errors import InvalidValueError
 from selvla.model import POLICY_PRESETS, SIZES, Policy, PolicyConfig, policy_config
 from selvla.model.pi0 import PI0_SIZES, Pi0Model, Pi0RoutingConfig, RoutedPi0Model
 from selvla.model.pi0.flops import count_chunk_flops as count_pi0_chunk_flops
@@ -130,6 +134,36 @@ def time_train_step(
     }
 
 
+def time_flow_samples(
+    samples: list[int], batch_size: int, steps: int, clock: Callable[[], float]
+) -> int:
+    """The paper preset's training step at each `flow_samples`, and its ratio to 1 draw."""
+    if any(k < 1 for k in samples):
+        raise InvalidValueError(f"--flow-samples {samples}: each must be >= 1")
+    rows = {}
+    for k in sorted({1, *samples}):
+        config = policy_config("router_wrist_prompt", flow_samples=k)
+        rows[k] = time_train_step(config, batch_size, steps, clock)
+    base = rows[1]["train_step_ms"]
+    for row in rows.values():
+        row["ratio_to_one_draw"] = row["train_step_ms"] / base
+    print(format_table(["flow_samples", "train ms", "wall ms", "ratio"],
+                       [[k, r["train_step_ms"], r["train_step_wall_ms"], r["ratio_to_one_draw"]]
+                        for k, r in rows.items()]))  # fmt: skip
+    payload = {
+        "settings": {
+            "preset": "router_wrist_prompt",
+            "size": "cpu",
+            "train_batch": batch_size,
+            "train_steps": steps,
+            "clock": clock.__name__,
+        },
+        "flow_samples": {str(k): r for k, r in rows.items()},
+    }
+    print(f"wrote {write_results('model_speed_flow_samples', payload)}")
+    return 0
+
+
 def flops(config: PolicyConfig) -> dict[str, float]:
     """GFLOPs per chunk per component on the meta device, with the skipped-view prefix."""
     counted = count_chunk_flops(meta_policy(config), observation(meta_batch(config)))
@@ -208,13 +242,22 @@ def main(argv: list[str]) -> int:
         action="store_true",
         help="recount only the pi0 FLOPs of results/model_speed.json, keeping its timings",
     )
+    parser.add_argument(
+        "--flow-samples",
+        type=int,
+        nargs="+",
+        metavar="K",
+        help="time only router_wrist_prompt's training step at these flow_samples",
+    )
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     if args.pi0_flops_only:
         return recount_pi0_flops()
+    clock = time.thread_time if args.threads == 1 else time.perf_counter
+    if args.flow_samples:
+        return time_flow_samples(args.flow_samples, args.train_batch, args.train_steps, clock)
     # One torch thread runs in this thread: its CPU time is the compute, whatever else runs on
     # the machine. With more threads only wall time covers the work.
-    clock = time.thread_time if args.threads == 1 else time.perf_counter
 
     results: dict[str, dict[str, Any]] = {}
     runs: dict[str, tuple[Policy, dict[str, Any]]] = {}
