@@ -147,8 +147,8 @@ class RemotePolicy:
         meta = self.client.metadata
         size = len(obs[OBS_STATE])
         # The same draw local inference makes (`Policy.predict_action_chunk`, noise=None).
-        noise = torch.randn((size, meta.horizon, meta.action_dim)) * meta.noise_temperature
-        noise = noise.numpy()
+        drawn = torch.randn((size, meta.horizon, meta.action_dim)) * meta.noise_temperature
+        noise = drawn.numpy()
         for row in range(size):  # all sent first: the server reads the next while it computes
             self.client.send(row_request(obs, row, meta, noise[row]))
         self.last_replies = self._receive(size)
