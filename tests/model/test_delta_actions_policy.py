@@ -49,7 +49,7 @@ def test_the_chunk_is_the_state_plus_the_generated_offsets(normalizer):
 
 
 def test_training_targets_are_the_normalised_offsets(normalizer, monkeypatch):
-    policy = make(normalizer, delta_actions=True)
+    policy = make(normalizer, delta_actions=True, flow_samples=1)
     batch = synthetic_batch(policy.config, 2, generator=torch.Generator().manual_seed(1))
     seen = {}
 

@@ -162,8 +162,10 @@ class PolicyConfig:
         flow_samples: noise and time draws per observation in the flow-matching loss. The
             prefix (views, router, backbone) is computed once per observation and its keys and
             values are repeated, so one backbone pass supervises this many velocity targets
-            (the action expert, a small part of a training step, runs on all of them). 1 is
-            pi0's. Training only.
+            (the action expert runs on all of them). Training only. 1 is pi0's; 4, the
+            default, gained 11.4 points [+1.7, +21.1] of closed-loop success over 1 on the
+            validation seeds at 1.47x the time per step (`selvla bench competence`,
+            results/competence_flow_samples_4.json, model_speed_flow_samples.json).
         state_dim / action_dim: robot dimensions.
         token_grid: image tokens per side of one view (N = token_grid^2); 0 keeps the model
             size's own (image_size / 16 for the conv stem: 4x4 at 64 px). The conv stem also
@@ -201,7 +203,7 @@ class PolicyConfig:
     flow_steps: int = 10
     noise_temperature: float = 1.0
     time_beta: tuple[float, float] = (1.5, 1.0)
-    flow_samples: int = 1
+    flow_samples: int = 4
     state_dim: int = STATE_DIM
     action_dim: int = ACTION_DIM
     token_grid: int = 0

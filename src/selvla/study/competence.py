@@ -165,14 +165,14 @@ ARMS = {
         "(noise temperature 0.5)",
         rollout={"noise_temperature": 0.5},
     ),
-    "flow_samples_4": Arm(
-        "4 noise and time draws per observation in the flow-matching loss, the prefix computed "
-        "once (about 1.5x the time per training step)",
-        train={"policy_overrides": {"flow_samples": 4}},
+    "flow_samples_1": Arm(
+        "one noise and time draw per observation in the flow-matching loss (pi0's, and the "
+        "recipe's before flow_samples_4 won) instead of 4",
+        train={"policy_overrides": {"flow_samples": 1}},
     ),
     "combined": Arm(
         "the levers that each gained alone, together: ema_0.999, delta_actions, "
-        "previous_action, flow_samples_4 and noise_0.5",
+        "previous_action, 4 flow draws per observation and noise_0.5",
         train={
             "ema_decay": 0.999,
             "policy_overrides": {"delta_actions": True, "previous_action": True, "flow_samples": 4},
