@@ -270,8 +270,9 @@ ARMS = {
         control="dagger_finetune",
     ),
 }
-"""The levers measured; each changes one thing of the recipe, except `history_100`, which
-combines two that were measured alone, and the DAgger arms, a round on top of another arm,
+"""The levers measured; each changes one thing of the recipe, except `history_100` and
+`combined`, which combine levers that were measured alone (`combined` is paired with its
+`control`, `noise_0.5`, as well), and the DAgger arms, a round on top of another arm,
 paired with their `control` as well as with the recipe: `dagger_100` trains afresh on
 `demos_100`'s data and rollouts (two 10k-step trainings in a row, ~3.5 h here), and
 `dagger_finetune` fine-tunes the recipe's policy (~1 h after the recipe), beside
