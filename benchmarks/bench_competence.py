@@ -8,13 +8,12 @@ Resumable by stage under `--root`; invocations with disjoint `--arms` may share 
 """
 
 import argparse
-import re
 import sys
 from dataclasses import replace
 from pathlib import Path
 
 from selvla.core import atomic
-from selvla.core.bench import project_root, write_results
+from selvla.core.bench import project_root, results_stem_error, write_results
 from selvla.study import competence
 
 TRIALS = 20
@@ -48,8 +47,8 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str]) -> int:
     args = parser().parse_args(argv)
-    if args.results is not None and not re.fullmatch(r"[A-Za-z0-9_-]+", args.results):
-        parser().error(f"--results {args.results!r}: expected a file stem of letters, digits, _, -")
+    if args.results is not None and (why := results_stem_error(args.results)) is not None:
+        parser().error(why)
     full = competence.Recipe(preset=args.preset)
     recipe = replace(full, episodes_per_task=args.episodes or full.episodes_per_task)
     if args.steps:

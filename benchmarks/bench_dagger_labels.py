@@ -16,19 +16,23 @@ dagger_labels) with every statistic per source and task.
 """
 
 import argparse
-import re
 import sys
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from selvla.core.bench import format_table, parse_named_paths, write_results
+from selvla.core.bench import (
+    format_table,
+    parse_named_paths,
+    results_stem_error,
+    write_results,
+)
 from selvla.data.dataset import Dataset
 from selvla.data.label_stats import dataset_label_statistics, episode_label_statistics
 from selvla.data.reader import DatasetReader
 from selvla.eval.dagger import DAGGER_FIRST_SEED, DaggerExpert
-from selvla.eval.offline import action_error_by_phase
+from selvla.eval.offline import action_error_by_phase, select_metrics
 from selvla.model.policy import Policy, load_policy
 from selvla.sim import TASK_NAMES
 
@@ -61,10 +65,7 @@ def open_loop_fit(policies: dict[str, Path], data: dict[str, Path], stride: int)
             dataset = Dataset(root, policy.config.views, policy.config.horizon)
             errors = action_error_by_phase(policy, dataset, stride=stride)
             keys = ("frames", "tool_tip_error_mm", "gripper_error")
-            out[name][source] = {
-                **{key: errors[key] for key in keys},
-                "tasks": {t: {k: v[k] for k in keys} for t, v in errors["tasks"].items()},
-            }
+            out[name][source] = select_metrics(errors, keys)
             fit = out[name][source]
             print(f"fit {name} on {source}: {fit['tool_tip_error_mm']:.1f} mm, gripper "
                   f"{fit['gripper_error']:.3f}", flush=True)  # fmt: skip
@@ -103,8 +104,8 @@ def main(argv: list[str]) -> int:
     args = parser().parse_args(argv)
     if args.rollouts < 0:
         parser().error(f"--rollouts {args.rollouts}: expected >= 0")
-    if not re.fullmatch(r"[A-Za-z0-9_-]+", args.results):
-        parser().error(f"--results {args.results!r}: expected a file stem of letters, digits, _, -")
+    if (why := results_stem_error(args.results)) is not None:
+        parser().error(why)
     if args.fit_stride < 1:
         parser().error(f"--fit-stride {args.fit_stride}: expected >= 1")
     try:

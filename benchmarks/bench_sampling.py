@@ -12,16 +12,20 @@ at a temperature is `selvla bench competence`'s `noise_*` arms. Writes `results/
 """
 
 import argparse
-import re
 import sys
-from dataclasses import replace
 from typing import Any
 
 import torch
 
-from selvla.core.bench import format_table, parse_named_paths, write_results
+from selvla.core.bench import (
+    format_table,
+    parse_named_paths,
+    results_stem_error,
+    write_results,
+)
 from selvla.data.dataset import Dataset
-from selvla.eval.offline import action_error_by_phase
+from selvla.eval.evaluator import with_noise_temperature
+from selvla.eval.offline import action_error_by_phase, select_metrics
 from selvla.model.policy import Policy
 
 ARMS = "runs/competence/arms"
@@ -47,18 +51,16 @@ def parser() -> argparse.ArgumentParser:
 
 def measure(policy: Policy, dataset: Dataset, temperature: float, stride: int) -> dict[str, Any]:
     """`METRICS` of `policy` sampling at `temperature`, overall and per task."""
-    policy.config = replace(policy.config, noise_temperature=temperature)
-    errors = action_error_by_phase(policy, dataset, stride=stride)
-    return {
-        **{key: errors[key] for key in METRICS},
-        "tasks": {t: {k: v[k] for k in METRICS} for t, v in errors["tasks"].items()},
-    }
+    errors = action_error_by_phase(
+        with_noise_temperature(policy, temperature), dataset, stride=stride
+    )
+    return select_metrics(errors, METRICS)
 
 
 def main(argv: list[str]) -> int:
     args = parser().parse_args(argv)
-    if not re.fullmatch(r"[A-Za-z0-9_-]+", args.results):
-        parser().error(f"--results {args.results!r}: expected a file stem of letters, digits, _, -")
+    if (why := results_stem_error(args.results)) is not None:
+        parser().error(why)
     if args.stride < 1:
         parser().error(f"--stride {args.stride}: expected >= 1")
     if any(not 0 <= t <= 1 for t in args.temperatures):

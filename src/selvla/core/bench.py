@@ -8,6 +8,7 @@ import argparse
 import importlib.util
 import os
 import platform
+import re
 import subprocess
 import sys
 from collections.abc import Sequence
@@ -66,6 +67,13 @@ def write_results(name: str, payload: dict[str, Any]) -> Path:
     path = project_root() / "results" / f"{name}.json"
     atomic.write_json(path, {**payload, "_meta": provenance()})
     return path
+
+
+def results_stem_error(stem: str) -> str | None:
+    """Why `stem` cannot name a `results/<stem>.json` file (a path, an empty name), or None."""
+    if re.fullmatch(r"[A-Za-z0-9_-]+", stem):
+        return None
+    return f"--results {stem!r}: expected a file stem of letters, digits, _, -"
 
 
 def parse_named_paths(items: Sequence[str], flag: str) -> dict[str, Path]:

@@ -13,6 +13,7 @@ tip in mm through the arm's forward kinematics (`selvla.sim.kinematics`).
 """
 
 from collections import defaultdict
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -202,6 +203,14 @@ def action_error_by_phase(
             if weights is not None:
                 routed[task].append((weights[i].cpu().numpy(), batch[CAMERA_LABELS][i].numpy()))
     return _by_task(frames, routed)
+
+
+def select_metrics(errors: dict[str, Any], keys: Sequence[str]) -> dict[str, Any]:
+    """The `keys` of an `action_error_by_phase` result, overall and under "tasks" per task."""
+    return {
+        **{key: errors[key] for key in keys},
+        "tasks": {task: {k: v[k] for k in keys} for task, v in errors["tasks"].items()},
+    }
 
 
 def _by_task(
