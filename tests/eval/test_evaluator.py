@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 from eval_fakes import SPEC, FakeEnv, FakePolicy
 
+from selvla.core.constants import PHASES
 from selvla.core.errors import InvalidValueError
 from selvla.eval.evaluator import Evaluator
-from selvla.eval.report import summarize_task
+from selvla.eval.report import summarize, summarize_task, to_markdown
 from selvla.eval.rollout import RolloutConfig, TrialResult
 from selvla.eval.wilson import wilson_interval
 
@@ -103,6 +104,29 @@ def test_chain_is_the_long_horizon_curve():
     assert summary["average"] == pytest.approx(2 / 3)
     with pytest.raises(InvalidValueError, match=r"reports sub-tasks \['a', 'b'\], not \['c'\]"):
         summarize_task("t", ("a", "c"), [ep(True, True)])
+
+
+def test_failed_episodes_are_counted_by_the_phase_they_ended_in():
+    def ep(success, phases):
+        empty = np.zeros((len(phases), 3), np.float32)
+        phase = np.array([PHASES.index(p) for p in phases], np.int64)
+        return TrialResult(0, {"a": success}, len(phases), empty, empty, phase)
+
+    episodes = [
+        ep(True, ["approaching", "rotating"]),  # succeeded: not counted
+        ep(False, ["approaching", "rotating"]),
+        ep(False, ["rotating", "pressing"]),
+        ep(False, ["approaching", "adjusting", "rotating"]),
+        ep(False, []),
+    ]
+    summary = summarize_task("t", ("a",), episodes)
+    assert summary["failed_in"] == {"rotating": 2, "pressing": 1, "no steps": 1}
+    assert list(summary["failed_in"]) == ["rotating", "pressing", "no steps"]
+    assert [e["final_phase"] for e in summary["episodes"]] == [
+        "rotating", "rotating", "pressing", "rotating", None
+    ]  # fmt: skip
+    markdown = to_markdown(summarize({"t": summary}))
+    assert "| t | rotating 2, pressing 1, no steps 1 |" in markdown
 
 
 def test_bad_rollout_values_are_named():

@@ -66,6 +66,11 @@ def test_a_tiny_ablation_pairs_every_arm_with_the_recipe(tmp_path):
     text = competence.competence_markdown(payload)
     assert "REDUCED" in text and "validation seeds 300000..300001" in text
     assert "| execute_4 | 4 executed steps per chunk instead of 8 |" in text
+    # Every episode that missed a sub-task (all of them, for an untrained tiny policy) is
+    # counted under the phase it ended in.
+    assert task["task_success"]["successes"] == 0
+    assert sum(task["failed_in"].values()) == task["trials"]
+    assert "Where the failed episodes ended" in text
 
 
 def test_the_recipe_and_the_training_length_arm_draw_success_vs_steps_curves(tmp_path):

@@ -1,7 +1,8 @@
 """Evaluation results: from episodes to the per-sub-task table, as JSON and Markdown.
 
 Owns the summary (rates with Wilson intervals, per-task and overall averages, the long-horizon
-chain k → P(sub-tasks 1..k all succeed), router agreement with the oracle) and its rendering.
+chain k → P(sub-tasks 1..k all succeed), router agreement with the oracle, the phase each failed
+episode ended in) and its rendering.
 Knows nothing of envs or policies.
 """
 
@@ -9,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from selvla.core.constants import PHASES
 from selvla.core.errors import InvalidValueError
 from selvla.eval.rollout import TrialResult
 from selvla.eval.wilson import rate_with_interval
@@ -40,10 +42,29 @@ def router_agreement(episodes: list[TrialResult]) -> dict[str, float | None] | N
     )
 
 
+def final_phase(episode: TrialResult) -> str | None:
+    """The phase logged at the episode's last step (under a learned policy the phase read from
+    the world, which never goes back within a stage list); None for an episode without steps."""
+    return PHASES[int(episode.phase[-1])] if len(episode.phase) else None
+
+
+def failed_in(subtasks: tuple[str, ...], episodes: list[TrialResult]) -> dict[str, int]:
+    """{phase: how many of the episodes that missed a sub-task ended in it}, most first: where
+    the policy stalls or gives up. A phase that recurs in a task (the second battery's approach
+    is "approaching" again) counts under the one name; the sub-task rates tell the rounds apart."""
+    counts: dict[str, int] = {}
+    for e in episodes:
+        if not all(e.subtask_success.get(s, False) for s in subtasks):
+            phase = final_phase(e) or "no steps"
+            counts[phase] = counts.get(phase, 0) + 1
+    return dict(sorted(counts.items(), key=lambda item: -item[1]))
+
+
 def summarize_task(
     task: str, subtasks: tuple[str, ...], episodes: list[TrialResult]
 ) -> dict[str, Any]:
-    """Success of every sub-task (Wilson 95%), the long-horizon chain P(1..k), router agreement.
+    """Success of every sub-task (Wilson 95%), the long-horizon chain P(1..k), router agreement,
+    and the phase the failed episodes ended in (`failed_in`).
 
     Every episode must report every sub-task of the task's spec: a missing name is a mismatch
     between the spec and the env, never a silent failure.
@@ -77,8 +98,14 @@ def summarize_task(
         "chain": chain,
         "mean_steps": float(np.mean([e.steps for e in episodes])) if episodes else 0.0,
         "router": router_agreement(episodes),
+        "failed_in": failed_in(subtasks, episodes),
         "episodes": [
-            {"seed": e.seed, "steps": e.steps, "subtask_success": e.subtask_success}
+            {
+                "seed": e.seed,
+                "steps": e.steps,
+                "subtask_success": e.subtask_success,
+                "final_phase": final_phase(e),
+            }
             for e in episodes
         ],
     }
@@ -104,6 +131,11 @@ def format_rate(rate: dict[str, Any], sep: str = " ") -> str:
     )
 
 
+def format_counts(counts: dict[str, int]) -> str:
+    """{phase: episodes} as "rotating 7, pressing 2"."""
+    return ", ".join(f"{phase} {n}" for phase, n in counts.items())
+
+
 def to_markdown(results: dict[str, Any], title: str = "Closed-loop evaluation") -> str:
     """Sub-task success with Wilson 95% intervals, per task, plus averages."""
     lines = [f"## {title}", "", "| task | sub-task | success (k/n) [95% CI] |", "|---|---|---|"]
@@ -125,4 +157,9 @@ def to_markdown(results: dict[str, Any], title: str = "Closed-loop evaluation") 
         for task, r in routed.items():
             top1 = "—" if r["top1_in_oracle"] is None else f"{r['top1_in_oracle']:.2f}"
             lines.append(f"| {task} | {top1} | {r['mae']:.2f} | {r['steps']} |")
+    failed = {t: s["failed_in"] for t, s in results["tasks"].items() if s.get("failed_in")}
+    if failed:
+        lines += ["", "| task | the phase each failed episode ended in |", "|---|---|"]
+        for task, counts in failed.items():
+            lines.append(f"| {task} | {format_counts(counts)} |")
     return "\n".join(lines) + "\n"

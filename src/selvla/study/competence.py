@@ -21,7 +21,7 @@ from typing import Any
 
 from selvla.core.errors import InvalidValueError, check_name
 from selvla.eval.paired import paired_difference
-from selvla.eval.report import format_rate
+from selvla.eval.report import format_counts, format_rate
 from selvla.eval.rollout import EVAL_SEED_START, VALIDATION_SEED_START
 from selvla.sim import TASK_NAMES
 from selvla.study.pipeline import Pipeline, PipelineConfig
@@ -545,6 +545,7 @@ def competence_markdown(payload: dict[str, Any]) -> str:
             f" | {shown} |"
         )
     lines.append("")
+    lines += _failed_in_table(presets, tasks)
     for name, delta in payload.get("paired_vs_control", {}).items():
         lines.append(
             f"- {name} minus its control {delta['control']}, paired by seed: "
@@ -566,6 +567,24 @@ def competence_markdown(payload: dict[str, Any]) -> str:
             lines.append(f"| {step} | " + " | ".join(cells) + f" | {100 * row['average']:.1f}% |")
         lines.append("")
     return "\n".join(lines)
+
+
+def _failed_in_table(presets: dict[str, Any], tasks: list[str]) -> list[str]:
+    """Per arm and task, the phase each failed episode ended in; empty for results made before
+    `selvla.eval.report.failed_in` was recorded."""
+    if not all("failed_in" in summary["tasks"][t] for summary in presets.values() for t in tasks):
+        return []
+    lines = [
+        "Where the failed episodes ended (the phase read from the world at their last step; "
+        "failed: missed a sub-task):",
+        "",
+        "| arm | " + " | ".join(tasks) + " |",
+        "|---|" + "---|" * len(tasks),
+    ]
+    for name, summary in presets.items():
+        cells = [format_counts(summary["tasks"][t]["failed_in"]) or "—" for t in tasks]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return [*lines, ""]
 
 
 def _points(delta: dict[str, Any]) -> str:
