@@ -38,6 +38,16 @@ def test_arms_share_data_and_runs_only_where_nothing_they_train_differs(tmp_path
     assert {c.eval_seed_start for c in config.values()} == {VALIDATION_SEED_START}
 
 
+def test_an_arm_sampling_another_arms_policy_differently_shares_its_run(tmp_path):
+    names = ["combined_noise_1", "combined"]
+    setups = {s.name: s for s in competence.arm_setups(tmp_path, names, TINY, 2, TASKS)}
+    config = {name: s.pipeline.config for name, s in setups.items()}
+    assert config["combined_noise_1"].runs_dir == config["combined"].runs_dir
+    assert setups["combined"].trains and not setups["combined_noise_1"].trains
+    assert config["combined"].noise_temperature == 0.5
+    assert config["combined_noise_1"].noise_temperature is None  # the policy's own, 1
+
+
 def test_the_test_seeds_only_with_test_and_never_retrained(tmp_path):
     (setup,) = competence.arm_setups(tmp_path, ["random_shift"], TINY, 2, TASKS, test=True)
     assert setup.pipeline.config.eval_seed_start == EVAL_SEED_START

@@ -143,6 +143,11 @@ BASELINE_ARM = "recipe"
 FINETUNE = {"steps": 2500, "lr": 1e-4, "warmup_steps": 100}
 """The fine-tuning of the arms that start from a trained policy: about one pass over 50
 demonstrations and 50 rollouts per task, at a third of the recipe's learning rate."""
+COMBINED_TRAIN = {
+    "ema_decay": 0.999,
+    "policy_overrides": {"delta_actions": True, "previous_action": True, "flow_samples": 4},
+}
+"""The training of `combined` (and `combined_noise_1`, which samples its policy at 1)."""
 ARMS = {
     BASELINE_ARM: Arm("the current recipe, unchanged", curve_every=2500),
     "h264": Arm("training frames stored as h264 (the old default), not losslessly", codec="h264"),
@@ -173,12 +178,13 @@ ARMS = {
     "combined": Arm(
         "the levers that each gained alone, together: ema_0.999, delta_actions, "
         "previous_action, 4 flow draws per observation and noise_0.5",
-        train={
-            "ema_decay": 0.999,
-            "policy_overrides": {"delta_actions": True, "previous_action": True, "flow_samples": 4},
-        },
+        train=COMBINED_TRAIN,
         rollout={"noise_temperature": 0.5},
         control="noise_0.5",
+    ),
+    "combined_noise_1": Arm(
+        "combined's policy sampled at noise temperature 1 (pi0's): its training levers alone",
+        train=COMBINED_TRAIN,
     ),
     "tokens_8x8": Arm(
         "8x8 = 64 tokens per 64 px view instead of 4x4 (about half the training speed)",
@@ -270,9 +276,10 @@ ARMS = {
         control="dagger_finetune",
     ),
 }
-"""The levers measured; each changes one thing of the recipe, except `history_100` and
-`combined`, which combine levers that were measured alone (`combined` is paired with its
-`control`, `noise_0.5`, as well), and the DAgger arms, a round on top of another arm,
+"""The levers measured; each changes one thing of the recipe, except `history_100`,
+`combined` and `combined_noise_1`, which combine levers that were measured alone (`combined` is
+paired with its `control`, `noise_0.5`, as well; `combined_noise_1` is its policy at
+temperature 1), and the DAgger arms, a round on top of another arm,
 paired with their `control` as well as with the recipe: `dagger_100` trains afresh on
 `demos_100`'s data and rollouts (two 10k-step trainings in a row, ~3.5 h here), and
 `dagger_finetune` fine-tunes the recipe's policy (~1 h after the recipe), beside
