@@ -33,10 +33,11 @@ DEFAULTS = {
     "preset": "router_wrist_prompt",
 }
 """The competence recipe's data and batch (`selvla.study.competence.Recipe`: 50 demonstrations
-per task, batch 32) with fewer steps. Measured from a fresh clone on 2 idle CPU cores: 34 min in
-all, 22.8 % average sub-task success (results/demo.json), over the 25-minute aim. The recipe's
-success-vs-steps curve on validation seeds (results/competence.md) is what the steps buy: 5.3 %
-at 2,500, 21.4 % at 5,000, 27.8 % at 7,500."""
+per task, batch 32) with fewer steps. Measured from a fresh clone on 2 CPU cores with four flow
+draws per observation: 36 min 47 s in all, 26.7 % average sub-task success (results/demo.json),
+over the 25-minute aim. The recipe's success-vs-steps curve on validation seeds (one flow draw,
+results/competence.md) is what the steps buy: 5.3 % at 2,500, 21.4 % at 5,000, 27.8 % at
+7,500."""
 
 
 def parser() -> argparse.ArgumentParser:
