@@ -39,11 +39,13 @@ def test_arms_share_data_and_runs_only_where_nothing_they_train_differs(tmp_path
 
 
 def test_an_arm_sampling_another_arms_policy_differently_shares_its_run(tmp_path):
-    names = ["combined_noise_1", "combined"]
+    names = ["combined_noise_1", "combined", "combined_ensemble"]
     setups = {s.name: s for s in competence.arm_setups(tmp_path, names, TINY, 2, TASKS)}
     config = {name: s.pipeline.config for name, s in setups.items()}
     assert config["combined_noise_1"].runs_dir == config["combined"].runs_dir
-    assert setups["combined"].trains and not setups["combined_noise_1"].trains
+    assert config["combined_ensemble"].runs_dir == config["combined"].runs_dir
+    assert [n for n, s in setups.items() if s.trains] == ["combined"]
+    assert config["combined_ensemble"].temporal_ensemble == 0.01
     assert config["combined"].noise_temperature == 0.5
     assert config["combined_noise_1"].noise_temperature is None  # the policy's own, 1
 

@@ -49,9 +49,11 @@ def final_phase(episode: TrialResult) -> str | None:
 
 
 def failed_in(subtasks: tuple[str, ...], episodes: list[TrialResult]) -> dict[str, int]:
-    """{phase: how many of the episodes that missed a sub-task ended in it}, most first: where
-    the policy stalls or gives up. A phase that recurs in a task (the second battery's approach
-    is "approaching" again) counts under the one name; the sub-task rates tell the rounds apart."""
+    """{phase: how many of the episodes that missed a sub-task ended in it}, most first: how far
+    the failures got. Not why they failed: the world's phase also moves on when the gripper
+    command changes against its stage, so a gripper opened in transit ends in "releasing". A
+    phase that recurs in a task (the second battery's approach is "approaching" again) counts
+    under the one name; the sub-task rates tell the rounds apart."""
     counts: dict[str, int] = {}
     for e in episodes:
         if not all(e.subtask_success.get(s, False) for s in subtasks):

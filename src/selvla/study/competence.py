@@ -186,6 +186,13 @@ ARMS = {
         "combined's policy sampled at noise temperature 1 (pi0's): its training levers alone",
         train=COMBINED_TRAIN,
     ),
+    "combined_ensemble": Arm(
+        "combined's policy executed with ACT's temporal ensembling (m = 0.01, queried every "
+        "step) at its temperature 0.5 (combined post hoc, after both were measured)",
+        train=COMBINED_TRAIN,
+        rollout={"noise_temperature": 0.5, "temporal_ensemble": 0.01, "execute_steps": 1},
+        control="combined",
+    ),
     "tokens_8x8": Arm(
         "8x8 = 64 tokens per 64 px view instead of 4x4 (about half the training speed)",
         train={"policy_overrides": {"token_grid": 8}},
@@ -277,9 +284,10 @@ ARMS = {
     ),
 }
 """The levers measured; each changes one thing of the recipe, except `history_100`,
-`combined` and `combined_noise_1`, which combine levers that were measured alone (`combined` is
-paired with its `control`, `noise_0.5`, as well; `combined_noise_1` is its policy at
-temperature 1), and the DAgger arms, a round on top of another arm,
+`combined`, `combined_noise_1` and `combined_ensemble`, which combine levers that were measured
+alone (`combined` is paired with its `control`, `noise_0.5`, as well; `combined_noise_1` is its
+policy at temperature 1, `combined_ensemble` the same policy temporally ensembled, paired with
+`combined`), and the DAgger arms, a round on top of another arm,
 paired with their `control` as well as with the recipe: `dagger_100` trains afresh on
 `demos_100`'s data and rollouts (two 10k-step trainings in a row, ~3.5 h here), and
 `dagger_finetune` fine-tunes the recipe's policy (~1 h after the recipe), beside
