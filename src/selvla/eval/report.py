@@ -42,6 +42,11 @@ def router_agreement(episodes: list[TrialResult]) -> dict[str, float | None] | N
     )
 
 
+def _all_done(episode: TrialResult, subtasks: tuple[str, ...]) -> bool:
+    """Whether the episode succeeded at every one of `subtasks`."""
+    return all(episode.subtask_success.get(s, False) for s in subtasks)
+
+
 def final_phase(episode: TrialResult) -> str | None:
     """The phase logged at the episode's last step (under a learned policy the phase read from
     the world, which never goes back within a stage list); None for an episode without steps."""
@@ -56,7 +61,7 @@ def failed_in(subtasks: tuple[str, ...], episodes: list[TrialResult]) -> dict[st
     under the one name; the sub-task rates tell the rounds apart."""
     counts: dict[str, int] = {}
     for e in episodes:
-        if not all(e.subtask_success.get(s, False) for s in subtasks):
+        if not _all_done(e, subtasks):
             phase = final_phase(e) or "no steps"
             counts[phase] = counts.get(phase, 0) + 1
     return dict(sorted(counts.items(), key=lambda item: -item[1]))
@@ -85,12 +90,12 @@ def summarize_task(
     }
     chain = [
         rate_with_interval(
-            sum(all(e.subtask_success.get(s, False) for s in subtasks[: k + 1]) for e in episodes),
+            sum(_all_done(e, subtasks[: k + 1]) for e in episodes),
             n,
         )
         for k in range(len(subtasks))
     ]
-    complete = sum(all(e.subtask_success.get(s, False) for s in subtasks) for e in episodes)
+    complete = sum(_all_done(e, subtasks) for e in episodes)
     return {
         "trials": n,
         "seeds": [e.seed for e in episodes],

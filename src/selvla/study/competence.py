@@ -147,7 +147,8 @@ COMBINED_TRAIN = {
     "ema_decay": 0.999,
     "policy_overrides": {"delta_actions": True, "previous_action": True, "flow_samples": 4},
 }
-"""The training of `combined` (and `combined_noise_1`, which samples its policy at 1)."""
+"""The training of `combined`, whose run `combined_noise_1` (sampled at temperature 1) and
+`combined_ensemble` (temporally ensembled) evaluate too."""
 ARMS = {
     BASELINE_ARM: Arm("the current recipe, unchanged", curve_every=2500),
     "h264": Arm("training frames stored as h264 (the old default), not losslessly", codec="h264"),
