@@ -1,19 +1,26 @@
 """`selvla bench competence`: the learner levers of issue 11, one at a time against the recipe.
 
 Trains and evaluates every arm of `selvla.study.competence.ARMS` closed-loop on the validation
-seeds and writes `results/competence.{json,md}`; `--test-arm ARM` measures the arm chosen from
-that table once on the test seeds instead (written to `results/competence_test.{json,md}`).
-`--preset privileged` measures the skill ceiling (`results/competence_privileged*.{json,md}`).
+seeds and writes `results/competence_ablation.{json,md}`; `--test-arm ARM` measures the arm
+chosen from that table once on the test seeds instead (`..._test.{json,md}`). `--preset
+privileged` measures the skill ceiling (`results/competence_ablation_privileged*.{json,md}`).
 Resumable by stage under `--root`; invocations with disjoint `--arms` may share a root.
+
+`--final PRESET=STEM:ARM` (and `--final-test`, the same on test seeds) runs nothing: it joins
+the final recipe's results per preset from the ablations that measured it,
+`results/STEM.json`'s arm ARM, into `results/competence.{json,md}`.
 """
 
 import argparse
+import json
 import sys
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 from selvla.core import atomic
 from selvla.core.bench import project_root, results_stem_error, write_results
+from selvla.core.errors import InvalidValueError
 from selvla.study import competence
 
 TRIALS = 20
@@ -38,9 +45,19 @@ def parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--results",
-        help="results file name under results/ (default: competence, competence_<preset> for "
-        "another preset, with _test for --test-arm)",
+        help="results file name under results/ (default: competence_ablation, "
+        "competence_ablation_<preset> for another preset, with _test for --test-arm; "
+        "competence with --final)",
     )
+    for flag, seeds in (("--final", "validation"), ("--final-test", "test")):
+        p.add_argument(
+            flag,
+            nargs="+",
+            default=[],
+            metavar="PRESET=STEM:ARM",
+            help=f"join the final recipe's results on {seeds} seeds: PRESET "
+            f"({', '.join(competence.FINAL_PRESETS)}) from arm ARM of results/STEM.json",
+        )
     p.add_argument("--no-progress", action="store_true")
     return p
 
@@ -49,6 +66,8 @@ def main(argv: list[str]) -> int:
     args = parser().parse_args(argv)
     if args.results is not None and (why := results_stem_error(args.results)) is not None:
         parser().error(why)
+    if args.final or args.final_test:
+        return join_final(args)
     full = competence.Recipe(preset=args.preset)
     recipe = replace(full, episodes_per_task=args.episodes or full.episodes_per_task)
     if args.steps:
@@ -72,10 +91,42 @@ def main(argv: list[str]) -> int:
         setups, results, recipe, seeds, reduced, curves=not args.no_curves
     )
     # Another preset (the privileged ceiling) writes its own file beside the recipe's.
-    name = "competence" if args.preset == competence.Recipe.preset else f"competence_{args.preset}"
+    name = "competence_ablation"
+    name += "" if args.preset == competence.Recipe.preset else f"_{args.preset}"
     name = args.results or name + ("_test" if test else "")
     write_results(name, payload)
     markdown = competence.competence_markdown(payload)
     atomic.write_text(project_root() / "results" / f"{name}.md", markdown)
     print(markdown, file=sys.stderr)
     return 0
+
+
+def join_final(args: argparse.Namespace) -> int:
+    """`--final` / `--final-test`: results/competence.{json,md} from measured ablations."""
+    parts = [_final_sources(args.final, "--final"), _final_sources(args.final_test, "--final-test")]
+    payload = competence.final_payload(*parts)
+    name = args.results or "competence"
+    write_results(name, payload)
+    markdown = competence.final_markdown(payload)
+    atomic.write_text(project_root() / "results" / f"{name}.md", markdown)
+    print(markdown, file=sys.stderr)
+    return 0
+
+
+def _final_sources(items: list[str], flag: str) -> dict[str, tuple[str, dict[str, Any], str]]:
+    """{PRESET: (STEM, results/STEM.json's payload, ARM)} of `PRESET=STEM:ARM` items."""
+    out = {}
+    for item in items:
+        preset, _, rest = item.partition("=")
+        stem, _, arm = rest.partition(":")
+        if not (preset and stem and arm):
+            raise InvalidValueError(f"{flag} {item!r}: expected PRESET=STEM:ARM")
+        if results_stem_error(stem) is not None:
+            raise InvalidValueError(
+                f"{flag} {item!r}: STEM must name a file under results/ (letters, digits, _, -)"
+            )
+        path = project_root() / "results" / f"{stem}.json"
+        if not path.is_file():
+            raise InvalidValueError(f"{flag} {item!r}: {path} does not exist")
+        out[preset] = (stem, json.loads(path.read_text()), arm)
+    return out

@@ -27,7 +27,12 @@ import torch
 from selvla.core import atomic
 from selvla.core.bench import format_table, project_root, write_results
 from selvla.eval.report import summarize_task
-from selvla.eval.rollout import VALIDATION_SEED_START, RolloutConfig, rollout_task
+from selvla.eval.rollout import (
+    TEMPORAL_ENSEMBLE,
+    VALIDATION_SEED_START,
+    RolloutConfig,
+    rollout_task,
+)
 from selvla.eval.wilson import rate_with_interval
 
 DECIDING = {"battery_sorting": "thermal", "wire_selection": "tactile", "valve_operation": "thermal"}
@@ -63,7 +68,7 @@ def run_cell(policy: Any, task: str, cell: dict[str, Any], args: argparse.Namesp
     spec = get_task_spec(task)
     config = RolloutConfig(
         trials=args.trials, seed_start=args.seed_start, num_envs=args.num_envs,
-        execute_steps=8, image_size=args.image_size, views=tuple(policy.config.views),
+        image_size=args.image_size, views=tuple(policy.config.views),
         record_trials=0, timeline_trials=0, faults=cell["faults"], watchdog=cell["watchdog"],
     )  # fmt: skip
     episodes, seconds = rollout_task(
@@ -192,7 +197,8 @@ def write_payload(args: argparse.Namespace, results: dict[str, Any], complete: b
     payload = {
         "what": f"{args.trials} trials per task per cell, seeds {args.seed_start}.."
         f"{args.seed_start + args.trials - 1} (validation seeds unless changed), fault onset "
-        f"{args.onset:g} s, 8 executed steps per chunk",
+        f"{args.onset:g} s, chunks temporally ensembled (m {TEMPORAL_ENSEMBLE}, a query every "
+        "step)",
         "complete": complete,
         "runs": results,
         "summary": summarize(results),

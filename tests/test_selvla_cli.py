@@ -28,6 +28,19 @@ def test_bench_competence_refuses_a_results_name_that_is_not_a_file_stem(capsys)
 
 
 @pytest.mark.parametrize(
+    ("item", "message"),
+    [
+        ("privileged", "--final 'privileged': expected PRESET=STEM:ARM"),
+        ("privileged=../x:recipe", "STEM must name a file under results/"),
+        ("privileged=no_such_results:recipe", "no_such_results.json does not exist"),
+    ],
+)
+def test_bench_competence_final_names_a_bad_source(capsys, item, message):
+    assert main(["bench", "competence", "--final", item]) == 2
+    assert message in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
     ("args", "message"),
     [
         (["--data", "demos"], "--data 'demos': expected NAME=DIR"),

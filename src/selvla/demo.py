@@ -36,7 +36,7 @@ DEFAULTS = {
 per task, batch 32) with fewer steps. Measured from a fresh clone on 2 CPU cores with four flow
 draws per observation: 36 min 47 s in all, 26.7 % average sub-task success (results/demo.json),
 over the 25-minute aim. The recipe's success-vs-steps curve on validation seeds (one flow draw,
-results/competence.md) is what the steps buy: 5.3 % at 2,500, 21.4 % at 5,000, 27.8 % at
+results/competence_v1.md) is what the steps buy: 5.3 % at 2,500, 21.4 % at 5,000, 27.8 % at
 7,500."""
 
 

@@ -41,7 +41,7 @@ def test_each_query_carries_the_last_executed_action(monkeypatch):
     monkeypatch.setattr(rollout, "make_vector_env", _sync)
     policy = CountingPolicy()
     config = RolloutConfig(trials=2, image_size=16, views=("wrist",), execute_steps=2,
-                           record_trials=0)  # fmt: skip
+                           temporal_ensemble=None, record_trials=0)  # fmt: skip
     rollout_task(policy, "fake", config, make_env=FakeEnv, max_steps=50, prompt=SPEC.prompt,
                  progress=False)  # fmt: skip
     # FakeEnv episodes last 6 steps: 3 queries per trial, chunks of the query count.

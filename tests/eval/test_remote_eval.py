@@ -134,7 +134,7 @@ def test_remote_policy_sends_the_noise_local_inference_would_draw(served):
     torch.manual_seed(7)
     actions, weights = RemotePolicy(fake).predict_action_chunk(obs)
     torch.manual_seed(7)
-    expected = torch.randn(2, 4, 7)
+    expected = torch.randn(2, 4, 7) * policy.config.noise_temperature  # the recipe's 0.5
     assert actions.shape == (2, 4, 7) and weights is None
     for row, request in enumerate(fake.sent):
         assert torch.equal(torch.from_numpy(request["noise"]), expected[row])

@@ -111,7 +111,7 @@ def test_a_chunk_shorter_than_execute_steps_is_requeried_when_it_runs_out():
 
 
 def test_none_is_receding_horizon_execution():
-    executed, policy, _ = run(execute_steps=2)
+    executed, policy, _ = run(execute_steps=2, temporal_ensemble=None)
     assert policy.calls == LENGTH // 2
     expected = np.stack([prediction(t // 2, t % 2) for t in range(LENGTH)])
     np.testing.assert_allclose(executed, expected, atol=1e-6)
@@ -135,10 +135,20 @@ def test_eval_cli_passes_the_coefficient(monkeypatch):
     seen = {}
     monkeypatch.setattr(cli, "evaluate_run", lambda *a, **kw: seen.update(kw) or {})
     monkeypatch.setattr(cli, "to_markdown", lambda *a, **kw: "")
-    cli.main(["--run", "r", "--temporal-ensemble", "0.01", "--execute-steps", "1"])
+    cli.main(["--run", "r", "--temporal-ensemble", "0.1", "--execute-steps", "2"])
+    assert seen["temporal_ensemble"] == 0.1 and seen["execute_steps"] == 2
+    cli.main(["--run", "r"])  # the default execution: ensembled, a query every step
     assert seen["temporal_ensemble"] == 0.01 and seen["execute_steps"] == 1
-    cli.main(["--run", "r"])
-    assert seen["temporal_ensemble"] is None
+    cli.main(["--run", "r", "--temporal-ensemble", "off", "--execute-steps", "8"])
+    assert seen["temporal_ensemble"] is None and seen["execute_steps"] == 8
+
+
+def test_eval_cli_names_a_bad_coefficient(capsys):
+    from selvla.eval import cli
+
+    with pytest.raises(SystemExit):
+        cli.main(["--run", "r", "--temporal-ensemble", "of"])
+    assert "'of': expected a coefficient m (ACT uses 0.01) or 'off'" in capsys.readouterr().err
 
 
 def test_pipeline_records_the_coefficient_only_when_set(tmp_path):
@@ -146,9 +156,9 @@ def test_pipeline_records_the_coefficient_only_when_set(tmp_path):
     from selvla.study.pipeline import Pipeline, PipelineConfig
 
     common = dict(root=tmp_path, tasks=("battery_sorting",), episodes_per_task=1, image_size=64)
-    off = Pipeline(PipelineConfig(presets=(), **common))._describe()
-    on = Pipeline(PipelineConfig(presets=(), temporal_ensemble=0.01, **common))._describe()
-    assert "temporal_ensemble" not in off and on["temporal_ensemble"] == 0.01
-    assert {k: v for k, v in on.items() if k != "temporal_ensemble"} == off
+    off = PipelineConfig(presets=(), temporal_ensemble=None, execute_steps=1, **common)
+    on = Pipeline(PipelineConfig(presets=(), **common))._describe()  # the default: ensembled
+    assert "temporal_ensemble" not in Pipeline(off)._describe() and on["temporal_ensemble"] == 0.01
+    assert {k: v for k, v in on.items() if k != "temporal_ensemble"} == Pipeline(off)._describe()
     with pytest.raises(InvalidValueError, match="temporal_ensemble=nan"):
         PipelineConfig(presets=(), temporal_ensemble=math.nan, **common)

@@ -23,13 +23,14 @@ TASKS = ("battery_sorting",)
 
 
 def test_arms_share_data_and_runs_only_where_nothing_they_train_differs(tmp_path):
-    names = ["execute_4", "recipe", "h264", "random_shift"]
+    names = ["receding_8", "recipe", "h264", "random_shift"]
     setups = {s.name: s for s in competence.arm_setups(tmp_path, names, TINY, 2, TASKS)}
     config = {name: s.pipeline.config for name, s in setups.items()}
     # Executing differently reuses the recipe's run, whichever order the arms come in.
-    assert config["execute_4"].runs_dir == config["recipe"].runs_dir
-    assert not setups["execute_4"].trains and setups["recipe"].trains
-    assert config["execute_4"].execute_steps == 4
+    assert config["receding_8"].runs_dir == config["recipe"].runs_dir
+    assert not setups["receding_8"].trains and setups["recipe"].trains
+    assert (config["receding_8"].execute_steps, config["receding_8"].temporal_ensemble) == (8, None)
+    assert (config["recipe"].execute_steps, config["recipe"].temporal_ensemble) == (1, 0.01)
     # Training differently trains its own run; another codec is another dataset.
     assert config["random_shift"].runs_dir != config["recipe"].runs_dir
     assert config["random_shift"].data_dir == config["recipe"].data_dir
@@ -38,16 +39,33 @@ def test_arms_share_data_and_runs_only_where_nothing_they_train_differs(tmp_path
     assert {c.eval_seed_start for c in config.values()} == {VALIDATION_SEED_START}
 
 
-def test_an_arm_sampling_another_arms_policy_differently_shares_its_run(tmp_path):
-    names = ["combined_noise_1", "combined", "combined_ensemble"]
+def test_an_arm_sampling_the_recipes_policy_differently_shares_its_run(tmp_path):
+    names = ["noise_1", "recipe", "query_every_4"]
     setups = {s.name: s for s in competence.arm_setups(tmp_path, names, TINY, 2, TASKS)}
     config = {name: s.pipeline.config for name, s in setups.items()}
-    assert config["combined_noise_1"].runs_dir == config["combined"].runs_dir
-    assert config["combined_ensemble"].runs_dir == config["combined"].runs_dir
-    assert [n for n, s in setups.items() if s.trains] == ["combined"]
-    assert config["combined_ensemble"].temporal_ensemble == 0.01
-    assert config["combined"].noise_temperature == 0.5
-    assert config["combined_noise_1"].noise_temperature is None  # the policy's own, 1
+    assert config["noise_1"].runs_dir == config["recipe"].runs_dir
+    assert config["query_every_4"].runs_dir == config["recipe"].runs_dir
+    assert [n for n, s in setups.items() if s.trains] == ["recipe"]
+    assert (config["query_every_4"].execute_steps, config["query_every_4"].temporal_ensemble) == (
+        4,
+        0.01,
+    )
+    assert config["noise_1"].noise_temperature == 1.0
+    assert config["recipe"].noise_temperature is None  # the policy's own, the recipe's 0.5
+
+
+def test_the_old_recipe_undoes_every_lever_that_became_the_default(tmp_path):
+    (setup,) = competence.arm_setups(tmp_path, ["recipe_v4"], competence.Recipe(), 2, TASKS)
+    config = setup.pipeline.config
+    train = train_config(config.presets[0], **config.train_overrides)
+    policy = train.policy_config()
+    assert train.ema_decay == 0.0 and setup.trains
+    assert not policy.delta_actions and not policy.previous_action and policy.flow_samples == 4
+    assert (config.noise_temperature, config.temporal_ensemble, config.execute_steps) == (
+        1.0,
+        None,
+        8,
+    )
 
 
 def test_the_test_seeds_only_with_test_and_never_retrained(tmp_path):
@@ -64,20 +82,20 @@ def test_an_unknown_arm_names_the_closest(tmp_path):
 
 
 def test_a_tiny_ablation_pairs_every_arm_with_the_recipe(tmp_path):
-    setups = competence.arm_setups(tmp_path, ["recipe", "execute_4"], TINY, 2, TASKS)
+    setups = competence.arm_setups(tmp_path, ["recipe", "receding_8"], TINY, 2, TASKS)
     results = competence.run_arms(setups)
     seeds = competence.seed_range(2, test=False)
     payload = competence.competence_payload(setups, results, TINY, seeds, reduced=True)
-    assert set(payload["presets"]) == {"recipe", "execute_4"}
+    assert set(payload["presets"]) == {"recipe", "receding_8"}
     task = payload["presets"]["recipe"]["tasks"]["battery_sorting"]
     assert task["task_success"]["trials"] == 2
-    assert list(payload["paired_vs_recipe"]) == ["execute_4"]
-    assert payload["paired_vs_recipe"]["execute_4"]["trials"] == 2
-    assert payload["arms"]["execute_4"]["trained_its_own_policy"] is False
+    assert list(payload["paired_vs_recipe"]) == ["receding_8"]
+    assert payload["paired_vs_recipe"]["receding_8"]["trials"] == 2
+    assert payload["arms"]["receding_8"]["trained_its_own_policy"] is False
     assert payload["arms"]["recipe"]["label_rule"] == label_rule_id(TASKS)
     text = competence.competence_markdown(payload)
     assert "REDUCED" in text and "validation seeds 300000..300001" in text
-    assert "| execute_4 | 4 executed steps per chunk instead of 8 |" in text
+    assert "| receding_8 | receding-horizon execution, 8 of each 16-step chunk," in text
     # Every episode that missed a sub-task (all of them, for an untrained tiny policy) is
     # counted under the phase it ended in.
     assert task["task_success"]["successes"] == 0
@@ -86,14 +104,14 @@ def test_a_tiny_ablation_pairs_every_arm_with_the_recipe(tmp_path):
 
 
 def test_the_recipe_and_the_training_length_arm_draw_success_vs_steps_curves(tmp_path):
-    names = ["recipe", "steps_20k", "previous_action", "execute_4"]
+    names = ["recipe", "steps_20k", "no_previous_action", "noise_1"]
     setups = {
         s.name: s for s in competence.arm_setups(tmp_path, names, competence.Recipe(), 2, TASKS)
     }
     assert competence.curve_steps(setups["recipe"]) == [2500, 5000, 7500, 10000]
     assert competence.curve_steps(setups["steps_20k"]) == [10000, 20000]
-    assert competence.curve_steps(setups["previous_action"]) == []
-    assert competence.curve_steps(setups["execute_4"]) == []  # the recipe's run, not its own
+    assert competence.curve_steps(setups["no_previous_action"]) == []
+    assert competence.curve_steps(setups["noise_1"]) == []  # the recipe's run, not its own
     odd = competence.Recipe(train={**competence.Recipe().train, "export_every": 2000})
     (recipe,) = competence.arm_setups(tmp_path / "odd", ["recipe"], odd, 2, TASKS)
     with pytest.raises(InvalidValueError, match="export_every is 2000"):
@@ -108,7 +126,6 @@ def test_every_arm_makes_a_valid_training_config(tmp_path):
         assert config.execute_steps <= policy.horizon, setup.name
     chunk = next(s for s in setups if s.name == "chunk_32").pipeline.config
     assert chunk.train_overrides["horizon"] == 32
-    assert chunk.execute_steps == 16
 
 
 def test_a_dagger_arm_trains_its_own_run_on_the_rollouts_of_the_arm_it_names(tmp_path):
@@ -181,3 +198,50 @@ def test_a_dagger_finetuning_round_is_paired_with_its_control(tmp_path, monkeypa
     assert "dagger_finetune minus its control finetune_2500" in competence.competence_markdown(
         payload
     )
+
+
+def _summary(average):
+    rate = {"successes": 1, "trials": 2, "rate": 0.5, "ci95": [0.1, 0.9]}
+    task = {"average": average, "subtasks": {}, "task_success": rate}
+    return {"tasks": {"battery_sorting": task}, "average": average}
+
+
+def _ablation(arm, average, seeds):
+    return {
+        "presets": {"recipe": _summary(0.1), arm: _summary(average)},
+        "arms": {arm: {"about": "the final recipe"}},
+        "seeds": seeds,
+        "trials_per_task": 2,
+        "_meta": {"commit": "abc1234"},
+    }
+
+
+def test_the_final_payload_picks_each_presets_arm_and_says_where_it_came_from():
+    validation = {
+        "privileged": ("competence_p", _ablation("best", 0.9, "validation seeds 300000.."), "best"),
+        "router_wrist_prompt": ("competence_r", _ablation("best", 0.6, "validation"), "best"),
+    }
+    test = {"router_wrist_prompt": ("competence_t", _ablation("best", 0.5, "the test"), "best")}
+    payload = competence.final_payload(validation, test)
+    assert payload["presets"]["privileged"]["average"] == 0.9
+    assert payload["presets"]["router_wrist_prompt"]["tasks"]["battery_sorting"]["average"] == 0.6
+    assert payload["test_presets"]["router_wrist_prompt"]["average"] == 0.5
+    source = payload["sources"]["validation"]["privileged"]
+    assert source == {
+        "results": "results/competence_p.json",
+        "arm": "best",
+        "about": "the final recipe",
+        "seeds": "validation seeds 300000..",
+        "trials_per_task": 2,
+        "commit": "abc1234",
+    }
+    text = competence.final_markdown(payload)
+    assert "| privileged | results/competence_p.json `best`" in text and "On test seeds" in text
+
+
+def test_the_final_payload_refuses_an_unknown_preset_or_arm():
+    payload = _ablation("best", 0.6, "validation seeds")
+    with pytest.raises(InvalidValueError, match="router_wrist_prompt"):
+        competence.final_payload({"router_wrist_promt": ("competence_r", payload, "best")}, {})
+    with pytest.raises(InvalidValueError, match=r"arm of results/competence_r\.json 'bst'"):
+        competence.final_payload({"privileged": ("competence_r", payload, "bst")}, {})

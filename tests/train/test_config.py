@@ -1,7 +1,14 @@
 import pytest
 
 from selvla.core.errors import InvalidValueError, UnknownNameError
-from selvla.train.config import LABEL_PRESETS, TABLE1_POLICIES, TRAIN_PRESETS, train_config
+from selvla.train.config import (
+    LABEL_PRESETS,
+    RECIPE_EMA_DECAY,
+    RECIPE_POLICY,
+    TABLE1_POLICIES,
+    TRAIN_PRESETS,
+    train_config,
+)
 from selvla.train.schedule import warmup_cosine
 
 
@@ -77,3 +84,23 @@ def test_every_policy_preset_with_a_router_is_routed():
         if config.policy_config().has_router:
             assert config.policy in ROUTED_POLICIES, name
             assert config.routing_loss_weight > 0 or config.labels == "no_labels", name
+
+
+@pytest.mark.parametrize("name", sorted(TRAIN_PRESETS))
+def test_every_preset_trains_the_competence_recipe(name):
+    config = TRAIN_PRESETS[name]
+    policy = config.policy_config()
+    assert config.ema_decay == RECIPE_EMA_DECAY == 0.999
+    assert (policy.delta_actions, policy.previous_action) == (True, True)
+    assert (policy.noise_temperature, policy.flow_samples) == (0.5, 4)
+
+
+def test_policy_overrides_are_merged_into_the_presets_not_replacing_them():
+    config = train_config("router_wrist_prompt_sigmoid", policy_overrides={"random_shift": 4})
+    assert config.policy_overrides == {
+        **RECIPE_POLICY,
+        "router_activation": "sigmoid",
+        "random_shift": 4,
+    }
+    undone = train_config("privileged", policy_overrides={"delta_actions": False})
+    assert not undone.policy_config().delta_actions and undone.policy_config().previous_action

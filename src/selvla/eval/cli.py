@@ -10,7 +10,38 @@ from selvla.eval.evaluator import evaluate_run
 from selvla.eval.faults import FAULT_KINDS
 from selvla.eval.protocol import API_KEY_ENV
 from selvla.eval.report import to_markdown
-from selvla.eval.rollout import EVAL_SEED_START
+from selvla.eval.rollout import EVAL_SEED_START, TEMPORAL_ENSEMBLE
+
+
+def add_execution_arguments(p: argparse.ArgumentParser) -> None:
+    """`--temporal-ensemble M|off` and `--execute-steps N`: how predicted chunks are executed
+    (`selvla.eval.rollout.chunk_executor`), for every command that rolls a policy out."""
+    p.add_argument(
+        "--temporal-ensemble",
+        type=_coefficient,
+        default=TEMPORAL_ENSEMBLE,
+        metavar="M|off",
+        help="ACT's temporal ensembling with weights exp(-M*i), oldest chunk i=0; 'off' "
+        f"executes chunks receding-horizon (default {TEMPORAL_ENSEMBLE}, ACT's)",
+    )
+    p.add_argument(
+        "--execute-steps",
+        type=int,
+        default=1,
+        help="steps between policy queries (with --temporal-ensemble off: actions run per "
+        "chunk, e.g. 8 of 16); default 1",
+    )
+
+
+def _coefficient(text: str) -> float | None:
+    if text == "off":
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected a coefficient m (ACT uses 0.01) or 'off'"
+        ) from None
 
 
 def parser() -> argparse.ArgumentParser:
@@ -21,20 +52,13 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--task", default="all", help="a task name or 'all'")
     p.add_argument("--trials", type=int, default=50, help="episodes per task")
     p.add_argument("--num-envs", type=int, default=1, help="parallel envs (subprocesses if > 1)")
-    p.add_argument("--execute-steps", type=int, default=8, help="actions run per chunk")
-    p.add_argument(
-        "--temporal-ensemble",
-        type=float,
-        metavar="M",
-        help="ACT's temporal ensembling with weights exp(-M*i), oldest chunk i=0 (ACT: "
-        "--temporal-ensemble 0.01 --execute-steps 1, a query every step); default off",
-    )
+    add_execution_arguments(p)
     p.add_argument(
         "--noise-temperature",
         type=float,
         metavar="T",
-        help="scale of the sampler's starting noise in [0, 1] (0: deterministic chunks); "
-        "default: the policy's own (1, pi0's)",
+        help="scale of the sampler's starting noise in [0, 1] (0: deterministic chunks, 1: "
+        "pi0's); default: the policy's own (0.5 for the presets)",
     )
     p.add_argument("--max-steps", type=int, help="episode cap (default: the task's)")
     p.add_argument("--seed-start", type=int, default=EVAL_SEED_START)

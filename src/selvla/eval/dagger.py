@@ -26,7 +26,12 @@ from selvla.core.constants import ENV_OBS_AGENT_POS, VIEWS
 from selvla.core.episode import Episode
 from selvla.core.errors import InvalidValueError, check_name
 from selvla.core.inference import InferencePolicy
-from selvla.eval.rollout import RecedingHorizon, obs_to_batch
+from selvla.eval.rollout import (
+    TEMPORAL_ENSEMBLE,
+    check_coefficient,
+    chunk_executor,
+    obs_to_batch,
+)
 from selvla.sim import WorkCellEnv, make_env, run_expert
 from selvla.sim.robot import binary_gripper
 
@@ -46,8 +51,9 @@ class DaggerExpert:
     Args:
         policy: the policy whose states are labelled; it must read `views` at the image size
             asked for.
-        execute_steps: actions of each predicted chunk executed before the policy is queried
-            again (the evaluator's receding horizon).
+        execute_steps / temporal_ensemble: how the policy's chunks are executed, as the
+            evaluator executes them (`selvla.eval.rollout.chunk_executor`; by default
+            temporally ensembled, a query every step).
         max_steps: rollout cap in control steps; None = each task's own.
         gripper_label: "expert", every label is the recovering expert's; or "executed", the
             expert labels the arm only and each frame's gripper label is the gripper command
@@ -58,14 +64,17 @@ class DaggerExpert:
     def __init__(
         self,
         policy: InferencePolicy,
-        execute_steps: int = 8,
+        execute_steps: int = 1,
         max_steps: int | None = None,
         gripper_label: str = "expert",
+        temporal_ensemble: float | None = TEMPORAL_ENSEMBLE,
     ) -> None:
         if execute_steps < 1:
             raise InvalidValueError(f"DAgger execute_steps={execute_steps}: expected >= 1")
         check_name("gripper_label", gripper_label, GRIPPER_LABELS)
+        check_coefficient(temporal_ensemble)
         self.policy, self.execute_steps, self.max_steps = policy, int(execute_steps), max_steps
+        self.temporal_ensemble = temporal_ensemble
         self.gripper_label = gripper_label
         self._env: WorkCellEnv | None = None
         self._key: tuple[Any, ...] | None = None
@@ -105,10 +114,10 @@ class DaggerExpert:
         return episode
 
     def _actor(self, env: WorkCellEnv, views: tuple[str, ...], executed: list[float]) -> Any:
-        """One episode's actor: the policy's chunks, `execute_steps` actions of each, clipped to
-        the action space as the evaluator clips them; appends each executed gripper command to
-        `executed`."""
-        queue = RecedingHorizon(self.execute_steps)
+        """One episode's actor: the policy's chunks executed as the evaluator executes them,
+        clipped to the action space as it clips them; appends each executed gripper command to
+        `executed` (so its length is the step)."""
+        executor = chunk_executor(self.execute_steps, self.temporal_ensemble)
         space = cast(gym.spaces.Box, env.action_space)
         low, high = space.low, space.high
         previous: list[np.ndarray] = []  # the action executed last (the state before the first)
@@ -116,7 +125,8 @@ class DaggerExpert:
         def act(observation: dict[str, Any], label: np.ndarray) -> np.ndarray:
             if not previous:
                 previous.append(np.asarray(observation[ENV_OBS_AGENT_POS], dtype=np.float32))
-            if queue.due(0):
+            step = len(executed)
+            if executor.due(step):
                 batched = {
                     key: {v: np.asarray(x)[None] for v, x in value.items()}
                     if isinstance(value, dict)
@@ -133,8 +143,8 @@ class DaggerExpert:
                 )
                 with torch.no_grad():
                     actions, _ = self.policy.predict_action_chunk(batch)
-                queue.add(0, actions[0].detach().cpu().numpy().astype(np.float32))
-            previous[0] = np.clip(queue.action(0), low, high).astype(np.float32)
+                executor.add(step, actions[0].detach().cpu().numpy().astype(np.float32))
+            previous[0] = np.clip(executor.action(step), low, high).astype(np.float32)
             executed.append(float(previous[0][6]))
             return previous[0]
 

@@ -33,7 +33,13 @@ from selvla.core.constants import (
 from selvla.core.errors import InvalidValueError, check_name
 from selvla.eval.attention import PhaseOverlap, region_masks
 from selvla.eval.explain_figure import pick_key_frames, plot_key_frames, write_overlay_video
-from selvla.eval.rollout import VALIDATION_SEED_START, RecedingHorizon, obs_to_batch
+from selvla.eval.rollout import (
+    TEMPORAL_ENSEMBLE,
+    VALIDATION_SEED_START,
+    check_coefficient,
+    chunk_executor,
+    obs_to_batch,
+)
 from selvla.model.policy import Policy, load_policy
 from selvla.model.saliency import METHODS, deletion_check, router_weight_fn, saliency
 from selvla.sim import make_env
@@ -49,7 +55,8 @@ class ExplainConfig:
         patch / stride: occlusion square side and step, pixels (at 64 px: 8 and 4, 225 squares).
         ig_steps: Riemann steps of integrated gradients.
         every: explain every this many control steps (1 = every step).
-        execute_steps: actions executed per predicted chunk (`selvla eval`'s default: 8).
+        execute_steps / temporal_ensemble: how predicted chunks are executed, as in
+            `selvla eval` (`RolloutConfig`; by default temporally ensembled, a query every step).
         max_steps: episode cap; None = the task's.
         check_window: side of the faithfulness check's windows; 0 = a quarter of the image side.
         check_random: random windows per explained frame in the faithfulness check.
@@ -60,7 +67,8 @@ class ExplainConfig:
     stride: int = 4
     ig_steps: int = 32
     every: int = 1
-    execute_steps: int = 8
+    execute_steps: int = 1
+    temporal_ensemble: float | None = TEMPORAL_ENSEMBLE
     max_steps: int | None = None
     check_window: int = 0
     check_random: int = 4
@@ -70,6 +78,7 @@ class ExplainConfig:
         for name in ("patch", "stride", "ig_steps", "every", "execute_steps", "check_random"):
             if getattr(self, name) < 1:
                 raise InvalidValueError(f"explain {name}={getattr(self, name)}: expected >= 1")
+        check_coefficient(self.temporal_ensemble)
 
     def method_options(self) -> dict[str, int]:
         if self.method == "occlusion":
@@ -187,7 +196,7 @@ def explain_episode(
     try:
         obs, info = env.reset(seed=seed)
         prompt = str(info[INFO_TASK])
-        executor = RecedingHorizon(config.execute_steps)
+        executor = chunk_executor(config.execute_steps, config.temporal_ensemble)
         limit = min(config.max_steps or env.max_steps, env.max_steps)
         # The action executed last, as `selvla eval` hands it (the state after the reset).
         previous = np.asarray(obs[ENV_OBS_AGENT_POS], dtype=np.float32)[None]

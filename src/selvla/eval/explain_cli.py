@@ -2,6 +2,7 @@
 
 import argparse
 
+from selvla.eval.cli import add_execution_arguments
 from selvla.eval.explain import ExplainConfig, explain_run
 from selvla.model.saliency import METHODS
 
@@ -20,7 +21,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--stride", type=int, default=4, help="occlusion step, pixels")
     p.add_argument("--ig-steps", type=int, default=32, help="integrated-gradients steps")
     p.add_argument("--every", type=int, default=1, help="explain every N-th control step")
-    p.add_argument("--execute-steps", type=int, default=8, help="actions run per chunk")
+    add_execution_arguments(p)
     p.add_argument("--max-steps", type=int, help="episode cap (default: the task's)")
     p.add_argument(
         "--policy-step", type=int, help="the policy exported at this step (default: the final)"
@@ -39,6 +40,7 @@ def main(argv: list[str]) -> int:
         ig_steps=args.ig_steps,
         every=args.every,
         execute_steps=args.execute_steps,
+        temporal_ensemble=args.temporal_ensemble,
         max_steps=args.max_steps,
     )
     summary = explain_run(

@@ -1,5 +1,5 @@
-"""Closed-loop rollouts of a policy in vectorised sim envs, with receding-horizon execution
-or ACT's temporal ensembling.
+"""Closed-loop rollouts of a policy in vectorised sim envs, with ACT's temporal ensembling
+(the default) or receding-horizon execution.
 
 Owns the loop: reset envs with evaluation seeds, batch observations into the loader's batch
 contract, ask the policy for a chunk, execute its first `execute_steps` actions (or the
@@ -53,6 +53,13 @@ A study reports on them; nothing is tuned on them."""
 VALIDATION_SEED_START = 300_000
 """Validation seeds: recipes, levers and checkpoints are chosen on these, never on the test
 seeds (100000..) nor on the held-out demonstrations of the open-loop probe (200000..)."""
+
+TEMPORAL_ENSEMBLE = 0.01
+"""The default execution: ACT's temporal ensembling with its coefficient m, the policy queried
+every step (`TemporalEnsemble`). Chosen on validation seeds over receding-horizon execution of
+8 of 16 steps: +5.6 points [-4.2, +15.6] of average sub-task success on the routed policy and
++15.3 [+1.7, +28.9] on the privileged ceiling, at twice the evaluation time (`selvla bench
+competence`, results/competence_v4.json, competence_privileged_v4.json)."""
 
 
 class ChunkExecutor(Protocol):
@@ -145,9 +152,9 @@ class RolloutConfig:
         trials: episodes per task, seeds `seed_start .. seed_start + trials - 1`.
         seed_start: first evaluation seed (≥ EVAL_SEED_START keeps eval off training seeds).
         num_envs: parallel envs; 1 runs in-process (SyncVectorEnv), more in subprocesses.
-        execute_steps: actions of each predicted chunk executed before replanning; with
-            `temporal_ensemble`, the policy is queried every `execute_steps` steps (1 = every
-            step, as ACT does).
+        execute_steps: with `temporal_ensemble`, the policy is queried every this many steps
+            (1 = every step, as ACT does); without, the actions of each predicted chunk
+            executed before replanning.
         max_steps: episode cap in control steps; None = the task's own `max_steps`.
         image_size: side of the rendered images; must match the training data.
         views: the views rendered and handed to the policy.
@@ -155,7 +162,8 @@ class RolloutConfig:
         timeline_trials: the first this many trials are plotted (every trial logs its router
             weights, oracle labels and phase per step).
         temporal_ensemble: ACT's temporal ensembling coefficient m (Zhao et al. 2023, 0.01
-            there), any finite value; None = off (receding horizon). See `TemporalEnsemble`.
+            there and here by default), any finite value; None = off (receding horizon). See
+            `TemporalEnsemble`.
         faults: sensor faults injected into every trial, as `VIEW:KIND[@SECONDS]` strings
             (`selvla.eval.faults`); each view must be one of `views`.
         watchdog: run the sensor watchdog (`selvla.eval.watchdog`) on every batch before the
@@ -165,13 +173,13 @@ class RolloutConfig:
     trials: int = 50
     seed_start: int = EVAL_SEED_START
     num_envs: int = 1
-    execute_steps: int = 8
+    execute_steps: int = 1
     max_steps: int | None = None
     image_size: int = 64
     views: tuple[str, ...] = ("wrist", "external", "thermal", "tactile")
     record_trials: int = 2
     timeline_trials: int = 4
-    temporal_ensemble: float | None = None
+    temporal_ensemble: float | None = TEMPORAL_ENSEMBLE
     faults: tuple[str, ...] = ()
     watchdog: bool = False
 
@@ -181,22 +189,32 @@ class RolloutConfig:
                 raise InvalidValueError(f"rollout {name}={getattr(self, name)}: expected >= 1")
         if self.seed_start < 0 or (self.max_steps is not None and self.max_steps < 1):
             raise InvalidValueError("rollout seed_start must be >= 0 and max_steps >= 1")
-        m = self.temporal_ensemble
-        finite = isinstance(m, int | float) and not isinstance(m, bool) and math.isfinite(m)
-        if m is not None and not finite:
-            raise InvalidValueError(
-                f"rollout temporal_ensemble={m!r}: expected a finite coefficient m (ACT uses "
-                "0.01; 0 weighs every chunk alike) or None for receding-horizon execution"
-            )
+        check_coefficient(self.temporal_ensemble)
         for fault in map(parse_fault, self.faults):
             if fault.view not in self.views:
                 raise InvalidValueError(f"fault {fault}: the policy reads only {self.views}")
 
     def chunk_executor(self) -> ChunkExecutor:
         """A fresh executor for one trial, as this config chooses."""
-        if self.temporal_ensemble is None:
-            return RecedingHorizon(self.execute_steps)
-        return TemporalEnsemble(self.temporal_ensemble, self.execute_steps)
+        return chunk_executor(self.execute_steps, self.temporal_ensemble)
+
+
+def check_coefficient(m: float | None) -> None:
+    """Refuse a temporal-ensembling coefficient that is neither None nor a finite number."""
+    finite = isinstance(m, int | float) and not isinstance(m, bool) and math.isfinite(m)
+    if m is not None and not finite:
+        raise InvalidValueError(
+            f"temporal_ensemble={m!r}: expected a finite coefficient m (ACT uses 0.01; 0 "
+            "weighs every chunk alike) or None for receding-horizon execution"
+        )
+
+
+def chunk_executor(execute_steps: int, temporal_ensemble: float | None) -> ChunkExecutor:
+    """A fresh executor for one episode: `TemporalEnsemble(temporal_ensemble)` querying every
+    `execute_steps` steps, or with `temporal_ensemble` None `RecedingHorizon(execute_steps)`."""
+    if temporal_ensemble is None:
+        return RecedingHorizon(execute_steps)
+    return TemporalEnsemble(temporal_ensemble, execute_steps)
 
 
 @dataclass

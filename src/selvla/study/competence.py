@@ -22,7 +22,7 @@ from typing import Any
 from selvla.core.errors import InvalidValueError, check_name
 from selvla.eval.paired import paired_difference
 from selvla.eval.report import format_counts, format_rate
-from selvla.eval.rollout import EVAL_SEED_START, VALIDATION_SEED_START
+from selvla.eval.rollout import EVAL_SEED_START, TEMPORAL_ENSEMBLE, VALIDATION_SEED_START
 from selvla.sim import TASK_NAMES
 from selvla.study.pipeline import Pipeline, PipelineConfig
 from selvla.study.report import preset_summary, trial_scores
@@ -36,9 +36,11 @@ class Recipe:
     Attributes:
         preset: the training preset measured (`selvla.train.TRAIN_PRESETS`).
         episodes_per_task: demonstrations per task.
-        train: `TrainConfig` overrides (size, steps, batch size, schedule); its `export_every`
-            is the spacing of the recipe's success-vs-steps curve.
-        execute_steps: actions executed per predicted chunk.
+        train: `TrainConfig` overrides (size, steps, batch size, schedule) on the preset, which
+            brings the recipe's levers (`selvla.train.config.RECIPE_POLICY`); its
+            `export_every` is the spacing of the recipe's success-vs-steps curve.
+        execute_steps / temporal_ensemble: how chunks are executed (`RolloutConfig`; by
+            default temporally ensembled, a query every step).
         codec: video codec of the dataset (`selvla.data.layout.CODECS`).
         image_size: rendered image side.
         action_noise: DART σ of the demonstrations (0 = clean).
@@ -57,7 +59,8 @@ class Recipe:
             "export_every": 2500,
         }
     )
-    execute_steps: int = 8
+    execute_steps: int = 1
+    temporal_ensemble: float | None = TEMPORAL_ENSEMBLE
     codec: str = "h264-lossless"
     image_size: int = 64
     action_noise: float = 0.0
@@ -69,6 +72,7 @@ class Recipe:
             "episodes_per_task": self.episodes_per_task,
             "train": self.train,
             "execute_steps": self.execute_steps,
+            "temporal_ensemble": self.temporal_ensemble,
             "codec": self.codec,
             "image_size": self.image_size,
             "action_noise": self.action_noise,
@@ -82,8 +86,8 @@ class Arm:
     Attributes:
         about: what the lever is, for the report.
         train: `TrainConfig` overrides on top of the recipe's (`policy_overrides` included).
-        rollout: closed-loop execution overrides (`execute_steps`, `temporal_ensemble`,
-            `noise_temperature`).
+        rollout: closed-loop execution overrides (`execute_steps`, `temporal_ensemble`, None
+            for receding horizon, `noise_temperature`).
         episodes_per_task: demonstrations per task; None = the recipe's.
         codec: the dataset's codec; None = the recipe's.
         action_noise: DART σ of the demonstrations (`CollectPlan.action_noise`); None = the
@@ -143,56 +147,59 @@ BASELINE_ARM = "recipe"
 FINETUNE = {"steps": 2500, "lr": 1e-4, "warmup_steps": 100}
 """The fine-tuning of the arms that start from a trained policy: about one pass over 50
 demonstrations and 50 rollouts per task, at a third of the recipe's learning rate."""
-COMBINED_TRAIN = {
-    "ema_decay": 0.999,
-    "policy_overrides": {"delta_actions": True, "previous_action": True, "flow_samples": 4},
-}
-"""The training of `combined`, whose run `combined_noise_1` (sampled at temperature 1) and
-`combined_ensemble` (temporally ensembled) evaluate too."""
+RECEDING_8 = {"temporal_ensemble": None, "execute_steps": 8}
+"""Receding-horizon execution of 8 of each 16-step chunk, the recipe's before temporal
+ensembling won."""
 ARMS = {
     BASELINE_ARM: Arm("the current recipe, unchanged", curve_every=2500),
+    "recipe_v4": Arm(
+        "the recipe before issue 11's winner became the default: no EMA, absolute actions, no "
+        "previous action, noise temperature 1, receding-horizon execution of 8 of 16 steps",
+        train={
+            "ema_decay": 0.0,
+            "policy_overrides": {"delta_actions": False, "previous_action": False},
+        },
+        rollout={"noise_temperature": 1.0, **RECEDING_8},
+    ),
     "h264": Arm("training frames stored as h264 (the old default), not losslessly", codec="h264"),
     "random_shift": Arm(
         "random-shift augmentation on every view (pad 4 px, random 64 px crop), training only",
         train={"policy_overrides": {"random_shift": 4}},
     ),
-    "execute_4": Arm("4 executed steps per chunk instead of 8", rollout={"execute_steps": 4}),
-    "temporal_ensemble": Arm(
-        "ACT's temporal ensembling (m = 0.01), the policy queried every step",
-        rollout={"temporal_ensemble": 0.01, "execute_steps": 1},
+    "receding_8": Arm(
+        "receding-horizon execution, 8 of each 16-step chunk, instead of temporal ensembling",
+        rollout=RECEDING_8,
+    ),
+    "query_every_4": Arm(
+        "temporal ensembling with the policy queried every 4 steps instead of every step "
+        "(a quarter of the policy calls)",
+        rollout={"execute_steps": 4},
     ),
     "noise_0": Arm(
         "deterministic sampling: the recipe's policy starts its flow from zero noise "
-        "(noise temperature 0) instead of a standard normal draw",
+        "(noise temperature 0) instead of noise of half the standard deviation",
         rollout={"noise_temperature": 0.0},
     ),
-    "noise_0.5": Arm(
-        "the recipe's policy starts its flow from noise of half the standard deviation "
-        "(noise temperature 0.5)",
-        rollout={"noise_temperature": 0.5},
+    "noise_1": Arm(
+        "the recipe's policy starts its flow from a standard normal draw (noise temperature "
+        "1, pi0's) instead of half of one",
+        rollout={"noise_temperature": 1.0},
     ),
     "flow_samples_1": Arm(
-        "one noise and time draw per observation in the flow-matching loss (pi0's, and the "
-        "recipe's before flow_samples_4 won) instead of 4",
+        "one noise and time draw per observation in the flow-matching loss (pi0's) instead of 4",
         train={"policy_overrides": {"flow_samples": 1}},
     ),
-    "combined": Arm(
-        "the levers that each gained alone, together: ema_0.999, delta_actions, "
-        "previous_action, 4 flow draws per observation and noise_0.5",
-        train=COMBINED_TRAIN,
-        rollout={"noise_temperature": 0.5},
-        control="noise_0.5",
+    "no_ema": Arm(
+        "the last weights exported instead of their moving average (decay 0.999)",
+        train={"ema_decay": 0.0},
     ),
-    "combined_noise_1": Arm(
-        "combined's policy sampled at noise temperature 1 (pi0's): its training levers alone",
-        train=COMBINED_TRAIN,
+    "absolute_actions": Arm(
+        "joint targets generated as absolute angles instead of relative to the current ones",
+        train={"policy_overrides": {"delta_actions": False}},
     ),
-    "combined_ensemble": Arm(
-        "combined's policy executed with ACT's temporal ensembling (m = 0.01, queried every "
-        "step) at its temperature 0.5 (combined post hoc, after both were measured)",
-        train=COMBINED_TRAIN,
-        rollout={"noise_temperature": 0.5, "temporal_ensemble": 0.01, "execute_steps": 1},
-        control="combined",
+    "no_previous_action": Arm(
+        "no observation history: the state without the previously executed action",
+        train={"policy_overrides": {"previous_action": False}},
     ),
     "tokens_8x8": Arm(
         "8x8 = 64 tokens per 64 px view instead of 4x4 (about half the training speed)",
@@ -204,29 +211,8 @@ ARMS = {
     "demos_100": Arm("100 demonstrations per task instead of 50", episodes_per_task=100),
     "demos_200": Arm("200 demonstrations per task instead of 50", episodes_per_task=200),
     "chunk_32": Arm(
-        "32-step action chunks with 16 executed instead of 16 and 8 (commits to a mode twice "
-        "as long)",
+        "32-step action chunks instead of 16 (each ensembled prediction looks twice as far)",
         train={"horizon": 32},
-        rollout={"execute_steps": 16},
-    ),
-    "previous_action": Arm(
-        "observation history: the action executed at the previous step as an extra state input",
-        train={"policy_overrides": {"previous_action": True}},
-    ),
-    "ema_0.999": Arm(
-        "an exponential moving average of the weights (decay 0.999, ~1000 steps) exported "
-        "instead of the last weights (Diffusion Policy's recipe)",
-        train={"ema_decay": 0.999},
-    ),
-    "delta_actions": Arm(
-        "delta actions: joint targets generated relative to the current joint angles (openpi), "
-        "the gripper absolute",
-        train={"policy_overrides": {"delta_actions": True}},
-    ),
-    "history_100": Arm(
-        "previous_action and demos_100 together (the two levers that each helped a different task)",
-        train={"policy_overrides": {"previous_action": True}},
-        episodes_per_task=100,
     ),
     "dart_0.05": Arm(
         "DART: demonstrations collected with N(0, 0.05^2) (normalised units, ~13-19 mm RMS at "
@@ -284,11 +270,9 @@ ARMS = {
         control="dagger_finetune",
     ),
 }
-"""The levers measured; each changes one thing of the recipe, except `history_100`,
-`combined`, `combined_noise_1` and `combined_ensemble`, which combine levers that were measured
-alone (`combined` is paired with its `control`, `noise_0.5`, as well; `combined_noise_1` is its
-policy at temperature 1, `combined_ensemble` the same policy temporally ensembled, paired with
-`combined`), and the DAgger arms, a round on top of another arm,
+"""The levers, each one thing changed from the recipe, except `recipe_v4`, the recipe before
+issue 11's winner became the default (four levers undone at once, to measure what they give
+together again), and the DAgger arms, a round on top of another arm,
 paired with their `control` as well as with the recipe: `dagger_100` trains afresh on
 `demos_100`'s data and rollouts (two 10k-step trainings in a row, ~3.5 h here), and
 `dagger_finetune` fine-tunes the recipe's policy (~1 h after the recipe), beside
@@ -347,7 +331,7 @@ def arm_setups(
             train_overrides=train,
             trials=trials,
             execute_steps=arm.rollout.get("execute_steps", recipe.execute_steps),
-            temporal_ensemble=arm.rollout.get("temporal_ensemble"),
+            temporal_ensemble=arm.rollout.get("temporal_ensemble", recipe.temporal_ensemble),
             noise_temperature=arm.rollout.get("noise_temperature"),
             eval_seed_start=EVAL_SEED_START if test else VALIDATION_SEED_START,
             codec=codec,
@@ -490,7 +474,7 @@ def competence_payload(
     *,
     curves: bool = True,
 ) -> dict[str, Any]:
-    """`results/competence.json`: each arm in `results/table1.json`'s layout
+    """`results/competence_ablation*.json`: each arm in `results/table1.json`'s layout
     (`presets.<arm>.tasks.<task>.average`, sub-tasks with intervals), the paired differences,
     what each arm changes, the seeds, and the stage times. `reduced`: a smaller budget than
     the recipe's (fewer steps, demonstrations, trials or tasks), said in every output.
@@ -617,3 +601,78 @@ def seed_range(trials: int, *, test: bool) -> str:
 
 def check_tasks(tasks: Sequence[str] | None) -> tuple[str, ...]:
     return tuple(check_name("task", t, TASK_NAMES) for t in (tasks or TASK_NAMES))
+
+
+FINAL_PRESETS = ("privileged", "static_multimodal", "router_wrist_prompt")
+"""The presets the final recipe is reported on: the skill ceiling, static fusion, the router."""
+
+
+def final_payload(
+    validation: dict[str, tuple[str, dict[str, Any], str]],
+    test: dict[str, tuple[str, dict[str, Any], str]],
+) -> dict[str, Any]:
+    """`results/competence.json`: the final recipe's results per preset, joined from the
+    ablations that measured it. `validation` / `test`: {preset: (results stem, that file's
+    payload, the arm in it that is the final recipe)}, on validation and on test seeds. Each
+    preset's summary keeps `results/table1.json`'s layout (`presets.<preset>.tasks.<task>`);
+    `sources` says which file, arm, seeds and commit each came from."""
+    for preset in (*validation, *test):
+        check_name("preset", preset, FINAL_PRESETS)
+
+    def picked(parts: dict[str, tuple[str, dict[str, Any], str]]) -> dict[str, Any]:
+        out = {}
+        for preset, (stem, payload, arm) in parts.items():
+            check_name(f"arm of results/{stem}.json", arm, payload["presets"])
+            out[preset] = payload["presets"][arm]
+        return out
+
+    def sources(parts: dict[str, tuple[str, dict[str, Any], str]]) -> dict[str, Any]:
+        return {
+            preset: {
+                "results": f"results/{stem}.json",
+                "arm": arm,
+                "about": payload["arms"][arm]["about"],
+                "seeds": payload["seeds"],
+                "trials_per_task": payload["trials_per_task"],
+                "commit": payload.get("_meta", {}).get("commit"),
+            }
+            for preset, (stem, payload, arm) in parts.items()
+        }
+
+    return {
+        "presets": picked(validation),
+        "test_presets": picked(test),
+        "sources": {"validation": sources(validation), "test": sources(test)},
+    }
+
+
+def final_markdown(payload: dict[str, Any]) -> str:
+    """The final recipe per preset: validation seeds (what chose it), then the test seeds."""
+    lines = ["# The final competence recipe per preset", ""]
+    for key, seeds in (("presets", "validation"), ("test_presets", "test")):
+        presets = payload[key]
+        if not presets:
+            continue
+        tasks = list(next(iter(presets.values()))["tasks"])
+        lines += [
+            f"On {seeds} seeds. Cells: average sub-task success; the task's all-sub-tasks rate "
+            "(k/n) and Wilson 95% interval below it.",
+            "",
+            "| preset | source | " + " | ".join(tasks) + " | average |",
+            "|---|---|" + "---|" * (len(tasks) + 1),
+        ]
+        for preset, summary in presets.items():
+            source = payload["sources"][seeds][preset]
+            cells = [
+                f"{100 * summary['tasks'][t]['average']:.0f}%<br>"
+                f"{format_rate(summary['tasks'][t]['task_success'], sep='<br>')}"
+                for t in tasks
+            ]
+            lines.append(
+                f"| {preset} | {source['results']} `{source['arm']}` ({source['seeds']}, "
+                f"{source['commit']}) | "
+                + " | ".join(cells)
+                + f" | {100 * summary['average']:.1f}% |"
+            )
+        lines.append("")
+    return "\n".join(lines)

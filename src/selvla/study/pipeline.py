@@ -40,7 +40,7 @@ from selvla.data.writer import WriterConfig
 from selvla.eval.dagger import DAGGER_FIRST_SEED, DaggerExpert
 from selvla.eval.evaluator import evaluate_run
 from selvla.eval.offline import HELDOUT_SEED_START, action_error_by_phase
-from selvla.eval.rollout import EVAL_SEED_START, RolloutConfig
+from selvla.eval.rollout import EVAL_SEED_START, TEMPORAL_ENSEMBLE, RolloutConfig
 from selvla.labeling.commands import perturb_source
 from selvla.model import Policy
 from selvla.sim import TASK_NAMES
@@ -63,10 +63,11 @@ class PipelineConfig:
         train_overrides: `TrainConfig` fields applied to every preset (steps, size, ...).
         trials: evaluation episodes per task.
         num_envs: parallel eval envs.
-        execute_steps: actions executed per predicted chunk (with `temporal_ensemble`: steps
-            between policy queries).
-        temporal_ensemble: ACT's temporal ensembling coefficient m for evaluation
-            (`RolloutConfig.temporal_ensemble`); None = receding-horizon execution.
+        execute_steps: steps between policy queries (with `temporal_ensemble` None: actions
+            executed per predicted chunk), in evaluation and DAgger rollouts.
+        temporal_ensemble: ACT's temporal ensembling coefficient m there
+            (`RolloutConfig.temporal_ensemble`, the default execution); None =
+            receding-horizon execution.
         noise_temperature: the sampler's noise scale for evaluation
             (`PolicyConfig.noise_temperature`); None = each policy's own.
         record_trials: trials per task recorded as video.
@@ -104,8 +105,8 @@ class PipelineConfig:
     train_overrides: dict[str, Any] = field(default_factory=dict)
     trials: int = 50
     num_envs: int = 1
-    execute_steps: int = 8
-    temporal_ensemble: float | None = None
+    execute_steps: int = 1
+    temporal_ensemble: float | None = TEMPORAL_ENSEMBLE
     noise_temperature: float | None = None
     record_trials: int = 1
     max_steps: int | None = None
@@ -189,7 +190,8 @@ class Pipeline:
             "data_dir": None if c.data_dir is None else str(c.data_dir),
             "runs_dir": None if c.runs_dir is None else str(c.runs_dir),
         }
-        # Only when set, so that roots claimed before the field existed still resume.
+        # Only when set, so that roots claimed before the field existed (receding horizon)
+        # still resume.
         if c.temporal_ensemble is not None:
             described["temporal_ensemble"] = c.temporal_ensemble
         if c.noise_temperature is not None:
@@ -331,7 +333,11 @@ class Pipeline:
         def rollouts() -> dict[str, Any]:
             policy = Policy.from_pretrained(driver).eval()
             expert = DaggerExpert(
-                policy, config.execute_steps, config.max_steps, config.dagger_gripper_label
+                policy,
+                config.execute_steps,
+                config.max_steps,
+                config.dagger_gripper_label,
+                config.temporal_ensemble,
             )
             plan = CollectPlan(
                 config.tasks, config.dagger_episodes, DAGGER_FIRST_SEED, keep_failed=True

@@ -151,6 +151,7 @@ def study_payload(
             "train": config.train_overrides,
             "image_size": config.image_size,
             "execute_steps": config.execute_steps,
+            "temporal_ensemble": config.temporal_ensemble,
             "training_seeds": "0.. per task (collection, failed expert seeds skipped)",
             "eval_seeds": f"{EVAL_SEED_START}..{EVAL_SEED_START + config.trials - 1} per task",
             "heldout_seeds": f"{HELDOUT_SEED_START}.. per task, {HELDOUT_EPISODES} demonstrations",

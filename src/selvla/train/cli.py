@@ -37,7 +37,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--policy-overrides",
         type=json.loads,
-        help='JSON, e.g. \'{"router_activation": "sigmoid"}\'',
+        help='JSON, merged into the preset\'s, e.g. \'{"router_activation": "sigmoid"}\'',
     )
     p.add_argument("--resume", action="store_true", help="continue the run in --out exactly")
     p.add_argument("--no-progress", action="store_true")

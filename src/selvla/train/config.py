@@ -230,8 +230,30 @@ class TrainConfig:
         return dataclasses.replace(self, **changes)
 
 
-def _preset(policy: str, labels: str = "oracle_labels") -> TrainConfig:
-    return TrainConfig(policy=policy, labels=labels if policy in ROUTED_POLICIES else "no_labels")
+RECIPE_EMA_DECAY = 0.999
+RECIPE_POLICY: dict[str, Any] = {
+    "delta_actions": True,
+    "previous_action": True,
+    "noise_temperature": 0.5,
+}
+"""The competence recipe (issue 11), what every preset trains with on top of the bare
+`TrainConfig` and `PolicyConfig`: an EMA of the weights exported (decay `RECIPE_EMA_DECAY`),
+delta actions, the previous action as an extra state input, and sampling from noise of half
+the standard deviation (an inference setting the exported policy keeps). With four flow draws
+per observation (`PolicyConfig.flow_samples`) and temporally ensembled execution
+(`selvla.eval.rollout.TEMPORAL_ENSEMBLE`) it is the competence ablation's `combined_ensemble`,
+chosen on validation seeds: 63.3 % average sub-task success against 40.8 % for the recipe
+before it, +22.5 points [+11.1, +33.6]; measured once on the test seeds afterwards, 53.3 %
+against 33.3 % (results/competence_v4.json, competence_v4_test*.json)."""
+
+
+def _preset(policy: str, labels: str = "oracle_labels", **policy_overrides: Any) -> TrainConfig:
+    return TrainConfig(
+        policy=policy,
+        labels=labels if policy in ROUTED_POLICIES else "no_labels",
+        ema_decay=RECIPE_EMA_DECAY,
+        policy_overrides={**RECIPE_POLICY, **policy_overrides},
+    )
 
 
 TRAIN_PRESETS: dict[str, TrainConfig] = {
@@ -245,16 +267,20 @@ TRAIN_PRESETS: dict[str, TrainConfig] = {
     },
     # The paper's router is a softmax, which cannot express multi-hot labels; DESIGN.md asks
     # for the per-view sigmoid next to it, trained with the same focal loss.
-    "router_wrist_prompt_sigmoid": TrainConfig(
-        policy="router_wrist_prompt", policy_overrides={"router_activation": "sigmoid"}
-    ),
+    "router_wrist_prompt_sigmoid": _preset("router_wrist_prompt", router_activation="sigmoid"),
 }
 """Table I columns (router presets on oracle labels, the simulator's stand-in for the paper's
 human/VLM labels), `channel_concat`, the `privileged` skill ceiling (rgb_only + the hidden
-variable) and the labeling study on the paper's router."""
+variable) and the labeling study on the paper's router; every one with the competence recipe
+(`RECIPE_POLICY`)."""
 
 
 def train_config(name: str, **overrides: Any) -> TrainConfig:
-    """The preset `name` with `overrides` applied; a typo is answered with the closest name."""
+    """The preset `name` with `overrides` applied; a typo is answered with the closest name.
+    `policy_overrides` are merged into the preset's (the recipe's levers stay unless named)."""
     check_name("train preset", name, TRAIN_PRESETS)
-    return TRAIN_PRESETS[name].replace(**overrides) if overrides else TRAIN_PRESETS[name]
+    preset = TRAIN_PRESETS[name]
+    if "policy_overrides" in overrides:
+        merged = {**preset.policy_overrides, **overrides["policy_overrides"]}
+        overrides = {**overrides, "policy_overrides": merged}
+    return preset.replace(**overrides) if overrides else preset
