@@ -125,6 +125,8 @@ def _final_sources(items: list[str], flag: str) -> dict[str, tuple[str, dict[str
             raise InvalidValueError(
                 f"{flag} {item!r}: STEM must name a file under results/ (letters, digits, _, -)"
             )
+        if preset in out:
+            raise InvalidValueError(f"{flag} {item!r}: {preset} is given twice")
         path = project_root() / "results" / f"{stem}.json"
         if not path.is_file():
             raise InvalidValueError(f"{flag} {item!r}: {path} does not exist")

@@ -46,7 +46,7 @@ with λ = 0 (no routing labels)."""
 MAKE = {
     "router_wrist_prompt_no_labels": "selvla train --preset router_wrist_prompt_no_labels "
     "--data runs/competence/data/50_h264-lossless --out runs/explain/router_wrist_prompt_no_labels "
-    "--size cpu --steps 10000 --batch-size 32 --warmup-steps 200 --ema-decay 0 --seed 0",
+    "--size cpu --steps 10000 --batch-size 32 --warmup-steps 200 --seed 0",
 }
 """How to make a default run that is missing (the recipe's: `selvla bench competence`)."""
 

@@ -1,3 +1,5 @@
+import json
+
 import pytest
 
 from selvla.cli import main
@@ -38,6 +40,33 @@ def test_bench_competence_refuses_a_results_name_that_is_not_a_file_stem(capsys)
 def test_bench_competence_final_names_a_bad_source(capsys, item, message):
     assert main(["bench", "competence", "--final", item]) == 2
     assert message in capsys.readouterr().err
+
+
+def test_bench_competence_final_joins_measured_results_into_competence_json(tmp_path, monkeypatch):
+    from selvla.core import bench
+
+    (tmp_path / "benchmarks").symlink_to(bench.project_root() / "benchmarks")
+    (tmp_path / "results").mkdir()
+    rate = {"successes": 3, "trials": 4, "rate": 0.75, "ci95": [0.3, 0.95]}
+    task = {"average": 0.8, "subtasks": {"a": 0.8}, "task_success": rate}
+    summary = {"tasks": {"battery_sorting": task}, "average": 0.8}
+    source = {
+        "reduced": False,
+        "recipe": {"preset": "privileged"},
+        "presets": {"best": summary},
+        "arms": {"best": {"about": "the final recipe"}},
+        "seeds": "validation seeds 300000..300003 per task",
+        "trials_per_task": 4,
+    }
+    (tmp_path / "results" / "competence_p.json").write_text(json.dumps(source))
+    monkeypatch.setattr(bench, "project_root", lambda: tmp_path)
+    item = "privileged=competence_p:best"
+    assert main(["bench", "competence", "--final", item, item]) == 2  # given twice
+    assert main(["bench", "competence", "--final", item]) == 0
+    written = json.loads((tmp_path / "results" / "competence.json").read_text())
+    assert written["presets"]["privileged"] == summary and "_meta" in written
+    assert written["sources"]["validation"]["privileged"]["results"] == "results/competence_p.json"
+    assert "| privileged |" in (tmp_path / "results" / "competence.md").read_text()
 
 
 @pytest.mark.parametrize(

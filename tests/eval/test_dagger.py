@@ -36,7 +36,7 @@ class StillPolicy:
 @pytest.fixture(scope="module")
 def rollout():
     policy = StillPolicy()
-    expert = DaggerExpert(policy, execute_steps=8)
+    expert = DaggerExpert(policy, execute_steps=8, temporal_ensemble=None)  # receding horizon
     try:
         episode = expert("battery_sorting", DAGGER_FIRST_SEED, image_size=16, views=("wrist",))
     finally:
@@ -94,6 +94,17 @@ def test_with_executed_gripper_labels_the_expert_labels_the_arm_only():
     np.testing.assert_array_equal(labels["executed"].action[:, :6], labels["expert"].action[:, :6])
     with pytest.raises(ValueError, match="executed"):
         DaggerExpert(StillPolicy(), gripper_label="policy")
+
+
+def test_by_default_the_policy_is_queried_every_step_as_the_evaluator_does():
+    policy = StillPolicy()
+    expert = DaggerExpert(policy, max_steps=12)
+    assert (expert.execute_steps, expert.temporal_ensemble) == (1, 0.01)
+    try:
+        episode = expert("battery_sorting", DAGGER_FIRST_SEED, image_size=16, views=("wrist",))
+    finally:
+        expert.close()
+    assert len(episode) == 12 and len(policy.batches) == 12
 
 
 def test_dagger_rollouts_take_no_action_noise():

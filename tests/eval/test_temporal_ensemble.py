@@ -143,12 +143,14 @@ def test_eval_cli_passes_the_coefficient(monkeypatch):
     assert seen["temporal_ensemble"] is None and seen["execute_steps"] == 8
 
 
-def test_eval_cli_names_a_bad_coefficient(capsys):
+@pytest.mark.parametrize("text", ["of", "nan", "inf"])
+def test_eval_cli_names_a_bad_coefficient(capsys, text):
     from selvla.eval import cli
 
     with pytest.raises(SystemExit):
-        cli.main(["--run", "r", "--temporal-ensemble", "of"])
-    assert "'of': expected a coefficient m (ACT uses 0.01) or 'off'" in capsys.readouterr().err
+        cli.main(["--run", "r", "--temporal-ensemble", text])
+    message = f"{text!r}: expected a finite coefficient m (ACT uses 0.01) or 'off'"
+    assert message in capsys.readouterr().err
 
 
 def test_pipeline_records_the_coefficient_only_when_set(tmp_path):

@@ -61,11 +61,8 @@ def test_the_old_recipe_undoes_every_lever_that_became_the_default(tmp_path):
     policy = train.policy_config()
     assert train.ema_decay == 0.0 and setup.trains
     assert not policy.delta_actions and not policy.previous_action and policy.flow_samples == 4
-    assert (config.noise_temperature, config.temporal_ensemble, config.execute_steps) == (
-        1.0,
-        None,
-        8,
-    )
+    assert policy.noise_temperature == 1.0  # exported as v4 sampled, not only evaluated so
+    assert (config.temporal_ensemble, config.execute_steps) == (None, 8)
 
 
 def test_the_test_seeds_only_with_test_and_never_retrained(tmp_path):
@@ -206,8 +203,10 @@ def _summary(average):
     return {"tasks": {"battery_sorting": task}, "average": average}
 
 
-def _ablation(arm, average, seeds):
+def _ablation(arm, average, seeds, preset="router_wrist_prompt"):
     return {
+        "reduced": False,
+        "recipe": {"preset": preset},
         "presets": {"recipe": _summary(0.1), arm: _summary(average)},
         "arms": {arm: {"about": "the final recipe"}},
         "seeds": seeds,
@@ -217,11 +216,14 @@ def _ablation(arm, average, seeds):
 
 
 def test_the_final_payload_picks_each_presets_arm_and_says_where_it_came_from():
+    ceiling = _ablation("best", 0.9, "validation seeds 300000..", preset="privileged")
     validation = {
-        "privileged": ("competence_p", _ablation("best", 0.9, "validation seeds 300000.."), "best"),
-        "router_wrist_prompt": ("competence_r", _ablation("best", 0.6, "validation"), "best"),
+        "privileged": ("competence_p", ceiling, "best"),
+        "router_wrist_prompt": ("competence_r", _ablation("best", 0.6, "validation seeds"), "best"),
     }
-    test = {"router_wrist_prompt": ("competence_t", _ablation("best", 0.5, "the test"), "best")}
+    test = {
+        "router_wrist_prompt": ("competence_t", _ablation("best", 0.5, "the test seeds"), "best")
+    }
     payload = competence.final_payload(validation, test)
     assert payload["presets"]["privileged"]["average"] == 0.9
     assert payload["presets"]["router_wrist_prompt"]["tasks"]["battery_sorting"]["average"] == 0.6
@@ -244,4 +246,11 @@ def test_the_final_payload_refuses_an_unknown_preset_or_arm():
     with pytest.raises(InvalidValueError, match="router_wrist_prompt"):
         competence.final_payload({"router_wrist_promt": ("competence_r", payload, "best")}, {})
     with pytest.raises(InvalidValueError, match=r"arm of results/competence_r\.json 'bst'"):
-        competence.final_payload({"privileged": ("competence_r", payload, "bst")}, {})
+        competence.final_payload({"router_wrist_prompt": ("competence_r", payload, "bst")}, {})
+    with pytest.raises(InvalidValueError, match="measured 'router_wrist_prompt', not 'privileged'"):
+        competence.final_payload({"privileged": ("competence_r", payload, "best")}, {})
+    with pytest.raises(InvalidValueError, match="on validation seeds, not on the test seeds"):
+        competence.final_payload({}, {"router_wrist_prompt": ("competence_r", payload, "best")})
+    reduced = {**payload, "reduced": True}
+    with pytest.raises(InvalidValueError, match="REDUCED"):
+        competence.final_payload({"router_wrist_prompt": ("competence_r", reduced, "best")}, {})

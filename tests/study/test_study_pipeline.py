@@ -11,7 +11,7 @@ import pytest
 from selvla.core import strict_json
 from selvla.core.errors import InvalidValueError
 from selvla.data.reader import DatasetReader
-from selvla.eval.dagger import DAGGER_FIRST_SEED
+from selvla.eval.dagger import DAGGER_FIRST_SEED, DaggerExpert
 from selvla.eval.offline import HELDOUT_SEED_START
 from selvla.eval.rollout import VALIDATION_SEED_START
 from selvla.sim.tasks import label_rule_id
@@ -61,6 +61,17 @@ def test_pipelines_share_a_dataset_and_evaluate_on_validation_seeds(tmp_path):
     np.testing.assert_array_equal(
         DatasetReader(shared).column("observation.state", 0), reader.column("observation.state", 0)
     )
+    # A pipeline that would train the run otherwise refuses to evaluate it as its own.
+    other = Pipeline(
+        PipelineConfig(
+            root=tmp_path / "c",
+            train_overrides={**train, "seed": 2},
+            runs_dir=tmp_path / "b" / "runs",
+            **common,
+        )
+    )
+    with pytest.raises(InvalidValueError, match=r"another config .*\(seed: 1 there, 2 here\)"):
+        other.evaluate("rgb_only", "battery_sorting")
 
 
 def test_open_loop_probe_scores_a_preset_on_unseen_layouts(tmp_path):
@@ -119,7 +130,18 @@ def test_a_stage_running_in_another_process_is_refused_then_runs_once(tmp_path):
     assert span["seconds"] == pytest.approx(record["seconds"], abs=1e-6)
 
 
-def test_a_dagger_round_trains_on_the_demonstrations_and_the_labelled_rollouts(tmp_path):
+def test_a_dagger_round_trains_on_the_demonstrations_and_the_labelled_rollouts(
+    tmp_path, monkeypatch
+):
+    from selvla.study import pipeline
+
+    executions = []
+
+    def recording(policy, **execution):  # the rollouts execute chunks as evaluation does
+        executions.append(execution)
+        return DaggerExpert(policy, **execution)
+
+    monkeypatch.setattr(pipeline, "DaggerExpert", recording)
     shared = tmp_path / "shared_data"
     common = dict(tasks=("battery_sorting",), episodes_per_task=1, image_size=32, trials=1)
     common |= dict(presets=("rgb_only",), data_dir=shared, progress=False, max_steps=3)
@@ -142,6 +164,7 @@ def test_a_dagger_round_trains_on_the_demonstrations_and_the_labelled_rollouts(t
     assert base.dagger() == {} and base.train_data == shared
     result = dagger.dagger()
     assert result["rollouts"] == {"episodes": 1, "frames": 3}  # capped at max_steps
+    assert executions[0]["execute_steps"] == 1 and executions[0]["temporal_ensemble"] == 0.01
     assert result["merged"]["episodes"] == 2
     merged = DatasetReader(dagger.train_data)
     assert [e.seed for e in merged.episodes] == [0, DAGGER_FIRST_SEED]

@@ -104,3 +104,11 @@ def test_policy_overrides_are_merged_into_the_presets_not_replacing_them():
     }
     undone = train_config("privileged", policy_overrides={"delta_actions": False})
     assert not undone.policy_config().delta_actions and undone.policy_config().previous_action
+
+
+def test_a_pi0_run_takes_the_preset_without_the_recipe():
+    pi0 = {"size": "pi0", "init_from_pi0": "pi0.safetensors", "tokenizer": "tok"}
+    config = train_config("router_wrist_prompt_sigmoid", **pi0)
+    assert config.ema_decay == 0.0
+    assert config.policy_overrides == {"router_activation": "sigmoid"}
+    assert train_config("router_wrist_prompt", ema_decay=0.99, **pi0).ema_decay == 0.99

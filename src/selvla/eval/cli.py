@@ -2,6 +2,7 @@
 `selvla.eval.remote.evaluate_remote`), print the table."""
 
 import argparse
+import math
 import os
 from typing import Any
 
@@ -10,7 +11,7 @@ from selvla.eval.evaluator import evaluate_run
 from selvla.eval.faults import FAULT_KINDS
 from selvla.eval.protocol import API_KEY_ENV
 from selvla.eval.report import to_markdown
-from selvla.eval.rollout import EVAL_SEED_START, TEMPORAL_ENSEMBLE
+from selvla.eval.rollout import EVAL_SEED_START, EXECUTE_STEPS, TEMPORAL_ENSEMBLE
 
 
 def add_execution_arguments(p: argparse.ArgumentParser) -> None:
@@ -27,9 +28,9 @@ def add_execution_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--execute-steps",
         type=int,
-        default=1,
+        default=EXECUTE_STEPS,
         help="steps between policy queries (with --temporal-ensemble off: actions run per "
-        "chunk, e.g. 8 of 16); default 1",
+        f"chunk, e.g. 8 of 16); default {EXECUTE_STEPS}",
     )
 
 
@@ -37,11 +38,14 @@ def _coefficient(text: str) -> float | None:
     if text == "off":
         return None
     try:
-        return float(text)
+        m = float(text)
     except ValueError:
+        m = math.nan
+    if not math.isfinite(m):
         raise argparse.ArgumentTypeError(
-            f"{text!r}: expected a coefficient m (ACT uses 0.01) or 'off'"
-        ) from None
+            f"{text!r}: expected a finite coefficient m (ACT uses 0.01) or 'off'"
+        )
+    return m
 
 
 def parser() -> argparse.ArgumentParser:

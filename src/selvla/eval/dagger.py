@@ -7,8 +7,8 @@ recovering expert (`selvla.sim.recovering_expert`) reads the world and resumes f
 policy did, so it is the labeller here.
 
 `DaggerExpert` is a collection `Expert` (`selvla.data.collect`): `expert(task, seed, ...)` runs
-one episode on layout `seed` with the policy's actions executed (receding horizon, as the
-evaluator runs it) and returns it as an `Episode` whose actions are the expert's labels. The
+one episode on layout `seed` with the policy's actions executed (chunks executed as the
+evaluator executes them) and returns it as an `Episode` whose actions are the expert's labels. The
 episode's `success` is the policy's; collect such episodes with `CollectPlan(keep_failed=True)`,
 since a failed rollout's labels are the most useful ones.
 
@@ -27,6 +27,7 @@ from selvla.core.episode import Episode
 from selvla.core.errors import InvalidValueError, check_name
 from selvla.core.inference import InferencePolicy
 from selvla.eval.rollout import (
+    EXECUTE_STEPS,
     TEMPORAL_ENSEMBLE,
     check_coefficient,
     chunk_executor,
@@ -64,7 +65,7 @@ class DaggerExpert:
     def __init__(
         self,
         policy: InferencePolicy,
-        execute_steps: int = 1,
+        execute_steps: int = EXECUTE_STEPS,
         max_steps: int | None = None,
         gripper_label: str = "expert",
         temporal_ensemble: float | None = TEMPORAL_ENSEMBLE,

@@ -1,6 +1,6 @@
 """Explain a routed policy in closed loop: where its router looks on the wrist view, step by step.
 
-Owns one episode of a policy in one env (receding horizon, as `selvla eval` executes it) during
+Owns one episode of a policy in one env (its chunks executed as `selvla eval` executes them) during
 which every `every`-th observation is explained: the router's weights, the saliency of each
 routed view's weight over the pixels of the view the router reads (`selvla.model.saliency`),
 the faithfulness check of that map, the simulator's segmentation of the wrist view and the phase
@@ -34,6 +34,7 @@ from selvla.core.errors import InvalidValueError, check_name
 from selvla.eval.attention import PhaseOverlap, region_masks
 from selvla.eval.explain_figure import pick_key_frames, plot_key_frames, write_overlay_video
 from selvla.eval.rollout import (
+    EXECUTE_STEPS,
     TEMPORAL_ENSEMBLE,
     VALIDATION_SEED_START,
     check_coefficient,
@@ -67,7 +68,7 @@ class ExplainConfig:
     stride: int = 4
     ig_steps: int = 32
     every: int = 1
-    execute_steps: int = 1
+    execute_steps: int = EXECUTE_STEPS
     temporal_ensemble: float | None = TEMPORAL_ENSEMBLE
     max_steps: int | None = None
     check_window: int = 0

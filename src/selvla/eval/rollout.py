@@ -55,10 +55,12 @@ VALIDATION_SEED_START = 300_000
 seeds (100000..) nor on the held-out demonstrations of the open-loop probe (200000..)."""
 
 TEMPORAL_ENSEMBLE = 0.01
-"""The default execution: ACT's temporal ensembling with its coefficient m, the policy queried
-every step (`TemporalEnsemble`). Chosen on validation seeds over receding-horizon execution of
-8 of 16 steps: +5.6 points [-4.2, +15.6] of average sub-task success on the routed policy and
-+15.3 [+1.7, +28.9] on the privileged ceiling, at twice the evaluation time (`selvla bench
+EXECUTE_STEPS = 1
+"""The default execution: ACT's temporal ensembling with its coefficient m, the policy
+queried every `EXECUTE_STEPS` steps, i.e. every step (`TemporalEnsemble`). Chosen on
+validation seeds over receding-horizon execution of 8 of 16 steps: +5.6 points [-4.2, +15.6]
+of average sub-task success on the routed policy and +15.3 [+1.7, +28.9] on the privileged
+ceiling, at twice the evaluation time (`selvla bench
 competence`, results/competence_v4.json, competence_privileged_v4.json)."""
 
 
@@ -173,7 +175,7 @@ class RolloutConfig:
     trials: int = 50
     seed_start: int = EVAL_SEED_START
     num_envs: int = 1
-    execute_steps: int = 1
+    execute_steps: int = EXECUTE_STEPS
     max_steps: int | None = None
     image_size: int = 64
     views: tuple[str, ...] = ("wrist", "external", "thermal", "tactile")

@@ -1,8 +1,8 @@
 """The competence ablation: which learner levers make a policy good enough at the tasks for
 perception to decide the study (issue 11).
 
-Every arm is the current recipe with one lever changed (or, named as such, two levers measured
-alone before), trained and evaluated closed-loop on the validation seeds
+Every arm is the current recipe with one lever changed (or, named as such, the previous recipe:
+every lever that won since undone), trained and evaluated closed-loop on the validation seeds
 (`VALIDATION_SEED_START`..), never on the test seeds, and paired trial by trial with the recipe
 (the same layouts), with a bootstrap 95% interval. Arms that differ from the recipe only in how
 the policy is executed (execution steps, temporal ensembling) evaluate the recipe's trained
@@ -11,7 +11,8 @@ recipe's dataset. Every arm is a `Pipeline` under ROOT/arms/<arm>, so the whole 
 resumes by stage, and invocations with disjoint `--arms` can share one root, one per core.
 
 The final recipe is then measured once on the test seeds (`test_arm`): which arm that is, is
-chosen by a person from the validation table, and the results say so.
+chosen by a person from the validation table, and the results say so. `final_payload` joins it,
+per preset (`FINAL_PRESETS`), from the ablations that measured it.
 """
 
 from collections.abc import Callable, Sequence
@@ -22,7 +23,12 @@ from typing import Any
 from selvla.core.errors import InvalidValueError, check_name
 from selvla.eval.paired import paired_difference
 from selvla.eval.report import format_counts, format_rate
-from selvla.eval.rollout import EVAL_SEED_START, TEMPORAL_ENSEMBLE, VALIDATION_SEED_START
+from selvla.eval.rollout import (
+    EVAL_SEED_START,
+    EXECUTE_STEPS,
+    TEMPORAL_ENSEMBLE,
+    VALIDATION_SEED_START,
+)
 from selvla.sim import TASK_NAMES
 from selvla.study.pipeline import Pipeline, PipelineConfig
 from selvla.study.report import preset_summary, trial_scores
@@ -59,7 +65,7 @@ class Recipe:
             "export_every": 2500,
         }
     )
-    execute_steps: int = 1
+    execute_steps: int = EXECUTE_STEPS
     temporal_ensemble: float | None = TEMPORAL_ENSEMBLE
     codec: str = "h264-lossless"
     image_size: int = 64
@@ -157,9 +163,13 @@ ARMS = {
         "previous action, noise temperature 1, receding-horizon execution of 8 of 16 steps",
         train={
             "ema_decay": 0.0,
-            "policy_overrides": {"delta_actions": False, "previous_action": False},
+            "policy_overrides": {
+                "delta_actions": False,
+                "previous_action": False,
+                "noise_temperature": 1.0,
+            },
         },
-        rollout={"noise_temperature": 1.0, **RECEDING_8},
+        rollout=RECEDING_8,
     ),
     "h264": Arm("training frames stored as h264 (the old default), not losslessly", codec="h264"),
     "random_shift": Arm(
@@ -271,11 +281,13 @@ ARMS = {
     ),
 }
 """The levers, each one thing changed from the recipe, except `recipe_v4`, the recipe before
-issue 11's winner became the default (four levers undone at once, to measure what they give
-together again), and the DAgger arms, a round on top of another arm,
+issue 11's winner became the default (five levers undone at once: EMA, delta actions, previous
+action, temperature and execution, to measure what they give together again), and the DAgger
+arms, a round on top of another arm,
 paired with their `control` as well as with the recipe: `dagger_100` trains afresh on
 `demos_100`'s data and rollouts (two 10k-step trainings in a row, ~3.5 h here), and
-`dagger_finetune` fine-tunes the recipe's policy (~1 h after the recipe), beside
+`dagger_finetune` fine-tunes the recipe's policy (~1 h after the recipe with receding-horizon
+rollouts; ensembled ones query the policy every step), beside
 `finetune_2500`, the same fine-tuning without the rollouts. `dagger_finetune_2` is a second
 round on top of `dagger_finetune` (~35 min after it), its rollouts aggregated with the first
 round's; its control, `dagger_finetune`, lacks the round and its 2,500 steps of training."""
@@ -616,15 +628,19 @@ def final_payload(
     payload, the arm in it that is the final recipe)}, on validation and on test seeds. Each
     preset's summary keeps `results/table1.json`'s layout (`presets.<preset>.tasks.<task>`);
     `sources` says which file, arm, seeds and commit each came from."""
-    for preset in (*validation, *test):
-        check_name("preset", preset, FINAL_PRESETS)
+    for parts, seeds in ((validation, "validation seeds"), (test, "the test seeds")):
+        for preset, (stem, payload, arm) in parts.items():
+            _check_final_source(preset, stem, payload, arm, seeds)
+    tasks = {
+        preset: sorted(payload["presets"][arm]["tasks"])
+        for parts in (validation, test)
+        for preset, (_, payload, arm) in parts.items()
+    }
+    if len({tuple(t) for t in tasks.values()}) > 1:
+        raise InvalidValueError(f"the final recipe's sources measured other tasks: {tasks}")
 
     def picked(parts: dict[str, tuple[str, dict[str, Any], str]]) -> dict[str, Any]:
-        out = {}
-        for preset, (stem, payload, arm) in parts.items():
-            check_name(f"arm of results/{stem}.json", arm, payload["presets"])
-            out[preset] = payload["presets"][arm]
-        return out
+        return {preset: payload["presets"][arm] for preset, (_, payload, arm) in parts.items()}
 
     def sources(parts: dict[str, tuple[str, dict[str, Any], str]]) -> dict[str, Any]:
         return {
@@ -644,6 +660,21 @@ def final_payload(
         "test_presets": picked(test),
         "sources": {"validation": sources(validation), "test": sources(test)},
     }
+
+
+def _check_final_source(
+    preset: str, stem: str, payload: dict[str, Any], arm: str, seeds: str
+) -> None:
+    """Refuse a source that is not `preset`'s full-protocol measurement on `seeds`."""
+    check_name("preset", preset, FINAL_PRESETS)
+    check_name(f"arm of results/{stem}.json", arm, payload["presets"])
+    where = f"results/{stem}.json"
+    if payload["recipe"]["preset"] != preset:
+        raise InvalidValueError(f"{where} measured {payload['recipe']['preset']!r}, not {preset!r}")
+    if not payload["seeds"].startswith(seeds):
+        raise InvalidValueError(f"{where} was measured on {payload['seeds']}, not on {seeds}")
+    if payload["reduced"]:
+        raise InvalidValueError(f"{where} is a REDUCED planning run, not the protocol")
 
 
 def final_markdown(payload: dict[str, Any]) -> str:

@@ -40,13 +40,19 @@ from selvla.data.writer import WriterConfig
 from selvla.eval.dagger import DAGGER_FIRST_SEED, DaggerExpert
 from selvla.eval.evaluator import evaluate_run
 from selvla.eval.offline import HELDOUT_SEED_START, action_error_by_phase
-from selvla.eval.rollout import EVAL_SEED_START, TEMPORAL_ENSEMBLE, RolloutConfig
+from selvla.eval.rollout import (
+    EVAL_SEED_START,
+    EXECUTE_STEPS,
+    TEMPORAL_ENSEMBLE,
+    RolloutConfig,
+)
 from selvla.labeling.commands import perturb_source
 from selvla.model import Policy
 from selvla.sim import TASK_NAMES
 from selvla.sim.tasks import label_rule_id
 from selvla.train.checkpoint import latest
-from selvla.train.config import train_config
+from selvla.train.config import TrainConfig, train_config
+from selvla.train.run_folder import saved_config
 from selvla.train.trainer import POLICY_DIR, train
 
 
@@ -105,7 +111,7 @@ class PipelineConfig:
     train_overrides: dict[str, Any] = field(default_factory=dict)
     trials: int = 50
     num_envs: int = 1
-    execute_steps: int = 1
+    execute_steps: int = EXECUTE_STEPS
     temporal_ensemble: float | None = TEMPORAL_ENSEMBLE
     noise_temperature: float | None = None
     record_trials: int = 1
@@ -334,10 +340,10 @@ class Pipeline:
             policy = Policy.from_pretrained(driver).eval()
             expert = DaggerExpert(
                 policy,
-                config.execute_steps,
-                config.max_steps,
-                config.dagger_gripper_label,
-                config.temporal_ensemble,
+                execute_steps=config.execute_steps,
+                max_steps=config.max_steps,
+                gripper_label=config.dagger_gripper_label,
+                temporal_ensemble=config.temporal_ensemble,
             )
             plan = CollectPlan(
                 config.tasks, config.dagger_episodes, DAGGER_FIRST_SEED, keep_failed=True
@@ -378,10 +384,28 @@ class Pipeline:
         runs = self.root / "runs" if self.config.runs_dir is None else Path(self.config.runs_dir)
         return runs / preset
 
+    def train_config(self, preset: str) -> TrainConfig:
+        """What this pipeline trains `preset` with: the preset and `train_overrides`."""
+        return train_config(preset, **self.config.train_overrides)
+
+    def check_run(self, preset: str) -> None:
+        """Refuse a run of `preset` trained with another config than this pipeline's (e.g. an
+        older recipe's run in a shared `runs_dir`): its results would pass for this config's."""
+        run = self.run_dir(preset)
+        saved = saved_config(run, "train it with `selvla train`").to_dict()
+        mine = self.train_config(preset).to_dict()
+        differ = sorted(k for k in mine.keys() | saved.keys() if mine.get(k) != saved.get(k))
+        if differ:
+            shown = "; ".join(f"{k}: {saved.get(k)!r} there, {mine.get(k)!r} here" for k in differ)
+            raise InvalidValueError(
+                f"{run} was trained with another config than this pipeline's ({shown}); "
+                "evaluate it with the settings it was trained with, or choose another folder"
+            )
+
     def train(self, preset: str) -> dict[str, Any]:
         def work() -> dict[str, Any]:
             run = self.run_dir(preset)
-            config = train_config(preset, **self.config.train_overrides)
+            config = self.train_config(preset)
             result = train(
                 config,
                 self.train_data,
@@ -399,6 +423,7 @@ class Pipeline:
         suffix = "" if policy_step is None else f"_step{policy_step}"
 
         def work() -> dict[str, Any]:
+            self.check_run(preset)
             results = evaluate_run(
                 self.run_dir(preset),
                 (task,),

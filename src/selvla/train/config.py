@@ -244,7 +244,8 @@ per observation (`PolicyConfig.flow_samples`) and temporally ensembled execution
 (`selvla.eval.rollout.TEMPORAL_ENSEMBLE`) it is the competence ablation's `combined_ensemble`,
 chosen on validation seeds: 63.3 % average sub-task success against 40.8 % for the recipe
 before it, +22.5 points [+11.1, +33.6]; measured once on the test seeds afterwards, 53.3 %
-against 33.3 % (results/competence_v4.json, competence_v4_test*.json)."""
+against 33.3 % (results/competence_combined_ensemble.json, competence_v4_test*.json). The
+privileged ceiling and static fusion with it: results/competence.json."""
 
 
 def _preset(policy: str, labels: str = "oracle_labels", **policy_overrides: Any) -> TrainConfig:
@@ -277,9 +278,16 @@ variable) and the labeling study on the paper's router; every one with the compe
 
 def train_config(name: str, **overrides: Any) -> TrainConfig:
     """The preset `name` with `overrides` applied; a typo is answered with the closest name.
-    `policy_overrides` are merged into the preset's (the recipe's levers stay unless named)."""
+    `policy_overrides` are merged into the preset's (the recipe's levers stay unless named).
+
+    With `init_from_pi0` the preset comes without the recipe: the routed pi0 applies none of
+    `RECIPE_POLICY`'s levers, and an EMA of its 3.3B weights would be a second fp32 copy of
+    them (pass `ema_decay` to have one)."""
     check_name("train preset", name, TRAIN_PRESETS)
     preset = TRAIN_PRESETS[name]
+    if overrides.get("init_from_pi0") is not None:
+        bare = {k: v for k, v in preset.policy_overrides.items() if k not in RECIPE_POLICY}
+        preset = preset.replace(ema_decay=0.0, policy_overrides=bare)
     if "policy_overrides" in overrides:
         merged = {**preset.policy_overrides, **overrides["policy_overrides"]}
         overrides = {**overrides, "policy_overrides": merged}
