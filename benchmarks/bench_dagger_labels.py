@@ -33,6 +33,7 @@ from selvla.data.label_stats import dataset_label_statistics, episode_label_stat
 from selvla.data.reader import DatasetReader
 from selvla.eval.dagger import DAGGER_FIRST_SEED, DaggerExpert
 from selvla.eval.offline import action_error_by_phase, select_metrics
+from selvla.eval.rollout import TEMPORAL_ENSEMBLE
 from selvla.model.policy import Policy, load_policy
 from selvla.sim import TASK_NAMES
 
@@ -126,7 +127,9 @@ def main(argv: list[str]) -> int:
     payload = {
         "what": "how action labels move against states, per label source and task "
         f"(selvla.data.label_stats); dagger_now: {args.rollouts} rollouts per task of "
-        f"{args.policy} from layout {DAGGER_FIRST_SEED}, labelled by the recovering expert",
+        f"{args.policy} from layout {DAGGER_FIRST_SEED}, labelled by the recovering expert, "
+        f"its chunks executed as `selvla eval` does by default (temporal ensembling, m "
+        f"{TEMPORAL_ENSEMBLE}; receding horizon, 8 of 16, before 2026-12-18)",
         "data": {name: str(folder) for name, folder in data.items()},
         "sources": sources,
     }
