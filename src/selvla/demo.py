@@ -33,11 +33,12 @@ DEFAULTS = {
     "preset": "router_wrist_prompt",
 }
 """The competence recipe's data and batch (`selvla.study.competence.Recipe`: 50 demonstrations
-per task, batch 32) with fewer steps. Measured from a fresh clone on 2 CPU cores with four flow
-draws per observation: 36 min 47 s in all, 26.7 % average sub-task success (results/demo.json),
-over the 25-minute aim. The recipe's success-vs-steps curve on validation seeds (one flow draw,
-results/competence_v1.md) is what the steps buy: 5.3 % at 2,500, 21.4 % at 5,000, 27.8 % at
-7,500."""
+per task, batch 32) with fewer steps; the presets bring the recipe's levers and evaluation its
+temporally ensembled execution. Measured from a fresh clone at 798cd55 with one thread, beside
+other jobs throughout: 42 min 16 s in all, 33.3 % average sub-task success (results/demo.json),
+below the 40 % and over the 25-minute aims (an idle machine was not measured). The previous
+recipe's success-vs-steps curve on validation seeds (one flow draw, results/competence_v1.md)
+is what the steps bought there: 5.3 % at 2,500, 21.4 % at 5,000, 27.8 % at 7,500."""
 
 
 def parser() -> argparse.ArgumentParser:
