@@ -164,3 +164,17 @@ def test_pipeline_records_the_coefficient_only_when_set(tmp_path):
     assert {k: v for k, v in on.items() if k != "temporal_ensemble"} == Pipeline(off)._describe()
     with pytest.raises(InvalidValueError, match="temporal_ensemble=nan"):
         PipelineConfig(presets=(), temporal_ensemble=math.nan, **common)
+
+
+def test_eval_cli_evaluates_an_exported_policy_beside_the_final_ones_results(monkeypatch):
+    from selvla.eval import cli
+
+    seen = {}
+    monkeypatch.setattr(cli, "evaluate_run", lambda *a, **kw: seen.update(kw) or {})
+    monkeypatch.setattr(cli, "to_markdown", lambda *a, **kw: "")
+    cli.main(["--run", "r", "--policy-step", "5000"])
+    assert seen["policy_step"] == 5000 and seen["out_dir"] == "r/eval/step_005000"
+    cli.main(["--run", "r"])
+    assert seen["policy_step"] is None and seen["out_dir"] is None
+    with pytest.raises(InvalidValueError, match="--policy-step choose a local policy"):
+        cli.main(["--server", "ws://127.0.0.1:9", "--out", "o", "--policy-step", "5000"])

@@ -68,6 +68,12 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--seed-start", type=int, default=EVAL_SEED_START)
     p.add_argument("--videos", type=int, default=2, help="trials per task recorded as video")
     p.add_argument("--timelines", type=int, default=4, help="trials per task in the timeline")
+    p.add_argument(
+        "--policy-step",
+        type=int,
+        help="evaluate the policy the run exported at this step (`export_every`; default: "
+        "the final policy), into RUN/eval/step_NNNNNN unless --out says otherwise",
+    )
     p.add_argument("--out", help="output folder (default RUN/eval)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--no-progress", action="store_true")
@@ -107,7 +113,8 @@ def main(argv: list[str]) -> int:
     results = evaluate_run(
         args.run,
         args.task,
-        out_dir=args.out,
+        out_dir=args.out or _step_out(args.run, args.policy_step),
+        policy_step=args.policy_step,
         progress=not args.no_progress,
         device=args.device,
         noise_temperature=args.noise_temperature,
@@ -117,13 +124,18 @@ def main(argv: list[str]) -> int:
     return 0
 
 
+def _step_out(run: str, policy_step: int | None) -> str | None:
+    """An exported policy's default output folder, beside the final policy's (RUN/eval)."""
+    return None if policy_step is None else f"{run}/eval/step_{policy_step:06d}"
+
+
 def _main_remote(args: argparse.Namespace) -> int:
     from selvla.eval.remote import evaluate_remote
 
-    if args.noise_temperature is not None:
+    if args.noise_temperature is not None or args.policy_step is not None:
         raise InvalidValueError(
-            "--noise-temperature is a setting of a local policy; with --server the served "
-            "policy samples with its own"
+            "--noise-temperature and --policy-step choose a local policy; with --server the "
+            "served policy is evaluated as it is served"
         )
     if args.out is None and args.run is None:
         raise InvalidValueError("--server needs --out (or --run, whose eval folder is used)")
