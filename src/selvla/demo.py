@@ -27,18 +27,18 @@ from selvla.study.pipeline import Pipeline, PipelineConfig
 
 DEFAULTS = {
     "episodes": 50,
-    "steps": 6000,
+    "steps": 3500,
     "batch_size": 32,
     "trials": 10,
     "preset": "router_wrist_prompt",
 }
 """The competence recipe's data and batch (`selvla.study.competence.Recipe`: 50 demonstrations
 per task, batch 32) with fewer steps; the presets bring the recipe's levers and evaluation its
-temporally ensembled execution. Measured from a fresh clone at 798cd55 with one thread, beside
-other jobs throughout: 42 min 16 s in all, 33.3 % average sub-task success (results/demo.json),
-below the 40 % and over the 25-minute aims (an idle machine was not measured). The previous
-recipe's success-vs-steps curve on validation seeds (one flow draw, results/competence_v1.md)
-is what the steps bought there: 5.3 % at 2,500, 21.4 % at 5,000, 27.8 % at 7,500."""
+temporally ensembled execution. The steps are the 25-minute budget's: the recipe's exported
+policies on validation seeds scored 32.5 % at 2,500 and 59.4 % at 5,000 steps of its
+10,000-step run (`selvla eval --policy-step`, README), and about 3,500 steps fit the budget
+beside collection (~7.5 min) and ensembled evaluation (~3.5 min). At 6,000 steps, under load
+(fresh clone at 798cd55, one thread): 42 min 16 s in all, 33.3 % (ten test seeds per task)."""
 
 
 def parser() -> argparse.ArgumentParser:
