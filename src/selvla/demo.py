@@ -37,8 +37,10 @@ per task, batch 32) with fewer steps; the presets bring the recipe's levers and 
 temporally ensembled execution. The steps are the 25-minute budget's: the recipe's exported
 policies on validation seeds scored 32.5 % at 2,500 and 59.4 % at 5,000 steps of its
 10,000-step run (`selvla eval --policy-step`, README), and about 3,500 steps fit the budget
-beside collection (~7.5 min) and ensembled evaluation (~3.5 min). At 6,000 steps, under load
-(fresh clone at 798cd55, one thread): 42 min 16 s in all, 33.3 % (ten test seeds per task)."""
+beside collection and ensembled evaluation. Measured from a fresh clone at 77922d0 (beside one
+evaluation for its first 7 minutes): 19 min 32 s in all, 33.9 % average sub-task success on
+ten test seeds per task (results/demo.json), within the 25-minute aim and below the 40 % one.
+At 6,000 steps (798cd55, one thread, under load): 42 min 16 s, 33.3 %."""
 
 
 def parser() -> argparse.ArgumentParser:
