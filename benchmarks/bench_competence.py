@@ -94,20 +94,19 @@ def main(argv: list[str]) -> int:
     name = "competence_ablation"
     name += "" if args.preset == competence.Recipe.preset else f"_{args.preset}"
     name = args.results or name + ("_test" if test else "")
-    write_results(name, payload)
-    markdown = competence.competence_markdown(payload)
-    atomic.write_text(project_root() / "results" / f"{name}.md", markdown)
-    print(markdown, file=sys.stderr)
-    return 0
+    return write_table(name, payload, competence.competence_markdown(payload))
 
 
 def join_final(args: argparse.Namespace) -> int:
     """`--final` / `--final-test`: results/competence.{json,md} from measured ablations."""
     parts = [_final_sources(args.final, "--final"), _final_sources(args.final_test, "--final-test")]
     payload = competence.final_payload(*parts)
-    name = args.results or "competence"
+    return write_table(args.results or "competence", payload, competence.final_markdown(payload))
+
+
+def write_table(name: str, payload: dict[str, Any], markdown: str) -> int:
+    """results/NAME.json (with provenance) and results/NAME.md; the table on stderr."""
     write_results(name, payload)
-    markdown = competence.final_markdown(payload)
     atomic.write_text(project_root() / "results" / f"{name}.md", markdown)
     print(markdown, file=sys.stderr)
     return 0

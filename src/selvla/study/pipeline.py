@@ -52,7 +52,7 @@ from selvla.sim import TASK_NAMES
 from selvla.sim.tasks import label_rule_id
 from selvla.train.checkpoint import latest
 from selvla.train.config import TrainConfig, train_config
-from selvla.train.run_folder import saved_config
+from selvla.train.run_folder import config_differences, saved_config
 from selvla.train.trainer import POLICY_DIR, train
 
 
@@ -392,11 +392,12 @@ class Pipeline:
         """Refuse a run of `preset` trained with another config than this pipeline's (e.g. an
         older recipe's run in a shared `runs_dir`): its results would pass for this config's."""
         run = self.run_dir(preset)
-        saved = saved_config(run, "train it with `selvla train`").to_dict()
-        mine = self.train_config(preset).to_dict()
-        differ = sorted(k for k in mine.keys() | saved.keys() if mine.get(k) != saved.get(k))
+        saved = saved_config(run, "train it with `selvla train`")
+        mine = self.train_config(preset)
+        differ = config_differences(saved, mine)
         if differ:
-            shown = "; ".join(f"{k}: {saved.get(k)!r} there, {mine.get(k)!r} here" for k in differ)
+            there, here = saved.to_dict(), mine.to_dict()
+            shown = "; ".join(f"{k}: {there[k]!r} there, {here[k]!r} here" for k in differ)
             raise InvalidValueError(
                 f"{run} was trained with another config than this pipeline's ({shown}); "
                 "evaluate it with the settings it was trained with, or choose another folder"

@@ -74,6 +74,12 @@ def resolve_config(
     return saved.replace(**overrides)
 
 
+def config_differences(saved: TrainConfig, config: TrainConfig) -> list[str]:
+    """The fields in which `config` differs from `saved`, in field order; [] when equal."""
+    theirs = saved.to_dict()
+    return [k for k, v in config.to_dict().items() if theirs[k] != v]
+
+
 def check_run_folder(config: TrainConfig, run_dir: Path, *, resume: bool) -> Path | None:
     """Refuse a run that would overwrite or misread `run_dir`; return the checkpoint to resume.
 
@@ -90,9 +96,8 @@ def check_run_folder(config: TrainConfig, run_dir: Path, *, resume: bool) -> Pat
         return None
     saved = saved_config(run_dir, "--resume: nothing to resume")
     # Only the length of a run may change on resume; anything else would not be a resume.
-    if saved.replace(steps=config.steps) != config:
-        saved_fields = saved.to_dict()
-        diff = [k for k, v in config.to_dict().items() if k != "steps" and saved_fields[k] != v]
+    diff = config_differences(saved.replace(steps=config.steps), config)
+    if diff:
         raise InvalidValueError(f"--resume: config differs from the saved run in {diff}")
     latest = checkpoint.latest(run_dir)
     if latest is not None:
