@@ -19,7 +19,12 @@ from pathlib import Path
 from typing import Any
 
 from selvla.core import atomic
-from selvla.core.bench import project_root, results_stem_error, write_results
+from selvla.core.bench import (
+    parse_named_paths,
+    project_root,
+    results_stem_error,
+    write_results,
+)
 from selvla.core.errors import InvalidValueError
 from selvla.study import competence
 
@@ -48,6 +53,14 @@ def parser() -> argparse.ArgumentParser:
         help="results file name under results/ (default: competence_ablation, "
         "competence_ablation_<preset> for another preset, with _test for --test-arm; "
         "competence with --final)",
+    )
+    p.add_argument(
+        "--final-evals",
+        nargs="+",
+        default=[],
+        metavar="PRESET=DIR",
+        help="with --final: the folder of each preset's validation evaluation "
+        "(ROOT/arms/ARM/eval/PRESET, <task>/results.json in it), for the paired differences",
     )
     for flag, seeds in (("--final", "validation"), ("--final-test", "test")):
         p.add_argument(
@@ -100,7 +113,11 @@ def main(argv: list[str]) -> int:
 def join_final(args: argparse.Namespace) -> int:
     """`--final` / `--final-test`: results/competence.{json,md} from measured ablations."""
     parts = [_final_sources(args.final, "--final"), _final_sources(args.final_test, "--final-test")]
-    payload = competence.final_payload(*parts)
+    try:
+        evals = parse_named_paths(args.final_evals, "--final-evals")
+    except ValueError as error:
+        parser().error(str(error))
+    payload = competence.final_payload(*parts, evals)
     return write_table(args.results or "competence", payload, competence.final_markdown(payload))
 
 

@@ -1,6 +1,7 @@
 """The competence ablation at toy scale: arms share what they can, are paired with the recipe
 on validation seeds, and the test seeds are only touched by `test=True`."""
 
+import json
 from dataclasses import replace
 from pathlib import Path
 
@@ -254,3 +255,33 @@ def test_the_final_payload_refuses_an_unknown_preset_or_arm():
     reduced = {**payload, "reduced": True}
     with pytest.raises(InvalidValueError, match="REDUCED"):
         competence.final_payload({"router_wrist_prompt": ("competence_r", reduced, "best")}, {})
+
+
+def test_the_final_payload_pairs_the_presets_by_seed_from_their_evaluations(tmp_path):
+    def evaluated(preset, done):
+        folder = tmp_path / preset / "battery_sorting"
+        folder.mkdir(parents=True)
+        episodes = [
+            {"seed": seed, "subtask_success": {"a": bool(d), "b": False}}
+            for seed, d in enumerate(done)
+        ]
+        results = {"tasks": {"battery_sorting": {"episodes": episodes}}}
+        (folder / "results.json").write_text(json.dumps(results))
+        return tmp_path / preset
+
+    ceiling = _ablation("best", 0.9, "validation seeds", preset="privileged")
+    validation = {
+        "privileged": ("competence_p", ceiling, "best"),
+        "router_wrist_prompt": ("competence_r", _ablation("best", 0.6, "validation seeds"), "best"),
+    }
+    evals = {
+        "router_wrist_prompt": evaluated("router_wrist_prompt", [1, 0]),
+        "privileged": evaluated("privileged", [1, 1]),
+    }
+    payload = competence.final_payload(validation, {}, evals)
+    (pair,) = payload["paired"]
+    assert pair == "privileged minus router_wrist_prompt"  # FINAL_PRESETS order
+    assert payload["paired"][pair]["mean"] == pytest.approx(0.25)  # (0 + 0.5) / 2
+    assert "- privileged minus router_wrist_prompt" in competence.final_markdown(payload)
+    with pytest.raises(InvalidValueError, match="preset with a validation source"):
+        competence.final_payload(validation, {}, {"static_multimodal": tmp_path})

@@ -31,7 +31,7 @@ from selvla.eval.rollout import (
 )
 from selvla.sim import TASK_NAMES
 from selvla.study.pipeline import Pipeline, PipelineConfig
-from selvla.study.report import preset_summary, trial_scores
+from selvla.study.report import eval_scores, preset_summary, trial_scores
 from selvla.train.trainer import POLICY_DIR
 
 
@@ -622,12 +622,16 @@ FINAL_PRESETS = ("privileged", "static_multimodal", "router_wrist_prompt")
 def final_payload(
     validation: dict[str, tuple[str, dict[str, Any], str]],
     test: dict[str, tuple[str, dict[str, Any], str]],
+    evals: dict[str, Path] | None = None,
 ) -> dict[str, Any]:
     """`results/competence.json`: the final recipe's results per preset, joined from the
     ablations that measured it. `validation` / `test`: {preset: (results stem, that file's
     payload, the arm in it that is the final recipe)}, on validation and on test seeds. Each
     preset's summary keeps `results/table1.json`'s layout (`presets.<preset>.tasks.<task>`);
-    `sources` says which file, arm, seeds and commit each came from."""
+    `sources` says which file, arm, seeds and commit each came from. `evals`: {preset: the
+    folder of its validation evaluation, `<task>/results.json` in it}; then `paired` holds
+    every preset minus each later one in `FINAL_PRESETS`, paired by seed, with a bootstrap
+    95% interval."""
     for parts, seeds in ((validation, "validation seeds"), (test, "the test seeds")):
         for preset, (stem, payload, arm) in parts.items():
             _check_final_source(preset, stem, payload, arm, seeds)
@@ -655,10 +659,22 @@ def final_payload(
             for preset, (stem, payload, arm) in parts.items()
         }
 
+    scores = {
+        check_name("preset with a validation source", preset, validation): eval_scores(
+            {task: Path(folder) / task for task in tasks[preset]}
+        )
+        for preset, folder in (evals or {}).items()
+    }
+    ordered = [preset for preset in FINAL_PRESETS if preset in scores]
     return {
         "presets": picked(validation),
         "test_presets": picked(test),
         "sources": {"validation": sources(validation), "test": sources(test)},
+        "paired": {
+            f"{a} minus {b}": paired_difference(scores[a], scores[b])
+            for i, a in enumerate(ordered)
+            for b in ordered[i + 1 :]
+        },
     }
 
 
@@ -706,4 +722,6 @@ def final_markdown(payload: dict[str, Any]) -> str:
                 + f" | {100 * summary['average']:.1f}% |"
             )
         lines.append("")
+    for pair, delta in payload["paired"].items():
+        lines.append(f"- {pair}, validation seeds, paired by seed: {_points(delta)} points.")
     return "\n".join(lines)
