@@ -7,7 +7,7 @@ from eval_fakes import SPEC, FakeEnv, FakePolicy
 from selvla.core.constants import PHASES
 from selvla.core.errors import InvalidValueError
 from selvla.eval.evaluator import Evaluator
-from selvla.eval.report import summarize, summarize_task, to_markdown
+from selvla.eval.report import grasps, summarize, summarize_task, to_markdown
 from selvla.eval.rollout import RolloutConfig, TrialResult
 from selvla.eval.wilson import wilson_interval
 
@@ -132,3 +132,33 @@ def test_failed_episodes_are_counted_by_the_phase_they_ended_in():
 def test_bad_rollout_values_are_named():
     with pytest.raises(InvalidValueError, match="trials=0"):
         RolloutConfig(trials=0)
+
+
+def test_grasps_count_closes_in_the_grasping_phase_and_whether_they_held():
+    def ep(success, steps):
+        """`steps`: (phase, gripper closed, gripping) per step."""
+        empty = np.zeros((len(steps), 3), np.float32)
+        phase = np.array([PHASES.index(p) for p, _, _ in steps], np.int64)
+        return TrialResult(
+            0, {"a": success}, len(steps), empty, empty, phase,
+            gripper_closed=np.array([c for _, c, _ in steps], bool),
+            gripping=np.array([g for _, _, g in steps], bool),
+        )  # fmt: skip
+
+    missed_then_held = ep(False, [
+        ("adjusting", False, False),
+        ("grasping", True, False), ("lifting", True, False),  # closed on nothing
+        ("releasing", False, False),
+        ("grasping", True, False), ("lifting", True, True),  # held from its second step
+        ("transporting", True, True),
+    ])  # fmt: skip
+    press = ep(True, [("lifting", False, False), ("transporting", True, False)])  # not a grasp
+    assert grasps(missed_then_held) == [False, True] and grasps(press) == []
+    summary = summarize_task("t", ("a",), [missed_then_held, press])
+    assert summary["grasps"] == {
+        "attempts": 2, "missed": 1, "episodes_with_a_miss": 1,
+        "failed_episodes": 1, "failed_with_a_miss": 1,
+    }  # fmt: skip
+    assert "| t | 1 / 2 | 1 / 1 |" in to_markdown(summarize({"t": summary}))
+    no_gripper = summarize_task("t", ("a",), [ep(True, [])])
+    assert no_gripper["grasps"] is None

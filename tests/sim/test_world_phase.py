@@ -5,6 +5,8 @@ import numpy as np
 import pytest
 
 from selvla.core.constants import (
+    INFO_GRIPPER_CLOSED,
+    INFO_GRIPPING,
     INFO_STAGE_INDEX,
     INFO_WORLD_ORACLE_CAMERAS,
     INFO_WORLD_PHASE,
@@ -71,3 +73,18 @@ def test_a_policy_that_never_holds_still_still_moves_through_the_phases():
     transporting rule of the decision map: labels 0.876, stages 0.806)."""
     noisy = world_phase_agreement("battery_sorting", seeds=0, noise_seeds=1)["joint_noise_0.05"]
     assert noisy["oracle_labels"] >= 0.85 and noisy["stage"] >= 0.7
+
+
+def test_info_tells_a_grasp_that_holds_from_one_on_nothing(env):
+    """The expert's grasps hold; a gripper closed where the arm starts grips nothing."""
+    _, info = env.reset(seed=3)
+    assert not info[INFO_GRIPPER_CLOSED] and not info[INFO_GRIPPING]
+    held = False
+    for _ in range(120):
+        _, _, _, _, info = env.step(env.expert_action())
+        held = held or (info[INFO_GRIPPER_CLOSED] and info[INFO_GRIPPING])
+    assert held
+    env.reset(seed=3)
+    for _ in range(10):
+        _, _, _, _, info = env.step(_hold(env, 1.0))
+    assert info[INFO_GRIPPER_CLOSED] and not info[INFO_GRIPPING]

@@ -99,6 +99,9 @@ def test_a_tiny_ablation_pairs_every_arm_with_the_recipe(tmp_path):
     assert task["task_success"]["successes"] == 0
     assert sum(task["failed_in"].values()) == task["trials"]
     assert "Where the failed episodes ended" in text
+    # ... and its grasps are counted (the env reports its gripper).
+    assert task["grasps"]["failed_episodes"] == task["trials"]
+    assert "Why they failed: failed episodes with a grasp" in text
 
 
 def test_the_recipe_and_the_training_length_arm_draw_success_vs_steps_curves(tmp_path):

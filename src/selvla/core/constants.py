@@ -113,6 +113,13 @@ INFO_WORLD_ORACLE_CAMERAS = "world_oracle_cameras"
 """Info key of the oracle camera labels of `INFO_WORLD_PHASE`: float32[K-1] in `ROUTED_VIEWS`
 order."""
 
+INFO_GRIPPER_CLOSED = "gripper_closed"
+"""Info key of the step's binary gripper command (bool): closed."""
+
+INFO_GRIPPING = "gripping"
+"""Info key (bool): both fingers touch an object the task's workflow grasps (`Task.gripping`).
+With `INFO_GRIPPER_CLOSED` it tells a grasp that holds from one that closed on nothing."""
+
 ENV_IDS = {
     "battery_sorting": "selvla/BatterySorting-v0",
     "wire_selection": "selvla/WireSelection-v0",

@@ -67,6 +67,48 @@ def failed_in(subtasks: tuple[str, ...], episodes: list[TrialResult]) -> dict[st
     return dict(sorted(counts.items(), key=lambda item: -item[1]))
 
 
+GRASPING = PHASES.index("grasping")
+
+
+def grasps(episode: TrialResult) -> list[bool]:
+    """One entry per grasp the episode attempted, True where it held something.
+
+    A grasp is a run of closed gripper steps that begins in the `grasping` phase (read from the
+    world, which enters it when the gripper closes where the workflow grasps; the valve task's
+    closed-gripper press is not a grasp); it held if at some step of the run both fingers
+    touched an object the task grasps. Empty for an env that does not report its gripper.
+    """
+    closed, gripping = episode.gripper_closed, episode.gripping
+    held: list[bool] = []
+    in_grasp = False
+    for t, is_closed in enumerate(closed):
+        if is_closed and (t == 0 or not closed[t - 1]):
+            in_grasp = bool(episode.phase[t] == GRASPING)
+            if in_grasp:
+                held.append(False)
+        in_grasp = in_grasp and bool(is_closed)
+        if in_grasp and gripping[t]:
+            held[-1] = True
+    return held
+
+
+def grasp_summary(subtasks: tuple[str, ...], episodes: list[TrialResult]) -> dict[str, int] | None:
+    """How many grasps the episodes attempted and missed (`grasps`), and how many of the failed
+    episodes (a sub-task missed) missed one: why they failed, where `failed_in` says how far
+    they got. None if no episode reports its gripper."""
+    if not any(len(e.gripping) for e in episodes):
+        return None
+    held = [grasps(e) for e in episodes]
+    failed = [not _all_done(e, subtasks) for e in episodes]
+    return {
+        "attempts": sum(len(h) for h in held),
+        "missed": sum(h.count(False) for h in held),
+        "episodes_with_a_miss": sum(False in h for h in held),
+        "failed_episodes": sum(failed),
+        "failed_with_a_miss": sum(f and False in h for f, h in zip(failed, held, strict=True)),
+    }
+
+
 def summarize_task(
     task: str, subtasks: tuple[str, ...], episodes: list[TrialResult]
 ) -> dict[str, Any]:
@@ -106,6 +148,7 @@ def summarize_task(
         "mean_steps": float(np.mean([e.steps for e in episodes])) if episodes else 0.0,
         "router": router_agreement(episodes),
         "failed_in": failed_in(subtasks, episodes),
+        "grasps": grasp_summary(subtasks, episodes),
         "episodes": [
             {
                 "seed": e.seed,
@@ -169,4 +212,16 @@ def to_markdown(results: dict[str, Any], title: str = "Closed-loop evaluation") 
         lines += ["", "| task | the phase each failed episode ended in |", "|---|---|"]
         for task, counts in failed.items():
             lines.append(f"| {task} | {format_counts(counts)} |")
+    grasped = {t: s["grasps"] for t, s in results["tasks"].items() if s.get("grasps")}
+    if grasped:
+        lines += [
+            "",
+            "| task | grasps missed / attempted | failed episodes with a missed grasp |",
+            "|---|---|---|",
+        ]
+        for task, g in grasped.items():
+            lines.append(
+                f"| {task} | {g['missed']} / {g['attempts']} | "
+                f"{g['failed_with_a_miss']} / {g['failed_episodes']} |"
+            )
     return "\n".join(lines) + "\n"

@@ -26,6 +26,8 @@ from selvla.core.constants import (
     ACTION_DIM,
     ENV_OBS_AGENT_POS,
     ENV_OBS_PIXELS,
+    INFO_GRIPPER_CLOSED,
+    INFO_GRIPPING,
     INFO_HIDDEN_VALUE,
     INFO_ORACLE_CAMERAS,
     INFO_PHASE_INDEX,
@@ -232,6 +234,10 @@ class TrialResult:
     frames: list[dict[str, np.ndarray]] = field(default_factory=list)
     watchdog_flags: dict[str, int] = field(default_factory=dict)
     """Per view, how many of the trial's policy queries the sensor watchdog masked it in."""
+    gripper_closed: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    """bool[T]: the step's gripper command was closed; empty from an env that does not say."""
+    gripping: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    """bool[T]: after the step, both fingers touched an object the task grasps (same caveat)."""
 
 
 @dataclass
@@ -249,6 +255,8 @@ class _Trial:
     logged_weights: list[np.ndarray] = field(default_factory=list)
     logged_oracle: list[np.ndarray] = field(default_factory=list)
     logged_phase: list[int] = field(default_factory=list)
+    logged_closed: list[bool] = field(default_factory=list)
+    logged_gripping: list[bool] = field(default_factory=list)
     frames: list[dict[str, np.ndarray]] = field(default_factory=list)
     watchdog_flags: dict[str, int] = field(default_factory=dict)
 
@@ -288,6 +296,9 @@ class _Trial:
         )
         self.logged_oracle.append(np.asarray(info[oracle_key][row], dtype=np.float32))
         self.logged_phase.append(int(info[phase_key][row]))
+        if INFO_GRIPPING in info:
+            self.logged_closed.append(bool(info[INFO_GRIPPER_CLOSED][row]))
+            self.logged_gripping.append(bool(info[INFO_GRIPPING][row]))
         if self.filmed:
             self.frames.append({v: obs[ENV_OBS_PIXELS][v][row].copy() for v in views})
 
@@ -303,6 +314,8 @@ class _Trial:
             phase=np.array(self.logged_phase, dtype=np.int64),
             frames=self.frames,
             watchdog_flags=dict(self.watchdog_flags),
+            gripper_closed=np.array(self.logged_closed, dtype=bool),
+            gripping=np.array(self.logged_gripping, dtype=bool),
         )
 
 

@@ -32,6 +32,8 @@ from selvla.core.constants import (
     ENV_OBS_AGENT_POS,
     ENV_OBS_PIXELS,
     FPS,
+    INFO_GRIPPER_CLOSED,
+    INFO_GRIPPING,
     INFO_HIDDEN_VALUE,
     INFO_IS_SUCCESS,
     INFO_ORACLE_CAMERAS,
@@ -313,6 +315,9 @@ class WorkCellEnv(gym.Env):
             INFO_WORLD_ORACLE_CAMERAS: self.task_spec.oracle_labels(world),
             INFO_SUBTASK_SUCCESS: dict(success),
             INFO_IS_SUCCESS: all(success.values()),
+            # Whether a close holds something (`selvla.eval.report.grasps`).
+            INFO_GRIPPER_CLOSED: self._gripper_command > 0.5,
+            INFO_GRIPPING: self.task.gripping(self.model, self.data),
             # Privileged, for the skill ceiling's input only (`OBS_PRIVILEGED`).
             INFO_HIDDEN_VALUE: int(self.task.hidden_value),
         }

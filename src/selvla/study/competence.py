@@ -558,6 +558,7 @@ def competence_markdown(payload: dict[str, Any]) -> str:
         )
     lines.append("")
     lines += _failed_in_table(presets, tasks)
+    lines += _grasps_table(presets, tasks)
     for name, delta in payload.get("paired_vs_control", {}).items():
         lines.append(
             f"- {name} minus its control {delta['control']}, paired by seed: "
@@ -595,6 +596,29 @@ def _failed_in_table(presets: dict[str, Any], tasks: list[str]) -> list[str]:
     ]
     for name, summary in presets.items():
         cells = [format_counts(summary["tasks"][t]["failed_in"]) or "—" for t in tasks]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return [*lines, ""]
+
+
+def _grasps_table(presets: dict[str, Any], tasks: list[str]) -> list[str]:
+    """Per arm and task, the failed episodes that missed a grasp and the grasps missed
+    (`selvla.eval.report.grasp_summary`); empty for results made before it was recorded."""
+    if not all(summary["tasks"][t].get("grasps") for summary in presets.values() for t in tasks):
+        return []
+    lines = [
+        "Why they failed: failed episodes with a grasp that closed on nothing, of all failed "
+        "episodes (and grasps missed of grasps attempted):",
+        "",
+        "| arm | " + " | ".join(tasks) + " |",
+        "|---|" + "---|" * len(tasks),
+    ]
+    for name, summary in presets.items():
+        cells = []
+        for t in tasks:
+            g = summary["tasks"][t]["grasps"]
+            cells.append(
+                f"{g['failed_with_a_miss']}/{g['failed_episodes']} ({g['missed']}/{g['attempts']})"
+            )
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return [*lines, ""]
 

@@ -195,6 +195,10 @@ class Task:
     def after_step(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         """Update per-step bookkeeping (e.g. how long a button has been held)."""
 
+    def gripping(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
+        """Whether both fingers touch one of the objects the workflow grasps (`gripped`)."""
+        raise NotImplementedError
+
     def plan(self) -> list[Stage]:
         """The expert's stages, in order; goals read the state lazily when a stage starts."""
         raise NotImplementedError

@@ -20,6 +20,7 @@ from selvla.sim.tasks.base import (
     draw_hidden,
     finger_geoms,
     finger_pair,
+    gripped,
     in_box,
     open_box_xml,
     resume_pick_and_place,
@@ -138,6 +139,12 @@ class BatterySorting(Task):
 
     def _resting(self, data: mujoco.MjData, name: str) -> bool:
         return not touching(data, self._battery_geoms[name], self._fingers)
+
+    def gripping(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
+        """Whether both fingers touch a battery."""
+        return any(
+            gripped(data, geoms, self._finger_pair) for geoms in self._battery_geoms.values()
+        )
 
     def subtask_success(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, bool]:
         normal = data.body(self.normal).xpos

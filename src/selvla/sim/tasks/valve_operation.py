@@ -226,6 +226,10 @@ class ValveOperation(Task):
             and self.turned_in_grip[name] >= TURNED_IN_GRIP
         )
 
+    def gripping(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
+        """Whether both fingers touch a valve's lever."""
+        return any(gripped(data, geoms, self._fingers) for geoms in self._lever_geoms.values())
+
     def subtask_success(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, bool]:
         held = self.held_steps >= HOLD_STEPS
         hot_open = self._opened(data, self.hot)

@@ -23,6 +23,7 @@ from selvla.sim.tasks.base import (
     draw_hidden,
     finger_geoms,
     finger_pair,
+    gripped,
     in_box,
     open_box_xml,
     resume_pick_and_place,
@@ -149,6 +150,10 @@ class WireSelection(Task):
 
     def _bin_of(self, name: str) -> np.ndarray:
         return FRONT_BIN if name == self.thick else REAR_BIN
+
+    def gripping(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
+        """Whether both fingers touch a wire."""
+        return any(gripped(data, geoms, self._finger_pair) for geoms in self._wire_geoms.values())
 
     def subtask_success(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, bool]:
         done = {}
