@@ -587,17 +587,13 @@ def _failed_in_table(presets: dict[str, Any], tasks: list[str]) -> list[str]:
     `selvla.eval.report.failed_in` was recorded."""
     if not all("failed_in" in summary["tasks"][t] for summary in presets.values() for t in tasks):
         return []
-    lines = [
+    return _per_task_table(
         "Where the failed episodes ended (the phase read from the world at their last step; "
         "failed: missed a sub-task):",
-        "",
-        "| arm | " + " | ".join(tasks) + " |",
-        "|---|" + "---|" * len(tasks),
-    ]
-    for name, summary in presets.items():
-        cells = [format_counts(summary["tasks"][t]["failed_in"]) or "—" for t in tasks]
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    return [*lines, ""]
+        presets,
+        tasks,
+        lambda task: format_counts(task["failed_in"]) or "—",
+    )
 
 
 def _grasps_table(presets: dict[str, Any], tasks: list[str]) -> list[str]:
@@ -605,21 +601,25 @@ def _grasps_table(presets: dict[str, Any], tasks: list[str]) -> list[str]:
     (`selvla.eval.report.grasp_summary`); empty for results made before it was recorded."""
     if not all(summary["tasks"][t].get("grasps") for summary in presets.values() for t in tasks):
         return []
-    lines = [
+    return _per_task_table(
         "Why they failed: failed episodes with a grasp that closed on nothing, of all failed "
         "episodes (and grasps missed of grasps attempted):",
-        "",
-        "| arm | " + " | ".join(tasks) + " |",
-        "|---|" + "---|" * len(tasks),
-    ]
+        presets,
+        tasks,
+        lambda task: (
+            f"{task['grasps']['failed_with_a_miss']}/{task['grasps']['failed_episodes']} "
+            f"({task['grasps']['missed']}/{task['grasps']['attempts']})"
+        ),
+    )
+
+
+def _per_task_table(
+    caption: str, presets: dict[str, Any], tasks: list[str], cell: Callable[[dict[str, Any]], str]
+) -> list[str]:
+    """A Markdown table under `caption`: one row per arm, one `cell(task summary)` per task."""
+    lines = [caption, "", "| arm | " + " | ".join(tasks) + " |", "|---|" + "---|" * len(tasks)]
     for name, summary in presets.items():
-        cells = []
-        for t in tasks:
-            g = summary["tasks"][t]["grasps"]
-            cells.append(
-                f"{g['failed_with_a_miss']}/{g['failed_episodes']} ({g['missed']}/{g['attempts']})"
-            )
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        lines.append(f"| {name} | " + " | ".join(cell(summary["tasks"][t]) for t in tasks) + " |")
     return [*lines, ""]
 
 
