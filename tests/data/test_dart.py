@@ -56,7 +56,7 @@ def test_dart_noise_is_seeded_by_the_layout_seed(monkeypatch):
 def test_a_collection_with_another_noise_is_another_plan(tmp_path):
     calls = []
 
-    def expert(task, seed, image_size=64, views=(), action_noise=0.0):
+    def expert(task, seed, image_size=64, views=(), action_noise=0.0, early_close=0.0):
         calls.append(action_noise)
         episode = make_episode(6, seed, task, size=image_size)
         episode.images = {v: episode.images[v] for v in views}

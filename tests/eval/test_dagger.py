@@ -108,7 +108,7 @@ def test_by_default_the_policy_is_queried_every_step_as_the_evaluator_does():
 
 
 def test_dagger_rollouts_take_no_action_noise():
-    with pytest.raises(InvalidValueError, match="no action noise"):
+    with pytest.raises(InvalidValueError, match="no action noise or early close"):
         DaggerExpert(StillPolicy())("battery_sorting", 0, action_noise=0.05)
 
 
@@ -116,7 +116,7 @@ def test_a_collection_that_keeps_failures_writes_the_failed_rollouts(tmp_path, r
     _, episode = rollout
     failed = []
 
-    def expert(task, seed, image_size=64, views=(), action_noise=0.0):
+    def expert(task, seed, image_size=64, views=(), action_noise=0.0, early_close=0.0):
         failed.append(seed)
         return episode
 

@@ -25,7 +25,8 @@ from selvla.data.reader import DatasetReader
 from selvla.data.writer import DatasetWriter, WriterConfig
 
 Expert = Callable[..., Episode]
-"""`expert(task, seed, image_size=..., views=..., action_noise=...) -> Episode`, e.g.
+"""`expert(task, seed, image_size=..., views=..., action_noise=..., early_close=...) -> Episode`,
+e.g.
 `selvla.data.sim_expert.SimExpert()`."""
 
 
@@ -40,6 +41,10 @@ class CollectPlan:
         max_failures: give up on a task after this many failed seeds in a row.
         action_noise: DART: σ (normalised action units) of the noise the expert's executed
             joint targets get while its clean actions are recorded; 0 = clean demonstrations.
+        early_close: recovery demonstrations: the chance that the first grasp of an object is
+            preceded by the gripper closing too early above it (`selvla.sim.EarlyClose`), the
+            recovering expert labelling the way out; 0 = none. At most one of this and
+            `action_noise`.
         keep_failed: keep an episode whatever its success (DAgger: the executed actions were a
             policy's, the recorded ones the expert's labels, and a failed rollout's labels are
             the ones that teach recovery); False skips an episode that failed any sub-task.
@@ -50,6 +55,7 @@ class CollectPlan:
     first_seed: int = 0
     max_failures: int = 20
     action_noise: float = 0.0
+    early_close: float = 0.0
     keep_failed: bool = False
 
     def __post_init__(self) -> None:
@@ -63,6 +69,15 @@ class CollectPlan:
         if not 0 <= self.action_noise < 1:
             raise InvalidValueError(
                 f"action noise σ must be in [0, 1) normalised units, got {self.action_noise}"
+            )
+        if not 0 <= self.early_close <= 1:
+            raise InvalidValueError(
+                f"early-close probability must be in [0, 1], got {self.early_close}"
+            )
+        if self.early_close and self.action_noise:
+            raise InvalidValueError(
+                f"action noise {self.action_noise} and early close {self.early_close}: choose "
+                "one perturbation per collection"
             )
 
 
@@ -131,6 +146,7 @@ def collect(
                     image_size=config.image_size[0],
                     views=config.views,
                     action_noise=plan.action_noise,
+                    early_close=plan.early_close,
                 )
                 record["next_seed"] = seed + 1
                 if plan.keep_failed or (episode.success and all(episode.success.values())):

@@ -28,6 +28,14 @@ def main(argv: list[str]) -> int:
         help="DART: sigma (normalised action units) of noise on the executed joint targets; "
         "the recorded actions stay the expert's clean ones (0 = clean demonstrations)",
     )
+    parser.add_argument(
+        "--early-close",
+        type=float,
+        default=0.0,
+        help="recovery demonstrations: chance (0-1) that the first grasp of an object is "
+        "preceded by the gripper closing too early above it, the recovering expert labelling "
+        "the way out (0 = none; not with --action-noise)",
+    )
     parser.add_argument("--overwrite", action="store_true", help="replace an existing dataset")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     args = parser.parse_args(argv)
@@ -39,6 +47,7 @@ def main(argv: list[str]) -> int:
         episodes_per_task=args.episodes,
         first_seed=args.seed,
         action_noise=args.action_noise,
+        early_close=args.early_close,
     )
     config = WriterConfig(
         views=views, image_size=(args.image_size, args.image_size), codec=args.codec

@@ -8,6 +8,10 @@ DART-style collection (`action_noise` > 0): the executed joint targets are pertu
 N(0, σ²) in normalised action units, one unit of a joint being its action quantile scale over
 the expert's own demonstrations, floored as the normaliser floors it; the recorded labels stay
 the expert's clean actions. Each episode's noise is seeded by its layout seed.
+
+Recovery demonstrations (`early_close` > 0): the gripper closes too early above some grasps
+(`selvla.sim.EarlyClose`) and the recovering expert, which labels every step, shows the way
+out; also seeded by the layout seed.
 """
 
 from collections.abc import Sequence
@@ -17,16 +21,20 @@ import numpy as np
 
 from selvla.core.constants import VIEWS
 from selvla.core.episode import Episode
+from selvla.core.errors import InvalidValueError
 from selvla.data.normalizer import JOINT_FLOOR_RAD
-from selvla.sim import JointNoise, WorkCellEnv, action_scale, make_env, run_expert
+from selvla.sim import EarlyClose, JointNoise, WorkCellEnv, action_scale, make_env, run_expert
 
 DART_STREAM = 0xDA27
 """Second word of each episode's noise seed `[seed, DART_STREAM]`, apart from other streams."""
 
+EARLY_CLOSE_STREAM = 0xEC
+"""Second word of each episode's early-close seed `[seed, EARLY_CLOSE_STREAM]`."""
+
 
 class SimExpert:
-    """`expert(task, seed, image_size=64, views=..., action_noise=0.0) -> Episode` over
-    `selvla.sim.run_expert`."""
+    """`expert(task, seed, image_size=64, views=..., action_noise=0.0, early_close=0.0) ->
+    Episode` over `selvla.sim.run_expert`; at most one of `action_noise` and `early_close`."""
 
     def __init__(self) -> None:
         self._env: Any = None
@@ -40,18 +48,30 @@ class SimExpert:
         image_size: int = 64,
         views: Sequence[str] = VIEWS,
         action_noise: float = 0.0,
+        early_close: float = 0.0,
     ) -> Episode:
+        if action_noise and early_close:
+            raise InvalidValueError(
+                f"action noise {action_noise} and early close {early_close}: one perturbation "
+                "per collection"
+            )
         views = tuple(views)
-        key = (task, image_size, views)
+        # Recovery needs the expert that reads the world; clean and DART episodes are the
+        # scripted expert's (the recovering one acts the same on them, only slower to run).
+        kind = "recovering" if early_close else "scripted"
+        key = (task, image_size, views, kind)
         if key != self._key:
             self.close()
-            self._env = make_env(task, image_size=image_size, views=views).unwrapped
+            self._env = make_env(task, image_size=image_size, views=views, expert=kind).unwrapped
             self._key = key
-        noise = None
+        noise, actor = None, None
         if action_noise > 0:
             rng = np.random.default_rng([int(seed), DART_STREAM])
             noise = JointNoise(action_noise, self.joint_unit(task), rng)
-        return run_expert(task, seed, env=self._env, action_noise=noise)
+        if early_close > 0:
+            rng = np.random.default_rng([int(seed), EARLY_CLOSE_STREAM])
+            actor = EarlyClose(self._env, early_close, rng)
+        return run_expert(task, seed, env=self._env, action_noise=noise, actor=actor)
 
     def joint_unit(self, task: str) -> np.ndarray:
         """float64[6]: one normalised unit of each joint target of `task` (rad), computed once."""

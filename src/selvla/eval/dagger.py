@@ -46,8 +46,8 @@ held-out demonstrations (200000..) and the validation seeds (300000..)."""
 
 
 class DaggerExpert:
-    """`expert(task, seed, image_size=64, views=..., action_noise=0.0) -> Episode`: `policy`
-    acts, the recovering expert labels.
+    """`expert(task, seed, image_size=64, views=..., action_noise=0.0, early_close=0.0) ->
+    Episode`: `policy` acts, the recovering expert labels.
 
     Args:
         policy: the policy whose states are labelled; it must read `views` at the image size
@@ -87,11 +87,12 @@ class DaggerExpert:
         image_size: int = 64,
         views: Sequence[str] = VIEWS,
         action_noise: float = 0.0,
+        early_close: float = 0.0,
     ) -> Episode:
-        if action_noise:
+        if action_noise or early_close:
             raise InvalidValueError(
-                f"DAgger rollouts take no action noise (got {action_noise}): the policy's own "
-                "errors are what they collect"
+                f"DAgger rollouts take no action noise or early close (got {action_noise}, "
+                f"{early_close}): the policy's own errors are what they collect"
             )
         views = tuple(views)
         key = (task, image_size, views)

@@ -8,7 +8,8 @@ Public API (the contract the other parts code against):
 - `run_expert(task, seed, image_size=64, views=VIEWS, action_noise=None, actor=None) -> Episode`,
   with `JointNoise` and `action_scale(env)` for DART-style collection, and `actor` for DAgger
   (another actor executes, the expert labels; `make_env(..., expert="recovering")` gives an
-  expert that reads the world and can label any state)
+  expert that reads the world and can label any state), and `EarlyClose`, the actor whose
+  premature grasps make recovery demonstrations
 
 Knows nothing of datasets, models or training.
 """
@@ -21,6 +22,7 @@ if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
     os.environ["MUJOCO_GL"] = "egl"
 
 from selvla.core.constants import ENV_IDS
+from selvla.sim.early_close import EarlyClose
 from selvla.sim.env import WorkCellEnv, make_env
 from selvla.sim.joint_noise import JointNoise
 from selvla.sim.rollout import run_expert
@@ -40,6 +42,7 @@ def get_task_spec(name: str) -> TaskSpec:
 __all__ = [
     "ENV_IDS",
     "TASK_NAMES",
+    "EarlyClose",
     "JointNoise",
     "TaskSpec",
     "WorkCellEnv",

@@ -128,9 +128,9 @@ class RecoveringExpert(ScriptedExpert):
         self._wanted = wanted
         if self._streak >= CONFIRM_STEPS:
             self.index, self._streak = wanted, 0
-            self._plan_from_tool(model, data)
+            self.plan_from_tool(model, data)
         elif strayed and not self.stage.turn:  # a turn planned afresh would turn again
-            self._plan_from_tool(model, data)
+            self.plan_from_tool(model, data)
 
     def _above_next_move(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
         """Whether the stage is an approach, the next one a move, and the tool within ABOVE_M
@@ -170,7 +170,9 @@ class RecoveringExpert(ScriptedExpert):
         assert self._commanded is not None
         return float(np.linalg.norm(data.site(robot.TCP_SITE).xpos - self._commanded[0]))
 
-    def _plan_from_tool(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    def plan_from_tool(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        """Plan the current stage afresh from the measured tool pose, at cruise speed (also
+        for an actor that drove the arm and hands it back, `selvla.sim.early_close`)."""
         self.goal_pos = data.site(robot.TCP_SITE).xpos.copy()
         self.goal_yaw = tool_yaw(data)
         assert self._arm_qpos is not None

@@ -46,7 +46,8 @@ def run_expert(
     the expert's clean one: frame t's state is where the noise led, its action the expert's
     correction from there. With `actor` (DAgger), the env executes the actor's action and the
     episode records the expert's action in the state the actor led to; the env's expert should
-    then be one that reads the world (`WorkCellEnv(expert="recovering")`).
+    then be one that reads the world (`WorkCellEnv(expert="recovering")`); so should it for an
+    actor that perturbs the expert's actions (`EarlyClose`, recovery demonstrations).
 
     Args:
         task: a task name.

@@ -50,6 +50,8 @@ class Recipe:
         codec: video codec of the dataset (`selvla.data.layout.CODECS`).
         image_size: rendered image side.
         action_noise: DART σ of the demonstrations (0 = clean).
+        early_close: chance of an early close before each object's first grasp in the
+            demonstrations (`CollectPlan.early_close`; 0 = none).
         max_steps: evaluation episode cap; None = each task's own (tests shorten it).
     """
 
@@ -70,6 +72,7 @@ class Recipe:
     codec: str = "h264-lossless"
     image_size: int = 64
     action_noise: float = 0.0
+    early_close: float = 0.0
     max_steps: int | None = None
 
     def describe(self) -> dict[str, Any]:
@@ -82,6 +85,7 @@ class Recipe:
             "codec": self.codec,
             "image_size": self.image_size,
             "action_noise": self.action_noise,
+            "early_close": self.early_close,
         }
 
 
@@ -96,6 +100,7 @@ class Arm:
             for receding horizon, `noise_temperature`).
         episodes_per_task: demonstrations per task; None = the recipe's.
         codec: the dataset's codec; None = the recipe's.
+        early_close: recovery demonstrations (`CollectPlan.early_close`); None = the recipe's.
         action_noise: DART σ of the demonstrations (`CollectPlan.action_noise`); None = the
             recipe's.
         curve_every: evaluate the run's exported policies every this many steps, the
@@ -118,6 +123,7 @@ class Arm:
     episodes_per_task: int | None = None
     codec: str | None = None
     action_noise: float | None = None
+    early_close: float | None = None
     curve_every: int = 0
     dagger_from: str | None = None
     dagger_episodes: int = 50
@@ -125,12 +131,14 @@ class Arm:
     init_from: str | None = None
     control: str | None = None
 
-    def data(self, recipe: "Recipe") -> tuple[int, str, float]:
-        """(demonstrations per task, codec, DART σ) of this arm's demonstrations."""
+    def data(self, recipe: "Recipe") -> tuple[int, str, float, float]:
+        """(demonstrations per task, codec, DART σ, early-close chance) of this arm's
+        demonstrations."""
         return (
             self.episodes_per_task or recipe.episodes_per_task,
             self.codec or recipe.codec,
             recipe.action_noise if self.action_noise is None else self.action_noise,
+            recipe.early_close if self.early_close is None else self.early_close,
         )
 
     def trained_on(self, recipe: "Recipe") -> tuple[Any, ...]:
@@ -229,6 +237,12 @@ ARMS = {
         "the tool) on the executed joint targets, labelled with the expert's clean actions",
         action_noise=0.05,
     ),
+    "recovery_0.5": Arm(
+        "recovery demonstrations: before half of the objects' first grasps the gripper closes "
+        "6-10 cm above the object and the arm stands still 1 s (`selvla.sim.EarlyClose`), the "
+        "recovering expert labelling every step: open, go down, grasp",
+        early_close=0.5,
+    ),
     "dagger_100": Arm(
         "one DAgger round on demos_100: 50 rollouts per task of demos_100's policy, every state "
         "labelled by the recovering expert, added to its 100 demonstrations (trained afresh)",
@@ -322,7 +336,7 @@ def arm_setups(
     setups = []
     for name in names:
         arm = ARMS[check_name("arm", name, ARMS)]
-        episodes, codec, noise = arm.data(recipe)
+        episodes, codec, noise, early_close = arm.data(recipe)
         dagger_policy = (
             None
             if arm.dagger_from is None
@@ -348,7 +362,8 @@ def arm_setups(
             eval_seed_start=EVAL_SEED_START if test else VALIDATION_SEED_START,
             codec=codec,
             action_noise=noise,
-            data_dir=root / "data" / (f"{episodes}_{codec}" + (f"_dart{noise:g}" if noise else "")),
+            early_close=early_close,
+            data_dir=root / "data" / _data_name(episodes, codec, noise, early_close),
             runs_dir=root / "arms" / owners[name] / "runs",
             dagger_policy=dagger_policy,
             dagger_episodes=arm.dagger_episodes,
@@ -360,6 +375,16 @@ def arm_setups(
         trains = owners[name] == name and not test
         setups.append(ArmSetup(name, Pipeline(config), trains=trains))
     return setups
+
+
+def _data_name(episodes: int, codec: str, noise: float, early_close: float) -> str:
+    """The folder name of a dataset under ROOT/data, e.g. `50_h264-lossless_early0.5`."""
+    name = f"{episodes}_{codec}"
+    if noise:
+        name += f"_dart{noise:g}"
+    if early_close:
+        name += f"_early{early_close:g}"
+    return name
 
 
 def _run_owners(recipe: Recipe) -> dict[str, str]:
@@ -518,6 +543,7 @@ def _describe_arm(arm: Arm, setup: ArmSetup) -> dict[str, Any]:
         "episodes_per_task": arm.episodes_per_task,
         "codec": arm.codec,
         "action_noise": arm.action_noise,
+        "early_close": arm.early_close,
         "dagger_from": arm.dagger_from,
         "init_from": arm.init_from,
         "trained_its_own_policy": setup.trains,

@@ -85,6 +85,8 @@ class PipelineConfig:
             from them by 3.4-4.5 grey levels on average (p99 18-41) on the RGB views.
         action_noise: DART σ of the training demonstrations (`CollectPlan.action_noise`); the
             held-out demonstrations are always clean.
+        early_close: recovery demonstrations (`CollectPlan.early_close`): the chance of an
+            early close before each object's first grasp; the held-out ones are always clean.
         data_dir: the training dataset's folder; None = ROOT/data. Pipelines that differ only
             in what they train share one (the competence arms).
         runs_dir: the folder of the training runs; None = ROOT/runs. Pipelines that differ only
@@ -119,6 +121,7 @@ class PipelineConfig:
     eval_seed_start: int = EVAL_SEED_START
     codec: str = "h264-lossless"
     action_noise: float = 0.0
+    early_close: float = 0.0
     data_dir: Path | None = None
     runs_dir: Path | None = None
     dagger_policy: Path | None = None
@@ -140,6 +143,8 @@ class PipelineConfig:
                 )
         if not 0 <= self.action_noise < 1:
             raise InvalidValueError(f"action_noise must be in [0, 1), got {self.action_noise}")
+        if not 0 <= self.early_close <= 1:
+            raise InvalidValueError(f"early_close must be in [0, 1], got {self.early_close}")
         if self.episodes_per_task < 1 or self.trials < 1 or self.dagger_episodes < 1:
             raise InvalidValueError("episodes_per_task, trials and dagger_episodes must be >= 1")
         check_codec(self.codec)
@@ -204,6 +209,8 @@ class Pipeline:
             described["noise_temperature"] = c.noise_temperature
         if c.action_noise:
             described["action_noise"] = c.action_noise
+        if c.early_close:
+            described["early_close"] = c.early_close
         if c.dagger_policy is not None:
             onto = {} if c.dagger_onto is None else {"onto": str(c.dagger_onto)}
             if c.dagger_gripper_label != "expert":
@@ -279,10 +286,12 @@ class Pipeline:
     def collect(self) -> dict[str, Any]:
         """The training demonstrations: `episodes_per_task` per task from seed 0."""
         plan_args = (self.config.tasks, self.config.episodes_per_task)
-        noise = self.config.action_noise
+        perturbation = {
+            "action_noise": self.config.action_noise,
+            "early_close": self.config.early_close,
+        }
         return self.stage(
-            "collect",
-            lambda: self._collect(self.data, *plan_args, first_seed=0, action_noise=noise),
+            "collect", lambda: self._collect(self.data, *plan_args, first_seed=0, **perturbation)
         )
 
     def collect_heldout(self, episodes_per_task: int = HELDOUT_EPISODES) -> dict[str, Any]:
@@ -301,6 +310,7 @@ class Pipeline:
         episodes_per_task: int,
         first_seed: int,
         action_noise: float = 0.0,
+        early_close: float = 0.0,
     ) -> dict[str, Any]:
         size = self.config.image_size
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -312,7 +322,13 @@ class Pipeline:
             try:
                 report = collect(
                     out,
-                    CollectPlan(tasks, episodes_per_task, first_seed, action_noise=action_noise),
+                    CollectPlan(
+                        tasks,
+                        episodes_per_task,
+                        first_seed,
+                        action_noise=action_noise,
+                        early_close=early_close,
+                    ),
                     expert,
                     WriterConfig(image_size=(size, size), codec=self.config.codec),
                     progress=self.config.progress,
