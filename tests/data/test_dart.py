@@ -2,12 +2,15 @@
 expert's clean one, and the plan remembers the noise."""
 
 import numpy as np
+import pytest
 
+from selvla.core.errors import InvalidValueError
 from selvla.data.collect import CollectPlan, collect
 from selvla.data.reader import DatasetReader
 from selvla.data.sim_expert import SimExpert
 from selvla.data.writer import WriterConfig
 from selvla.sim import JointNoise, make_env, run_expert
+from selvla.sim.early_close import HOLD_STEPS
 from synthetic import make_episode
 
 SCALE = np.array([0.7, 0.2, 0.2, 0.01, 0.3, 0.7])
@@ -67,3 +70,47 @@ def test_a_collection_with_another_noise_is_another_plan(tmp_path):
     collect(tmp_path / "ds", plan, expert, config, progress=False)
     assert calls == [0.05]
     assert DatasetReader(tmp_path / "ds").collection["plan"]["action_noise"] == 0.05
+
+
+def test_recovery_collection_is_seeded_and_recorded_in_the_plan(tmp_path):
+    expert = SimExpert()
+    try:
+        first = expert("valve_operation", 1, views=(), early_close=1.0)
+        again = expert("valve_operation", 1, views=(), early_close=1.0)
+        clean = expert("valve_operation", 1, views=())
+    finally:
+        expert.close()
+    assert np.array_equal(first.state, again.state)
+    assert len(first) > len(clean)  # the hold and the way out take time
+
+    # the closed gripper above the lever, labelled open (besides the releases of both)
+    def labelled_open_while_closed(episode):
+        return int(np.sum((episode.state[:, 6] >= 0.5) & (episode.action[:, 6] < 0.5)))
+
+    assert labelled_open_while_closed(first) >= labelled_open_while_closed(clean) + HOLD_STEPS
+
+    calls = []
+
+    def fake(task, seed, image_size=64, views=(), action_noise=0.0, early_close=0.0):
+        calls.append(early_close)
+        episode = make_episode(6, seed, task, size=image_size)
+        episode.images = {v: episode.images[v] for v in views}
+        return episode
+
+    config = WriterConfig(image_size=(16, 16), views=("wrist",))
+    collect(tmp_path / "ds", CollectPlan(("battery_sorting",), 1, early_close=0.5), fake, config,
+            progress=False)  # fmt: skip
+    assert calls == [0.5]
+    assert DatasetReader(tmp_path / "ds").collection["plan"]["early_close"] == 0.5
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"early_close": 1.2}, r"\[0, 1\], got 1\.2"),
+        ({"early_close": 0.5, "action_noise": 0.05}, "one perturbation"),
+    ],
+)
+def test_a_bad_recovery_plan_is_refused(kwargs, match):
+    with pytest.raises(InvalidValueError, match=match):
+        CollectPlan(("battery_sorting",), 1, **kwargs)

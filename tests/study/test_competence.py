@@ -288,3 +288,13 @@ def test_the_final_payload_pairs_the_presets_by_seed_from_their_evaluations(tmp_
     assert "- privileged minus router_wrist_prompt" in competence.final_markdown(payload)
     with pytest.raises(InvalidValueError, match="preset with a validation source"):
         competence.final_payload(validation, {}, {"static_multimodal": tmp_path})
+
+
+def test_the_recovery_arm_collects_its_own_data_with_early_closes(tmp_path):
+    names = ["recipe", "recovery_0.5"]
+    setups = {s.name: s for s in competence.arm_setups(tmp_path, names, TINY, 2, TASKS)}
+    recovery = setups["recovery_0.5"].pipeline.config
+    assert recovery.early_close == 0.5 and setups["recipe"].pipeline.config.early_close == 0
+    assert recovery.data_dir.name == "1_h264-lossless_early0.5"
+    assert recovery.data_dir != setups["recipe"].pipeline.config.data_dir
+    assert setups["recovery_0.5"].trains

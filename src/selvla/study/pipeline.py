@@ -285,13 +285,17 @@ class Pipeline:
 
     def collect(self) -> dict[str, Any]:
         """The training demonstrations: `episodes_per_task` per task from seed 0."""
-        plan_args = (self.config.tasks, self.config.episodes_per_task)
-        perturbation = {
-            "action_noise": self.config.action_noise,
-            "early_close": self.config.early_close,
-        }
+        c = self.config
         return self.stage(
-            "collect", lambda: self._collect(self.data, *plan_args, first_seed=0, **perturbation)
+            "collect",
+            lambda: self._collect(
+                self.data,
+                c.tasks,
+                c.episodes_per_task,
+                first_seed=0,
+                action_noise=c.action_noise,
+                early_close=c.early_close,
+            ),
         )
 
     def collect_heldout(self, episodes_per_task: int = HELDOUT_EPISODES) -> dict[str, Any]:
