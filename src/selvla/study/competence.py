@@ -243,6 +243,10 @@ ARMS = {
         "recovering expert labelling every step: open, go down, grasp",
         early_close=0.5,
     ),
+    "recovery_1.0": Arm(
+        "recovery_0.5 with an early close before every object's first grasp",
+        early_close=1.0,
+    ),
     "dagger_100": Arm(
         "one DAgger round on demos_100: 50 rollouts per task of demos_100's policy, every state "
         "labelled by the recovering expert, added to its 100 demonstrations (trained afresh)",
