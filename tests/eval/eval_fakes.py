@@ -40,6 +40,7 @@ class FakeEnv(gym.Env):
             "oracle_cameras": np.array([0, 1, 0] if early else [0, 0, 1], np.float32),
             "subtask_success": {"first": bool(self.q[0] > 0.5), "second": False},
             "is_success": False,
+            "progress": {"steps_taken": float(self.t)},
         }
 
     def reset(self, seed=None, options=None):

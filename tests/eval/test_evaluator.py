@@ -51,6 +51,12 @@ def test_eval_on_short_episodes_writes_its_files(tmp_path):
     # logged after each step t = 1..6, thermal while t < 3: argmax (thermal) right 2 of 6
     assert saved["tasks"]["fake"]["router"]["top1_in_oracle"] == pytest.approx(1 / 3)
     assert "| fake | first |" in (tmp_path / "results.md").read_text()
+    # each episode's progress is its maximum over the steps; every episode failed 'second'
+    assert [e["progress"] for e in task["episodes"]] == [{"steps_taken": 6.0}] * 3
+    markdown = (tmp_path / "results.md").read_text()
+    assert "| fake: failed episode | sub-tasks missed | steps_taken |" in markdown
+    assert all(f"| {seed} |" in markdown for seed in task["seeds"])
+    assert markdown.count(" | 6.00 |") == 3
 
 
 def test_parallel_slots_reset_with_their_own_seeds(tmp_path):

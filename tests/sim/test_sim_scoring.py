@@ -74,3 +74,34 @@ def test_scores_restart_with_the_episode():
     env.task._happened.add("button_held")
     _, info = env.reset(seed=0)
     assert not any(info["subtask_success"].values())
+
+
+def test_the_valve_progress_measures_what_its_sub_tasks_check():
+    from selvla.core.constants import FPS, INFO_PROGRESS
+    from selvla.sim import make_env
+    from selvla.sim.tasks.valve_operation import (
+        HOLD_STEPS,
+        OPEN_ENOUGH,
+        PRESSED_DEPTH,
+        TURNED_IN_GRIP,
+    )
+
+    env = make_env("valve_operation", views=()).unwrapped
+    _, info = env.reset(seed=4)
+    start = info[INFO_PROGRESS]
+    assert sorted(start) == sorted(
+        ["hot_valve_rad", "turned_in_grip_rad", "button_depth_mm", "button_pressed_s"]
+    )
+    assert start["hot_valve_rad"] == start["turned_in_grip_rad"] == start["button_pressed_s"] == 0
+    assert abs(start["button_depth_mm"]) < 1  # at rest
+    peak = dict(info[INFO_PROGRESS])
+    while True:
+        _, _, terminated, truncated, info = env.step(env.expert_action())
+        peak = {k: max(v, info[INFO_PROGRESS][k]) for k, v in peak.items()}
+        if terminated or truncated:
+            break
+    assert all(info["subtask_success"].values())
+    assert peak["hot_valve_rad"] >= OPEN_ENOUGH and peak["turned_in_grip_rad"] >= TURNED_IN_GRIP
+    assert peak["button_depth_mm"] >= 1000 * PRESSED_DEPTH
+    assert peak["button_pressed_s"] >= HOLD_STEPS / FPS
+    assert make_env("battery_sorting", views=()).unwrapped.reset(seed=0)[1][INFO_PROGRESS] == {}

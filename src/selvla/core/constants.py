@@ -120,6 +120,11 @@ INFO_GRIPPING = "gripping"
 """Info key (bool): both fingers touch an object the task's workflow grasps (`Task.gripping`).
 With `INFO_GRIPPER_CLOSED` it tells a grasp that holds from one that closed on nothing."""
 
+INFO_PROGRESS = "progress"
+"""Info key of the task's progress measures ({name: float}, `Task.progress`; empty for a task
+without any): how far the world got towards what a sub-task checks (the valve's angle, the
+button's depth), so that an evaluation can say how close a failed episode came."""
+
 ENV_IDS = {
     "battery_sorting": "selvla/BatterySorting-v0",
     "wire_selection": "selvla/WireSelection-v0",

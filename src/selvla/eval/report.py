@@ -155,6 +155,7 @@ def summarize_task(
                 "steps": e.steps,
                 "subtask_success": e.subtask_success,
                 "final_phase": final_phase(e),
+                **({"progress": e.progress} if e.progress else {}),
             }
             for e in episodes
         ],
@@ -224,4 +225,25 @@ def to_markdown(results: dict[str, Any], title: str = "Closed-loop evaluation") 
                 f"| {task} | {g['missed']} / {g['attempts']} | "
                 f"{g['failed_with_a_miss']} / {g['failed_episodes']} |"
             )
+    for task, summary in results["tasks"].items():
+        lines += _progress_table(task, summary["episodes"])
     return "\n".join(lines) + "\n"
+
+
+def _progress_table(task: str, episodes: list[dict[str, Any]]) -> list[str]:
+    """Markdown lines: each failed episode's progress maxima (`TrialResult.progress`); none if
+    the task reports no progress or no episode failed."""
+    failed = [e for e in episodes if e.get("progress") and not all(e["subtask_success"].values())]
+    if not failed:
+        return []
+    names = list(failed[0]["progress"])
+    lines = [
+        "",
+        f"| {task}: failed episode | sub-tasks missed | " + " | ".join(names) + " |",
+        "|---|---|" + "---|" * len(names),
+    ]
+    for e in failed:
+        missed = ", ".join(k for k, ok in e["subtask_success"].items() if not ok)
+        values = " | ".join(f"{e['progress'][n]:.2f}" for n in names)
+        lines.append(f"| {e['seed']} | {missed} | {values} |")
+    return lines

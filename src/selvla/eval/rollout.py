@@ -31,6 +31,7 @@ from selvla.core.constants import (
     INFO_HIDDEN_VALUE,
     INFO_ORACLE_CAMERAS,
     INFO_PHASE_INDEX,
+    INFO_PROGRESS,
     INFO_SUBTASK_SUCCESS,
     INFO_TASK,
     INFO_WORLD_ORACLE_CAMERAS,
@@ -238,6 +239,9 @@ class TrialResult:
     """bool[T]: the step's gripper command was closed; empty from an env that does not say."""
     gripping: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     """bool[T]: after the step, both fingers touched an object the task grasps (same caveat)."""
+    progress: dict[str, float] = field(default_factory=dict)
+    """The task's progress measures (`INFO_PROGRESS`), each its maximum over the trial's steps;
+    empty for a task without any or an env that does not report them."""
 
 
 @dataclass
@@ -257,6 +261,7 @@ class _Trial:
     logged_phase: list[int] = field(default_factory=list)
     logged_closed: list[bool] = field(default_factory=list)
     logged_gripping: list[bool] = field(default_factory=list)
+    progress: dict[str, float] = field(default_factory=dict)
     frames: list[dict[str, np.ndarray]] = field(default_factory=list)
     watchdog_flags: dict[str, int] = field(default_factory=dict)
 
@@ -299,6 +304,9 @@ class _Trial:
         if INFO_GRIPPING in info:
             self.logged_closed.append(bool(info[INFO_GRIPPER_CLOSED][row]))
             self.logged_gripping.append(bool(info[INFO_GRIPPING][row]))
+        if INFO_PROGRESS in info:
+            for name, value in _row(info, INFO_PROGRESS, row).items():
+                self.progress[name] = max(float(value), self.progress.get(name, -np.inf))
         if self.filmed:
             self.frames.append({v: obs[ENV_OBS_PIXELS][v][row].copy() for v in views})
 
@@ -316,6 +324,7 @@ class _Trial:
             watchdog_flags=dict(self.watchdog_flags),
             gripper_closed=np.array(self.logged_closed, dtype=bool),
             gripping=np.array(self.logged_gripping, dtype=bool),
+            progress=dict(self.progress),
         )
 
 

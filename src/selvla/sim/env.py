@@ -40,6 +40,7 @@ from selvla.core.constants import (
     INFO_PHASE,
     INFO_PHASE_INDEX,
     INFO_PHYSICS_DIVERGED,
+    INFO_PROGRESS,
     INFO_STAGE_INDEX,
     INFO_SUBTASK_SUCCESS,
     INFO_TASK,
@@ -318,6 +319,7 @@ class WorkCellEnv(gym.Env):
             # Whether a close holds something (`selvla.eval.report.grasps`).
             INFO_GRIPPER_CLOSED: self._gripper_command > 0.5,
             INFO_GRIPPING: self.task.gripping(self.model, self.data),
+            INFO_PROGRESS: self.task.progress(self.model, self.data),
             # Privileged, for the skill ceiling's input only (`OBS_PRIVILEGED`).
             INFO_HIDDEN_VALUE: int(self.task.hidden_value),
         }

@@ -199,6 +199,12 @@ class Task:
         """Whether both fingers touch one of the objects the workflow grasps (`gripped`)."""
         raise NotImplementedError
 
+    def progress(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, float]:
+        """Measures of how far the world is towards what the sub-tasks check, named with their
+        unit (`INFO_PROGRESS`); an evaluation keeps each one's maximum over an episode. A task
+        whose sub-tasks are plain outcomes (an object in its bin) has none."""
+        return {}
+
     def plan(self) -> list[Stage]:
         """The expert's stages, in order; goals read the state lazily when a stage starts."""
         raise NotImplementedError

@@ -19,6 +19,7 @@ import math
 import mujoco
 import numpy as np
 
+from selvla.core.constants import FPS
 from selvla.sim.tasks.base import (
     Stage,
     Task,
@@ -225,6 +226,17 @@ class ValveOperation(Task):
             data.qpos[self._hinge[name]] >= OPEN_ENOUGH
             and self.turned_in_grip[name] >= TURNED_IN_GRIP
         )
+
+    def progress(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, float]:
+        """The hot valve's angle (open at OPEN_ENOUGH) and how much of it turned in the grip
+        (TURNED_IN_GRIP), the button's depth (PRESSED_DEPTH) and how long it has stayed
+        pressed (HOLD_STEPS)."""
+        return {
+            "hot_valve_rad": float(data.qpos[self._hinge[self.hot]]),
+            "turned_in_grip_rad": float(self.turned_in_grip[self.hot]),
+            "button_depth_mm": float(-1000 * data.qpos[self._slide]),
+            "button_pressed_s": self.held_steps / FPS,
+        }
 
     def gripping(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
         """Whether both fingers touch a valve's lever."""
