@@ -56,23 +56,24 @@ def test_dart_noise_is_seeded_by_the_layout_seed(monkeypatch):
     assert not np.array_equal(first.state[: len(other.state)], other.state[: len(first.state)])
 
 
-def test_a_collection_with_another_noise_is_another_plan(tmp_path):
+@pytest.mark.parametrize(("perturbation", "value"), [("action_noise", 0.05), ("early_close", 0.5)])
+def test_a_collection_with_another_perturbation_is_another_plan(tmp_path, perturbation, value):
     calls = []
 
     def expert(task, seed, image_size=64, views=(), action_noise=0.0, early_close=0.0):
-        calls.append(action_noise)
+        calls.append({"action_noise": action_noise, "early_close": early_close}[perturbation])
         episode = make_episode(6, seed, task, size=image_size)
         episode.images = {v: episode.images[v] for v in views}
         return episode
 
     config = WriterConfig(image_size=(16, 16), views=("wrist",))
-    plan = CollectPlan(("battery_sorting",), 1, action_noise=0.05)
+    plan = CollectPlan(("battery_sorting",), 1, **{perturbation: value})
     collect(tmp_path / "ds", plan, expert, config, progress=False)
-    assert calls == [0.05]
-    assert DatasetReader(tmp_path / "ds").collection["plan"]["action_noise"] == 0.05
+    assert calls == [value]
+    assert DatasetReader(tmp_path / "ds").collection["plan"][perturbation] == value
 
 
-def test_recovery_collection_is_seeded_and_recorded_in_the_plan(tmp_path):
+def test_recovery_episodes_are_seeded_and_hold_a_closed_gripper_labelled_open():
     expert = SimExpert()
     try:
         first = expert("valve_operation", 1, views=(), early_close=1.0)
@@ -88,20 +89,6 @@ def test_recovery_collection_is_seeded_and_recorded_in_the_plan(tmp_path):
         return int(np.sum((episode.state[:, 6] >= 0.5) & (episode.action[:, 6] < 0.5)))
 
     assert labelled_open_while_closed(first) >= labelled_open_while_closed(clean) + HOLD_STEPS
-
-    calls = []
-
-    def fake(task, seed, image_size=64, views=(), action_noise=0.0, early_close=0.0):
-        calls.append(early_close)
-        episode = make_episode(6, seed, task, size=image_size)
-        episode.images = {v: episode.images[v] for v in views}
-        return episode
-
-    config = WriterConfig(image_size=(16, 16), views=("wrist",))
-    collect(tmp_path / "ds", CollectPlan(("battery_sorting",), 1, early_close=0.5), fake, config,
-            progress=False)  # fmt: skip
-    assert calls == [0.5]
-    assert DatasetReader(tmp_path / "ds").collection["plan"]["early_close"] == 0.5
 
 
 @pytest.mark.parametrize(
