@@ -4,6 +4,7 @@ expert's clean one, and the plan remembers the noise."""
 import numpy as np
 import pytest
 
+from selvla.core.constants import GRIPPER
 from selvla.core.errors import InvalidValueError
 from selvla.data.collect import CollectPlan, collect
 from selvla.data.reader import DatasetReader
@@ -86,7 +87,7 @@ def test_recovery_episodes_are_seeded_and_hold_a_closed_gripper_labelled_open():
 
     # the closed gripper above the lever, labelled open (besides the releases of both)
     def labelled_open_while_closed(episode):
-        return int(np.sum((episode.state[:, 6] >= 0.5) & (episode.action[:, 6] < 0.5)))
+        return int(np.sum((episode.state[:, GRIPPER] >= 0.5) & (episode.action[:, GRIPPER] < 0.5)))
 
     assert labelled_open_while_closed(first) >= labelled_open_while_closed(clean) + HOLD_STEPS
 

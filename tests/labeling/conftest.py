@@ -6,8 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from selvla.core.constants import OBS_STATE, PHASE, PHASES
-from selvla.labeling.pipeline import GRIPPER_INDEX
+from selvla.core.constants import GRIPPER, OBS_STATE, PHASE, PHASES
 from selvla.labeling.workflow import Workflow, load_workflow
 from synthetic import make_episode
 
@@ -56,7 +55,7 @@ class FakeSource:
             episode = make_episode(
                 n, meta.index, workflow.task, pixels="noise", phase=phase, prompt=meta.prompt
             )
-            episode.state[:, GRIPPER_INDEX] = np.isin(steps, [1, 2]).astype(np.float32)
+            episode.state[:, GRIPPER] = np.isin(steps, [1, 2]).astype(np.float32)
             self._steps[meta.index] = steps
             self._episodes[meta.index] = episode
 

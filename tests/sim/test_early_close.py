@@ -4,6 +4,7 @@ grasp, the recovering expert's labels say open and go on, and the episode still 
 import numpy as np
 import pytest
 
+from selvla.core.constants import GRIPPER
 from selvla.core.errors import InvalidValueError
 from selvla.sim import EarlyClose, make_env, robot, run_expert
 from selvla.sim.early_close import HEIGHT_M, HOLD_STEPS
@@ -40,13 +41,13 @@ def test_every_first_grasp_is_preceded_by_a_held_close_that_the_labels_undo(task
     actor = EarlyClose(env, 1.0, np.random.default_rng(0))
     episode, executed, distance = _recorded(env, actor)
 
-    held = (executed[:, 6] >= 0.5) & (episode.action[:, 6] < 0.5)
+    held = (executed[:, GRIPPER] >= 0.5) & (episode.action[:, GRIPPER] < 0.5)
     starts = np.flatnonzero(np.diff(held.astype(int), prepend=0) == 1)
     assert len(starts) == grasps  # one early close per object, none on the retries
     for start in starts:
         hold = slice(start, start + HOLD_STEPS)
         assert np.all(held[hold])  # closed while the expert's label says open
-        assert np.all(executed[hold, :6] == executed[start, :6])  # the arm stands still
+        assert np.all(executed[hold, :GRIPPER] == executed[start, :GRIPPER])  # the arm stands still
         assert HEIGHT_M[0] - 0.01 < distance[start] < HEIGHT_M[1]  # above the grasp
     assert all(episode.success.values())  # the expert recovers
 

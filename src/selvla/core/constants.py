@@ -13,6 +13,10 @@ STATE_DIM = 7
 ACTION_DIM = 7
 """6 target joint angles + gripper command."""
 
+GRIPPER = 6
+"""Index of the gripper in the state and the action, after the 6 joints: the binary command
+(0 open, 1 closed) in the state, the command in the action."""
+
 VIEWS = ("wrist", "external", "thermal", "tactile")
 """Every camera the work cell provides, anchor first."""
 

@@ -22,7 +22,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from selvla.core.constants import ENV_OBS_AGENT_POS, VIEWS
+from selvla.core.constants import ENV_OBS_AGENT_POS, GRIPPER, VIEWS
 from selvla.core.episode import Episode
 from selvla.core.errors import InvalidValueError, check_name
 from selvla.core.inference import InferencePolicy
@@ -112,7 +112,7 @@ class DaggerExpert:
         actor = self._actor(self._env, views, executed)
         episode = run_expert(task, seed, env=self._env, actor=actor)
         if self.gripper_label == "executed":
-            episode.action[:, 6] = [binary_gripper(g) for g in executed[: len(episode)]]
+            episode.action[:, GRIPPER] = [binary_gripper(g) for g in executed[: len(episode)]]
         return episode
 
     def _actor(self, env: WorkCellEnv, views: tuple[str, ...], executed: list[float]) -> Any:
@@ -147,7 +147,7 @@ class DaggerExpert:
                     actions, _ = self.policy.predict_action_chunk(batch)
                 executor.add(step, actions[0].detach().cpu().numpy().astype(np.float32))
             previous[0] = np.clip(executor.action(step), low, high).astype(np.float32)
-            executed.append(float(previous[0][6]))
+            executed.append(float(previous[0][GRIPPER]))
             return previous[0]
 
         return act

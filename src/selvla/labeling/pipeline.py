@@ -22,7 +22,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from selvla.core.constants import FPS, OBS_STATE, PHASES
+from selvla.core.constants import FPS, GRIPPER, OBS_STATE, PHASES
 from selvla.core.errors import InvalidValueError, SelvlaError, check_name
 from selvla.labeling.backend import BackendError, ChunkRequest, LabelBackend
 from selvla.labeling.cache import ChunkCache
@@ -37,9 +37,6 @@ from selvla.labeling.decoding import decode_phases
 from selvla.labeling.prompt import HistoryEntry, PromptBuilder, prompt_hash
 from selvla.labeling.schema import AnswerError, ChunkAnswer, answer_schema, parse_answer
 from selvla.labeling.workflow import Workflow
-
-GRIPPER_INDEX = 6
-"""The gripper entry of SelVLA's `observation.state` (6 joints, then the gripper)."""
 
 
 class LabelingError(SelvlaError):
@@ -87,7 +84,7 @@ class LabelConfig:
     start_first: bool = True
     template_dir: Path | None = None
     fps: float = FPS
-    gripper_index: int = GRIPPER_INDEX
+    gripper_index: int = GRIPPER
     per_image_phases: bool = False
 
     def __post_init__(self) -> None:

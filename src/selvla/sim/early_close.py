@@ -73,7 +73,7 @@ class EarlyClose:
         if height is not None and expert.k > 0 and distance < height:
             self._decided[expert.index] = None  # done: the retry is the expert's own
             arm = np.asarray(observation[ENV_OBS_AGENT_POS][:6], dtype=np.float64)
-            self._held = np.concatenate([arm, [1.0]])
+            self._held = np.concatenate([arm, [1.0]])  # 6 joints, then GRIPPER closed
             self._left = HOLD_STEPS
             return self._hold()
         return np.asarray(expert_action, dtype=np.float64)

@@ -32,6 +32,7 @@ from selvla.core.constants import (
     ENV_OBS_AGENT_POS,
     ENV_OBS_PIXELS,
     FPS,
+    GRIPPER,
     INFO_GRIPPER_CLOSED,
     INFO_GRIPPING,
     INFO_HIDDEN_VALUE,
@@ -248,7 +249,7 @@ class WorkCellEnv(gym.Env):
         action = check_action(action)
         model, data = self.model, self.data
         data.ctrl[:6] = action[:6]
-        self._gripper_command = robot.binary_gripper(action[6])
+        self._gripper_command = robot.binary_gripper(action[GRIPPER])
         data.ctrl[6:8] = robot.gripper_target(self._gripper_command)
         for _ in range(workcell.SUBSTEPS):
             mujoco.mj_step(model, data)
@@ -298,7 +299,7 @@ class WorkCellEnv(gym.Env):
         state[:6] = self.data.qpos[self._arm_qpos]
         # The binary command, not the measured opening: a measurement would leak the wire
         # diameter. The expert's demonstrations record the same 0 or 1.
-        state[6] = self._gripper_command
+        state[GRIPPER] = self._gripper_command
         self._last_pixels = self._render_views(self.views)
         return {ENV_OBS_PIXELS: dict(self._last_pixels), ENV_OBS_AGENT_POS: state}
 

@@ -13,7 +13,7 @@ import math
 import mujoco
 import numpy as np
 
-from selvla.core.constants import ACTION_DIM, FPS
+from selvla.core.constants import ACTION_DIM, FPS, GRIPPER
 from selvla.sim import robot
 from selvla.sim.ik import ArmIK
 from selvla.sim.tasks.base import Stage, Task
@@ -153,5 +153,5 @@ class ScriptedExpert:
         q = np.clip(self.q_command, robot.ARM_RANGES[:, 0], robot.ARM_RANGES[:, 1])
         action = np.empty(ACTION_DIM, dtype=np.float32)
         action[:6] = q
-        action[6] = self.stage.gripper
+        action[GRIPPER] = self.stage.gripper
         return action
