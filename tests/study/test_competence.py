@@ -102,6 +102,12 @@ def test_a_tiny_ablation_pairs_every_arm_with_the_recipe(tmp_path):
     # ... and its grasps are counted (the env reports its gripper).
     assert task["grasps"]["failed_episodes"] == task["trials"]
     assert "Why they failed: failed episodes with a grasp" in text
+    # An arm evaluated before grasps were counted keeps its row, marked unknown.
+    del payload["presets"]["receding_8"]["tasks"]["battery_sorting"]["grasps"]
+    assert "| receding_8 | ? |" in competence.competence_markdown(payload)
+    for arm in payload["presets"].values():
+        arm["tasks"]["battery_sorting"].pop("grasps", None)
+    assert "Why they failed" not in competence.competence_markdown(payload)
 
 
 def test_the_recipe_and_the_training_length_arm_draw_success_vs_steps_curves(tmp_path):

@@ -613,24 +613,21 @@ def competence_markdown(payload: dict[str, Any]) -> str:
 
 
 def _failed_in_table(presets: dict[str, Any], tasks: list[str]) -> list[str]:
-    """Per arm and task, the phase each failed episode ended in; empty for results made before
-    `selvla.eval.report.failed_in` was recorded."""
-    if not all("failed_in" in summary["tasks"][t] for summary in presets.values() for t in tasks):
-        return []
+    """Per arm and task, the phase each failed episode ended in; empty when no arm's results
+    record `selvla.eval.report.failed_in`, "?" for an arm's made before it was."""
     return _per_task_table(
         "Where the failed episodes ended (the phase read from the world at their last step; "
         "failed: missed a sub-task):",
         presets,
         tasks,
-        lambda task: format_counts(task["failed_in"]) or "—",
+        lambda task: (format_counts(task["failed_in"]) or "—") if "failed_in" in task else None,
     )
 
 
 def _grasps_table(presets: dict[str, Any], tasks: list[str]) -> list[str]:
     """Per arm and task, the failed episodes that missed a grasp and the grasps missed
-    (`selvla.eval.report.grasp_summary`); empty for results made before it was recorded."""
-    if not all(summary["tasks"][t].get("grasps") for summary in presets.values() for t in tasks):
-        return []
+    (`selvla.eval.report.grasp_summary`); empty when no arm's results record it, "?" for an
+    arm's made before it was."""
     return _per_task_table(
         "Why they failed: failed episodes with a grasp that closed on nothing, of all failed "
         "episodes (and grasps missed of grasps attempted):",
@@ -639,17 +636,26 @@ def _grasps_table(presets: dict[str, Any], tasks: list[str]) -> list[str]:
         lambda task: (
             f"{task['grasps']['failed_with_a_miss']}/{task['grasps']['failed_episodes']} "
             f"({task['grasps']['missed']}/{task['grasps']['attempts']})"
+            if task.get("grasps")
+            else None
         ),
     )
 
 
 def _per_task_table(
-    caption: str, presets: dict[str, Any], tasks: list[str], cell: Callable[[dict[str, Any]], str]
+    caption: str,
+    presets: dict[str, Any],
+    tasks: list[str],
+    cell: Callable[[dict[str, Any]], str | None],
 ) -> list[str]:
-    """A Markdown table under `caption`: one row per arm, one `cell(task summary)` per task."""
+    """A Markdown table under `caption`: one row per arm, one `cell(task summary)` per task,
+    "?" where the summary does not record it (None); empty if none does."""
+    cells = {name: [cell(summary["tasks"][t]) for t in tasks] for name, summary in presets.items()}
+    if all(c is None for row in cells.values() for c in row):
+        return []
     lines = [caption, "", "| arm | " + " | ".join(tasks) + " |", "|---|" + "---|" * len(tasks)]
-    for name, summary in presets.items():
-        lines.append(f"| {name} | " + " | ".join(cell(summary["tasks"][t]) for t in tasks) + " |")
+    for name, row in cells.items():
+        lines.append(f"| {name} | " + " | ".join("?" if c is None else c for c in row) + " |")
     return [*lines, ""]
 
 
