@@ -80,6 +80,11 @@ class CollectPlan:
                 "one perturbation per collection"
             )
 
+    @property
+    def perturbation(self) -> dict[str, float]:
+        """The expert's keyword arguments for what perturbs its executed actions."""
+        return {"action_noise": self.action_noise, "early_close": self.early_close}
+
 
 @dataclass
 class CollectReport:
@@ -141,13 +146,9 @@ def collect(
                 seed = record["next_seed"]
                 bar.set_postfix(task=task, seed=seed)
                 episode = expert(
-                    task,
-                    seed,
-                    image_size=config.image_size[0],
-                    views=config.views,
-                    action_noise=plan.action_noise,
-                    early_close=plan.early_close,
-                )
+                    task, seed, image_size=config.image_size[0], views=config.views,
+                    **plan.perturbation,
+                )  # fmt: skip
                 record["next_seed"] = seed + 1
                 if plan.keep_failed or (episode.success and all(episode.success.values())):
                     writer.state = {"plan": plan_json["plan"], "tasks": tasks_state}

@@ -226,7 +226,7 @@ def to_markdown(results: dict[str, Any], title: str = "Closed-loop evaluation") 
                 f"{g['failed_with_a_miss']} / {g['failed_episodes']} |"
             )
     for task, summary in results["tasks"].items():
-        lines += _progress_table(task, summary["episodes"])
+        lines += _progress_table(task, summary.get("episodes", []))
     return "\n".join(lines) + "\n"
 
 
