@@ -19,9 +19,9 @@ Measured on the skill ceiling (README, competence: "Recovery demonstrations make
 worse"): trained on such data the policy closes higher above the objects and misses more grasps,
 and still does not retry; the recipe does not use it.
 
-Heights: the fingers close clear of the object (closing lower pushed batteries off their
-place in the measurements that chose `HEIGHT_M`: 4-8 cm above the goal, 4 of 10 battery
-episodes failed; 6-10 cm, 10 of 10 succeeded on every task).
+Heights: the fingers close clear of the object. Closing lower pushed batteries off their place
+in the measurements that chose `HEIGHT_M` (10 layouts per task): 3-5 cm above the goal, no
+battery episode succeeded; 4-8 cm, 4 of 10; 6-10 cm, 10 of 10 on every task.
 """
 
 from typing import Any
