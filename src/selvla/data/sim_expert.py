@@ -21,7 +21,6 @@ import numpy as np
 
 from selvla.core.constants import VIEWS
 from selvla.core.episode import Episode
-from selvla.core.errors import InvalidValueError
 from selvla.data.normalizer import JOINT_FLOOR_RAD
 from selvla.sim import EarlyClose, JointNoise, WorkCellEnv, action_scale, make_env, run_expert
 
@@ -50,11 +49,6 @@ class SimExpert:
         action_noise: float = 0.0,
         early_close: float = 0.0,
     ) -> Episode:
-        if action_noise and early_close:
-            raise InvalidValueError(
-                f"action noise {action_noise} and early close {early_close}: one perturbation "
-                "per collection"
-            )
         views = tuple(views)
         # Recovery needs the expert that reads the world; clean and DART episodes are the
         # scripted expert's (the recovering one acts the same on them, only slower to run).

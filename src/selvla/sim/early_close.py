@@ -57,12 +57,14 @@ class EarlyClose:
     def __init__(self, env: WorkCellEnv, probability: float, rng: np.random.Generator) -> None:
         if not 0 <= probability <= 1:
             raise InvalidValueError(f"early-close probability {probability!r}: expected [0, 1]")
-        if not isinstance(env.expert, RecoveringExpert):
+        expert = env.expert
+        if not isinstance(expert, RecoveringExpert):
             raise InvalidValueError(
                 "an early close needs the recovering expert to label what follows: build the "
                 "env with expert='recovering'"
             )
-        self.env, self.probability, self.rng = env, float(probability), rng
+        self.env, self.expert = env, expert
+        self.probability, self.rng = float(probability), rng
         self._decided: dict[int, float | None] = {}  # move's stage index → height, None: none
         self._held: np.ndarray | None = None
         self._left = 0
@@ -72,37 +74,33 @@ class EarlyClose:
         if self._left > 0:
             return self._hold()
         height = self._height_here()
-        expert = self.env.expert
-        distance = np.linalg.norm(self.env.data.site(robot.TCP_SITE).xpos - expert.goal_pos)
-        if height is not None and expert.k > 0 and distance < height:
-            self._decided[expert.index] = None  # done: the retry is the expert's own
+        if height is not None and self.expert.k > 0 and self._distance_to_goal() < height:
+            self._decided[self.expert.index] = None  # done: the retry is the expert's own
             arm = np.asarray(observation[ENV_OBS_AGENT_POS][:6], dtype=np.float64)
             self._held = np.concatenate([arm, [1.0]])  # 6 joints, then GRIPPER closed
             self._left = HOLD_STEPS
             return self._hold()
         return np.asarray(expert_action, dtype=np.float64)
 
+    def _distance_to_goal(self) -> float:
+        """Distance (m) of the tool from the goal of the expert's current move."""
+        tcp = self.env.data.site(robot.TCP_SITE).xpos
+        return float(np.linalg.norm(tcp - self.expert.goal_pos))
+
     def _hold(self) -> np.ndarray:
         """The held action; on the last step of the hold the expert plans from the tool."""
         assert self._held is not None
         self._left -= 1
         if self._left == 0:
-            assert isinstance(self.env.expert, RecoveringExpert)
-            self.env.expert.plan_from_tool(self.env.model, self.env.data)
+            self.expert.plan_from_tool(self.env.model, self.env.data)
         return self._held.copy()
 
     def _height_here(self) -> float | None:
         """The early-close height of the current stage if it is a move onto a grasp chosen for
         one (drawn on its first step), else None."""
-        expert = self.env.expert
-        index = expert.index
-        if index + 1 >= len(expert.stages):
+        if not self.expert.moving_onto_grasp:
             return None
-        stage, after = expert.stage, expert.stages[index + 1]
-        if stage.goal is None or stage.gripper >= robot.GRIPPER_THRESHOLD:
-            return None
-        if after.goal is not None or after.gripper < robot.GRIPPER_THRESHOLD:
-            return None  # the next stage is not a grasp (closing in place)
+        index = self.expert.index
         if index not in self._decided:
             chosen = self.rng.random() < self.probability
             self._decided[index] = float(self.rng.uniform(*HEIGHT_M)) if chosen else None

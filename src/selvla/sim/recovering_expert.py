@@ -141,15 +141,24 @@ class RecoveringExpert(ScriptedExpert):
         goal = np.asarray(after.goal(model, data)[0])
         return bool(np.linalg.norm(data.site(robot.TCP_SITE).xpos[:2] - goal[:2]) < ABOVE_M)
 
-    def _grasp_begun(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
-        """Whether the stage is a move with the gripper open, the next one a grasp, and the
-        gripper commanded closed with the tool within NEAR_M of the move's goal."""
+    @property
+    def moving_onto_grasp(self) -> bool:
+        """Whether the stage is a move with the gripper open and the next one a grasp (the
+        gripper closing in place)."""
         after = self._next_stage
-        if after is None or self.stage.goal is None or after.goal is not None:
-            return False
         return (
-            after.gripper >= robot.GRIPPER_THRESHOLD
+            after is not None
+            and self.stage.goal is not None
+            and after.goal is None
+            and after.gripper >= robot.GRIPPER_THRESHOLD
             and self.stage.gripper < robot.GRIPPER_THRESHOLD
+        )
+
+    def _grasp_begun(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
+        """Whether the stage is a move onto a grasp and the gripper is commanded closed with
+        the tool within NEAR_M of the move's goal."""
+        return (
+            self.moving_onto_grasp
             and robot.commanded_closed(data)
             and float(np.linalg.norm(data.site(robot.TCP_SITE).xpos - self.goal_pos)) < NEAR_M
         )

@@ -22,6 +22,7 @@ from selvla.core.constants import (
     VIEWS,
 )
 from selvla.core.episode import Episode
+from selvla.core.errors import InvalidValueError
 from selvla.sim.env import WorkCellEnv
 from selvla.sim.joint_noise import JointNoise
 
@@ -63,6 +64,8 @@ def run_expert(
         phase int64[T], camera_labels {"oracle": float32[T, 3]}, privileged float32[T, 1] (the
         hidden variable of each frame's info), success per sub-task.
     """
+    if action_noise is not None and actor is not None:
+        raise InvalidValueError("run_expert takes action_noise or an actor, not both")
     own = env is None
     env = WorkCellEnv(task, image_size=image_size, views=views) if env is None else env
     try:

@@ -141,14 +141,16 @@ class PipelineConfig:
                     f"preset {preset!r} at size {config.size!r} reads {size} px images, the "
                     f"pipeline renders {self.image_size} px"
                 )
-        if not 0 <= self.action_noise < 1:
-            raise InvalidValueError(f"action_noise must be in [0, 1), got {self.action_noise}")
-        if not 0 <= self.early_close <= 1:
-            raise InvalidValueError(f"early_close must be in [0, 1], got {self.early_close}")
         if self.episodes_per_task < 1 or self.trials < 1 or self.dagger_episodes < 1:
             raise InvalidValueError("episodes_per_task, trials and dagger_episodes must be >= 1")
         check_codec(self.codec)
-        # Refuse a bad coefficient now, not after every preset has trained.
+        # Refuse a bad perturbation or coefficient now, not after collecting or training.
+        CollectPlan(
+            self.tasks,
+            self.episodes_per_task,
+            action_noise=self.action_noise,
+            early_close=self.early_close,
+        )
         RolloutConfig(execute_steps=self.execute_steps, temporal_ensemble=self.temporal_ensemble)
 
 
