@@ -228,6 +228,13 @@ ARMS = {
     ),
     "demos_100": Arm("100 demonstrations per task instead of 50", episodes_per_task=100),
     "demos_200": Arm("200 demonstrations per task instead of 50", episodes_per_task=200),
+    "demos_200_steps_20k": Arm(
+        "200 demonstrations per task trained 20,000 steps instead of 50 trained 10,000 (about "
+        "7 passes over ~91,000 frames at batch 32 instead of 3.5 for demos_200)",
+        episodes_per_task=200,
+        train={"steps": 20_000},
+        curve_every=10_000,
+    ),
     "chunk_32": Arm(
         "32-step action chunks instead of 16 (each ensembled prediction looks twice as far)",
         train={"horizon": 32},
