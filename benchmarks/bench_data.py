@@ -5,6 +5,9 @@ Collects `--episodes` expert episodes per task with the real simulator into a te
 dataset size per 1000 frames. Also sizes the same camera frames stored three ways (h264, lossless
 h264, PNG image features) to justify the default. Writes `results/data_speed.json`.
 
+With `--workers N`, the same collection is timed again with N expert processes (`selvla
+collect --workers`), the ratio measured in one run.
+
 Targets (issue 3): 50 episodes × 3 tasks in ≤ 20 min in all; loader ≥ 2,000 samples/s.
 """
 
@@ -80,6 +83,20 @@ def time_collect(out: Path, episodes: int, image_size: int) -> dict:
     }
 
 
+def time_collect_workers(out: Path, episodes: int, image_size: int, workers: int) -> float:
+    """Seconds per episode of the same collection run by `workers` expert processes."""
+    from selvla.sim import TASK_NAMES
+
+    expert = SimExpert()
+    try:
+        plan = CollectPlan(tasks=TASK_NAMES, episodes_per_task=episodes)
+        config = WriterConfig(image_size=(image_size, image_size))
+        report = collect(out, plan, expert, config, overwrite=True, workers=workers)
+    finally:
+        expert.close()
+    return report.seconds / report.episodes
+
+
 def time_loader(root: Path, batch_size: int, batches: int) -> dict:
     start = time.perf_counter()
     Dataset(root, views=VIEWS, horizon=16)  # decodes every video once into the cache
@@ -139,6 +156,14 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--image-size", type=int, default=64)
     parser.add_argument("--batches", type=int, default=60, help="batches per loader run")
     parser.add_argument("--keep", help="keep the collected dataset at this path")
+    parser.add_argument(
+        "--workers",
+        type=int,
+        nargs="*",
+        default=[2],
+        help="also time the same collection with this many expert processes (`collect "
+        "--workers`); the ratio to one process is measured in this run",
+    )
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
 
@@ -150,6 +175,11 @@ def main(argv: list[str]) -> int:
         result["dataset_mb"] = folder_mb(root)
         result["mb_per_1000_frames"] = result["dataset_mb"] / result["frames"] * 1000
         result |= storage_comparison(root, episodes=6)
+        by_workers = {1: result["collect_s_per_episode"]}
+        for n in args.workers:
+            by_workers[n] = time_collect_workers(tmp / f"w{n}", args.episodes, args.image_size, n)
+        result["collect_s_per_episode_by_workers"] = by_workers
+        result["collect_speedup_by_workers"] = {n: by_workers[1] / s for n, s in by_workers.items()}
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     result["image_size"] = args.image_size
@@ -164,6 +194,11 @@ def main(argv: list[str]) -> int:
         ["  write (encode) s/episode", result["write_s_per_episode"], ""],
         ["  finalize s (once)", result["finalize_s"], ""],
         ["projected 150 episodes, min", result["projected_150_episodes_min"], "≤ 20"],
+        *(
+            [f"  {n} workers: s/episode ({by_workers[1] / s:.2f}x)", s, ""]
+            for n, s in by_workers.items()
+            if n > 1
+        ),
         ["loader_samples_per_s (b=64)", result["loader_samples_per_s"], f"≥ {LOADER_TARGET}"],
         ["first open + decode, s", result["first_open_with_decode_s"], ""],
         ["mb_per_1000_frames", result["mb_per_1000_frames"], ""],

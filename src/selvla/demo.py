@@ -12,6 +12,7 @@ an interrupted demo stopped. Thin: the work lives in `selvla.study.pipeline`.
 
 import argparse
 import json
+import os
 import platform
 import shutil
 import time
@@ -55,6 +56,12 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--size", default="cpu", help="model size preset")
     p.add_argument("--image-size", type=int, default=64)
     p.add_argument("--max-steps", type=int, help="eval episode cap (default: the task's)")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="expert processes collecting and envs evaluating (default: the machine's cores)",
+    )
     p.add_argument("--results", help="also write the demo's numbers to this JSON file")
     p.add_argument(
         "--started-at", type=float, help="Unix time the whole run started (default: now)"
@@ -88,6 +95,8 @@ def main(argv: list[str]) -> int:
             "checkpoint_every": 500,
         },
         trials=args.trials,
+        num_envs=args.workers,
+        collect_workers=args.workers,
         record_trials=1,
         max_steps=args.max_steps,
         progress=not args.no_progress,
@@ -123,6 +132,7 @@ def write_results(path: Path, pipeline: Pipeline, per_task: dict[str, Any], seco
             "trials": pipeline.config.trials,
             "train": pipeline.config.train_overrides,
             "preset": pipeline.config.presets[0],
+            "workers": pipeline.config.collect_workers,
         },
         "_meta": provenance(),
     }

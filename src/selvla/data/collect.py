@@ -5,29 +5,25 @@ plan's first seed per task, an episode whose expert fails any sub-task skipped (
 recorded as failed) unless the plan keeps failures (DAgger rollouts, where a policy acted and
 the expert only labels). The plan and the seeds tried live in the writer's progress file, so a rerun
 with the same plan continues where the last one stopped. The expert is injected, so this module
-knows only the `Episode` it returns, not the simulator.
+knows only the `Episode` it returns, not the simulator; it may run in worker processes
+(`ExpertPool`), which changes how fast a dataset is collected, not what it holds.
 """
 
 import json
 import os
 import time
-from collections.abc import Callable
+from contextlib import closing
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 from tqdm import tqdm
 
-from selvla.core.episode import Episode
 from selvla.core.errors import DatasetError, InvalidValueError
 from selvla.data import layout
+from selvla.data.expert_pool import Expert, ExpertPool
 from selvla.data.reader import DatasetReader
 from selvla.data.writer import DatasetWriter, WriterConfig
-
-Expert = Callable[..., Episode]
-"""`expert(task, seed, image_size=..., views=..., action_noise=..., early_close=...) -> Episode`,
-e.g.
-`selvla.data.sim_expert.SimExpert()`."""
 
 
 @dataclass(frozen=True)
@@ -106,8 +102,12 @@ def collect(
     config: WriterConfig,
     overwrite: bool = False,
     progress: bool = True,
+    workers: int = 1,
 ) -> CollectReport:
-    """Run `expert` per the plan and write a finished dataset at `out`; resume when possible."""
+    """Run `expert` per the plan and write a finished dataset at `out`; resume when possible.
+
+    `workers` > 1 runs the expert in that many processes (`ExpertPool`: it must pickle); the
+    dataset is the same for any number."""
     root = Path(out)
     plan_json = _comparable({"plan": asdict(plan), "config": config.to_json()})
     done = _finished_collection(root)
@@ -123,7 +123,10 @@ def collect(
             "replace it or choose another --out"
         )
     start = time.perf_counter()
-    with DatasetWriter(root, config, overwrite=overwrite) as writer:
+    with (
+        DatasetWriter(root, config, overwrite=overwrite) as writer,
+        ExpertPool(expert, workers) as pool,
+    ):
         state = writer.state
         if state and state.get("plan") != plan_json["plan"]:
             raise DatasetError(
@@ -142,29 +145,30 @@ def collect(
         for task in plan.tasks:
             record = tasks_state[task]
             streak = 0
-            while record["collected"] < plan.episodes_per_task:
-                seed = record["next_seed"]
-                bar.set_postfix(task=task, seed=seed)
-                episode = expert(
-                    task, seed, image_size=config.image_size[0], views=config.views,
-                    **plan.perturbation,
-                )  # fmt: skip
-                record["next_seed"] = seed + 1
-                if plan.keep_failed or (episode.success and all(episode.success.values())):
-                    writer.state = {"plan": plan_json["plan"], "tasks": tasks_state}
-                    record["collected"] += 1
-                    writer.add_episode(episode)  # commits the episode and the seeds state
-                    bar.update(1)
-                    streak = 0
-                else:
-                    record["failed"].append(seed)
-                    writer.save_state({"plan": plan_json["plan"], "tasks": tasks_state})
-                    streak += 1
-                    if streak >= plan.max_failures:
-                        raise DatasetError(
-                            f"{task}: the expert failed {streak} seeds in a row (last {seed}); "
-                            "committed episodes are kept, rerun to resume"
-                        )
+            episodes = pool.episodes(
+                task, record["next_seed"], image_size=config.image_size[0], views=config.views,
+                **plan.perturbation,
+            )  # fmt: skip
+            with closing(episodes):
+                while record["collected"] < plan.episodes_per_task:
+                    seed, episode = next(episodes)
+                    bar.set_postfix(task=task, seed=seed)
+                    record["next_seed"] = seed + 1
+                    if plan.keep_failed or (episode.success and all(episode.success.values())):
+                        writer.state = {"plan": plan_json["plan"], "tasks": tasks_state}
+                        record["collected"] += 1
+                        writer.add_episode(episode)  # commits the episode and the seeds state
+                        bar.update(1)
+                        streak = 0
+                    else:
+                        record["failed"].append(seed)
+                        writer.save_state({"plan": plan_json["plan"], "tasks": tasks_state})
+                        streak += 1
+                        if streak >= plan.max_failures:
+                            raise DatasetError(
+                                f"{task}: the expert failed {streak} seeds in a row (last "
+                                f"{seed}); committed episodes are kept, rerun to resume"
+                            )
         bar.close()
         writer.finalize(collection=plan_json)
         frames = sum(r.length for r in writer.episodes)

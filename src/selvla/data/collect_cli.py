@@ -36,6 +36,12 @@ def main(argv: list[str]) -> int:
         "preceded by the gripper closing too early above it, the recovering expert labelling "
         "the way out (0 = none; not with --action-noise)",
     )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="expert processes (one core each); the dataset is the same for any number",
+    )
     parser.add_argument("--overwrite", action="store_true", help="replace an existing dataset")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     args = parser.parse_args(argv)
@@ -55,7 +61,13 @@ def main(argv: list[str]) -> int:
     expert = SimExpert()
     try:
         report = collect(
-            args.out, plan, expert, config, overwrite=args.overwrite, progress=not args.no_progress
+            args.out,
+            plan,
+            expert,
+            config,
+            overwrite=args.overwrite,
+            progress=not args.no_progress,
+            workers=args.workers,
         )
     finally:
         expert.close()

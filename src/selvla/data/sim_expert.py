@@ -67,6 +67,10 @@ class SimExpert:
             actor = EarlyClose(self._env, early_close, rng)
         return run_expert(task, seed, env=self._env, action_noise=noise, actor=actor)
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickles without its env (each `ExpertPool` worker builds its own)."""
+        return {**self.__dict__, "_env": None, "_key": None}
+
     def joint_unit(self, task: str) -> np.ndarray:
         """float64[6]: one normalised unit of each joint target of `task` (rad), computed once."""
         if task not in self._scales:

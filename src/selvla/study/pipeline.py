@@ -69,6 +69,8 @@ class PipelineConfig:
         train_overrides: `TrainConfig` fields applied to every preset (steps, size, ...).
         trials: evaluation episodes per task.
         num_envs: parallel eval envs.
+        collect_workers: expert processes collecting the demonstrations (`ExpertPool`; the
+            datasets are the same for any number).
         execute_steps: steps between policy queries (with `temporal_ensemble` None: actions
             executed per predicted chunk), in evaluation and DAgger rollouts.
         temporal_ensemble: ACT's temporal ensembling coefficient m there
@@ -113,6 +115,7 @@ class PipelineConfig:
     train_overrides: dict[str, Any] = field(default_factory=dict)
     trials: int = 50
     num_envs: int = 1
+    collect_workers: int = 1
     execute_steps: int = EXECUTE_STEPS
     temporal_ensemble: float | None = TEMPORAL_ENSEMBLE
     noise_temperature: float | None = None
@@ -141,8 +144,15 @@ class PipelineConfig:
                     f"preset {preset!r} at size {config.size!r} reads {size} px images, the "
                     f"pipeline renders {self.image_size} px"
                 )
-        if self.episodes_per_task < 1 or self.trials < 1 or self.dagger_episodes < 1:
-            raise InvalidValueError("episodes_per_task, trials and dagger_episodes must be >= 1")
+        counts = {
+            "episodes_per_task": self.episodes_per_task,
+            "trials": self.trials,
+            "dagger_episodes": self.dagger_episodes,
+            "num_envs": self.num_envs,
+            "collect_workers": self.collect_workers,
+        }
+        if bad := {name: n for name, n in counts.items() if n < 1}:
+            raise InvalidValueError(f"{bad}: each must be ≥ 1")
         check_codec(self.codec)
         # Refuse a bad perturbation or coefficient now, not after collecting or training.
         CollectPlan(
@@ -338,6 +348,7 @@ class Pipeline:
                     expert,
                     WriterConfig(image_size=(size, size), codec=self.config.codec),
                     progress=self.config.progress,
+                    workers=self.config.collect_workers,
                 )
             finally:
                 expert.close()
