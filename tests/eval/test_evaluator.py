@@ -4,7 +4,14 @@ import numpy as np
 import pytest
 from eval_fakes import SPEC, FakeEnv, FakePolicy
 
-from selvla.core.constants import PHASES
+from selvla.core.constants import (
+    INFO_GRASP_OFFSET,
+    INFO_GRIPPER_CLOSED,
+    INFO_GRIPPING,
+    INFO_WORLD_ORACLE_CAMERAS,
+    INFO_WORLD_PHASE_INDEX,
+    PHASES,
+)
 from selvla.core.errors import InvalidValueError
 from selvla.eval.evaluator import Evaluator
 from selvla.eval.report import grasps, summarize, summarize_task, to_markdown
@@ -159,12 +166,76 @@ def test_grasps_count_closes_in_the_grasping_phase_and_whether_they_held():
         ("transporting", True, True),
     ])  # fmt: skip
     press = ep(True, [("lifting", False, False), ("transporting", True, False)])  # not a grasp
-    assert grasps(missed_then_held) == [False, True] and grasps(press) == []
+    assert [g.held for g in grasps(missed_then_held)] == [False, True] and grasps(press) == []
+    assert grasps(missed_then_held)[0].offset is None  # the env reported no offsets
     summary = summarize_task("t", ("a",), [missed_then_held, press])
-    assert summary["grasps"] == {
+    counts = {k: v for k, v in summary["grasps"].items() if k != "median_offset"}
+    assert counts == {
         "attempts": 2, "missed": 1, "episodes_with_a_miss": 1,
         "failed_episodes": 1, "failed_with_a_miss": 1,
     }  # fmt: skip
+    assert summary["grasps"]["median_offset"]["missed"]["n"] == 0
     assert "| t | 1 / 2 | 1 / 1 |" in to_markdown(summarize({"t": summary}))
     no_gripper = summarize_task("t", ("a",), [ep(True, [])])
     assert no_gripper["grasps"] is None
+
+
+def test_each_grasp_keeps_where_its_close_began_and_the_summary_takes_medians():
+    steps = ["adjusting", "grasping", "lifting", "releasing", "grasping", "lifting"]
+    closed = np.array([False, True, True, False, True, True])
+    gripping = np.array([False, False, False, False, False, True])
+    offset = np.zeros((6, 4))
+    offset[1] = [-12.0, 9.0, 30.0, -4.0]  # the first close: beside and above, yawed
+    offset[4] = [2.0, -1.0, -2.0, 1.0]  # the second: on target
+    phase = np.array([PHASES.index(p) for p in steps])
+    empty = np.zeros((6, 3))
+    episodes = [
+        TrialResult(
+            seed, {"a": False}, 6, empty, empty, phase, gripper_closed=closed,
+            gripping=gripping, grasp_offset=offset * scale,
+        )
+        for seed, scale in ((0, 1.0), (1, 3.0))
+    ]  # fmt: skip
+    first, second = grasps(episodes[0])
+    assert not first.held and second.held
+    assert first.offset == {"along_mm": -12.0, "across_mm": 9.0, "up_mm": 30.0, "yaw_deg": -4.0}
+    summary = summarize_task("t", ("a",), episodes)
+    missed = summary["grasps"]["median_offset"]["missed"]
+    # magnitudes along, across and yaw; up keeps its sign: medians of (x1, x3)
+    assert missed == {"n": 2, "along_mm": 24.0, "across_mm": 18.0, "up_mm": 60.0, "yaw_deg": 8.0}
+    assert summary["grasps"]["median_offset"]["held"]["up_mm"] == -4.0
+    assert summary["episodes"][1]["grasps"][0]["offset"]["along_mm"] == -36.0
+    markdown = to_markdown(summarize({"t": summary}))
+    assert "| t | missed | 2 | 24.0 | 18.0 | 60.0 | 8.0 |" in markdown
+    assert "| t | held | 2 | 4.0 | 2.0 | -4.0 | 2.0 |" in markdown
+
+
+class GraspingEnv(FakeEnv):
+    """FakeEnv that reports its gripper: world phase `grasping` from step 3 on, the gripper
+    closed from then, holding nothing, the tool t mm along the grasp's closing axis."""
+
+    def _info(self):
+        closing = self.t >= 3
+        return {
+            **super()._info(),
+            INFO_WORLD_PHASE_INDEX: PHASES.index("grasping") if closing else 0,
+            INFO_WORLD_ORACLE_CAMERAS: np.zeros(3, np.float32),
+            INFO_GRIPPER_CLOSED: closing,
+            INFO_GRIPPING: False,
+            INFO_GRASP_OFFSET: np.array([float(self.t), 0.0, 0.0, 0.0]),
+        }
+
+
+def test_the_closed_loop_logs_the_grasp_offset_the_env_reports(tmp_path):
+    evaluator = Evaluator(
+        ("fake",), RolloutConfig(trials=2, image_size=16, views=("wrist", "thermal"),
+                                 record_trials=0, timeline_trials=0),
+        tmp_path, progress=False, make_env=GraspingEnv, task_spec=lambda t: SPEC,
+    )  # fmt: skip
+    task = evaluator.run(FakePolicy())["tasks"]["fake"]
+    assert task["grasps"]["attempts"] == task["grasps"]["missed"] == 2
+    assert task["grasps"]["median_offset"]["missed"]["along_mm"] == 3.0  # logged after step 3
+    assert [e["grasps"] for e in task["episodes"]] == [
+        [{"held": False, "offset": {"along_mm": 3.0, "across_mm": 0.0, "up_mm": 0.0,
+                                    "yaw_deg": 0.0}}]
+    ] * 2  # fmt: skip

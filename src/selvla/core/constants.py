@@ -124,6 +124,14 @@ INFO_GRIPPING = "gripping"
 """Info key (bool): both fingers touch an object the task's workflow grasps (`Task.gripping`).
 With `INFO_GRIPPER_CLOSED` it tells a grasp that holds from one that closed on nothing."""
 
+INFO_GRASP_OFFSET = "grasp_offset"
+"""Info key (float64[4], `GRASP_OFFSET`): the tool centre point against the nearest grasp of the
+task's plan (`selvla.sim.grasp_offset`); at the step a close begins, how a grasp hit or missed."""
+
+GRASP_OFFSET = ("along_mm", "across_mm", "up_mm", "yaw_deg")
+"""The entries of `INFO_GRASP_OFFSET`: along and across the fingers' closing axis and up (mm),
+and the tool's yaw error modulo a half turn (degrees)."""
+
 INFO_PROGRESS = "progress"
 """Info key of the task's progress measures ({name: float}, `Task.progress`; empty for a task
 without any): how far the world got towards what a sub-task checks (the valve's angle, the

@@ -6,11 +6,12 @@ episode ended in) and its rendering.
 Knows nothing of envs or policies.
 """
 
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
 
-from selvla.core.constants import PHASES
+from selvla.core.constants import GRASP_OFFSET, PHASES
 from selvla.core.errors import InvalidValueError
 from selvla.eval.rollout import TrialResult
 from selvla.eval.wilson import rate_with_interval
@@ -70,42 +71,79 @@ def failed_in(subtasks: tuple[str, ...], episodes: list[TrialResult]) -> dict[st
 GRASPING = PHASES.index("grasping")
 
 
-def grasps(episode: TrialResult) -> list[bool]:
-    """One entry per grasp the episode attempted, True where it held something.
+@dataclass
+class Grasp:
+    """One grasp an episode attempted (`grasps`)."""
+
+    held: bool
+    """At some step of it both fingers touched an object the task grasps."""
+    offset: dict[str, float] | None
+    """The tool against the nearest grasp of the task's plan at the step the close began
+    (`GRASP_OFFSET` names, mm and degrees); None from an env that does not report it."""
+
+
+def grasps(episode: TrialResult) -> list[Grasp]:
+    """Every grasp the episode attempted, in order.
 
     A grasp is a run of closed gripper steps that begins in the `grasping` phase (read from the
     world, which enters it when the gripper closes where the workflow grasps; the valve task's
     closed-gripper press is not a grasp); it held if at some step of the run both fingers
     touched an object the task grasps. Empty for an env that does not report its gripper.
     """
-    closed, gripping = episode.gripper_closed, episode.gripping
-    held: list[bool] = []
+    closed, gripping, offsets = episode.gripper_closed, episode.gripping, episode.grasp_offset
+    found: list[Grasp] = []
     in_grasp = False
     for t, is_closed in enumerate(closed):
         if is_closed and (t == 0 or not closed[t - 1]):
             in_grasp = bool(episode.phase[t] == GRASPING)
             if in_grasp:
-                held.append(False)
+                offset = (
+                    dict(zip(GRASP_OFFSET, map(float, offsets[t]), strict=True))
+                    if len(offsets)
+                    else None
+                )
+                found.append(Grasp(False, offset))
         in_grasp = in_grasp and bool(is_closed)
         if in_grasp and gripping[t]:
-            held[-1] = True
-    return held
+            found[-1].held = True
+    return found
 
 
-def grasp_summary(subtasks: tuple[str, ...], episodes: list[TrialResult]) -> dict[str, int] | None:
-    """How many grasps the episodes attempted and missed (`grasps`), and how many of the failed
-    episodes (a sub-task missed) missed one: why they failed, where `failed_in` says how far
-    they got. None if no episode reports its gripper."""
+def median_offsets(found: list[Grasp]) -> dict[str, float | int | None]:
+    """The grasps' median offset: |along|, |across| and |yaw| as magnitudes, up signed (a close
+    above the grasp point is positive); `n` grasps, the medians None when there are none."""
+    rows = np.array([[g.offset[name] for name in GRASP_OFFSET] for g in found if g.offset])
+    if not len(rows):
+        return {"n": 0, **dict.fromkeys(GRASP_OFFSET)}
+    signed = GRASP_OFFSET.index("up_mm")
+    magnitudes = np.where(np.arange(len(GRASP_OFFSET)) == signed, rows, np.abs(rows))
+    return {
+        "n": len(rows),
+        **dict(zip(GRASP_OFFSET, np.median(magnitudes, 0).tolist(), strict=True)),
+    }
+
+
+def grasp_summary(subtasks: tuple[str, ...], episodes: list[TrialResult]) -> dict[str, Any] | None:
+    """How many grasps the episodes attempted and missed (`grasps`), how many of the failed
+    episodes (a sub-task missed) missed one (why they failed, where `failed_in` says how far
+    they got), and where the held and the missed grasps closed (`median_offsets`). None if no
+    episode reports its gripper."""
     if not any(len(e.gripping) for e in episodes):
         return None
-    held = [grasps(e) for e in episodes]
+    found = [grasps(e) for e in episodes]
+    held = [[g.held for g in f] for f in found]
     failed = [not _all_done(e, subtasks) for e in episodes]
+    every = [g for f in found for g in f]
     return {
         "attempts": sum(len(h) for h in held),
         "missed": sum(h.count(False) for h in held),
         "episodes_with_a_miss": sum(False in h for h in held),
         "failed_episodes": sum(failed),
         "failed_with_a_miss": sum(f and False in h for f, h in zip(failed, held, strict=True)),
+        "median_offset": {
+            "held": median_offsets([g for g in every if g.held]),
+            "missed": median_offsets([g for g in every if not g.held]),
+        },
     }
 
 
@@ -155,6 +193,7 @@ def summarize_task(
                 "steps": e.steps,
                 "subtask_success": e.subtask_success,
                 "final_phase": final_phase(e),
+                **({"grasps": [asdict(g) for g in grasps(e)]} if len(e.gripping) else {}),
                 **({"progress": e.progress} if e.progress else {}),
             }
             for e in episodes
@@ -225,9 +264,34 @@ def to_markdown(results: dict[str, Any], title: str = "Closed-loop evaluation") 
                 f"| {task} | {g['missed']} / {g['attempts']} | "
                 f"{g['failed_with_a_miss']} / {g['failed_episodes']} |"
             )
+    lines += _grasp_offset_table(grasped)
     for task, summary in results["tasks"].items():
         lines += _progress_table(task, summary.get("episodes", []))
     return "\n".join(lines) + "\n"
+
+
+def _grasp_offset_table(grasped: dict[str, dict[str, Any]]) -> list[str]:
+    """Markdown lines: per task, the held and the missed grasps' median offsets; none if no
+    grasp reported one."""
+    rows = [
+        (task, kind, medians)
+        for task, g in grasped.items()
+        for kind, medians in g.get("median_offset", {}).items()
+        if medians["n"]
+    ]
+    if not rows:
+        return []
+    lines = [
+        "",
+        "Where the grasps closed (median; tool centre against the nearest grasp of the plan):",
+        "",
+        "| task | grasps | n | \\|along\\| mm | \\|across\\| mm | up mm | \\|yaw\\| ° |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for task, kind, m in rows:
+        values = " | ".join(f"{m[name]:.1f}" for name in GRASP_OFFSET)
+        lines.append(f"| {task} | {kind} | {m['n']} | {values} |")
+    return lines
 
 
 def _progress_table(task: str, episodes: list[dict[str, Any]]) -> list[str]:

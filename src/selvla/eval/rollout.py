@@ -26,6 +26,8 @@ from selvla.core.constants import (
     ACTION_DIM,
     ENV_OBS_AGENT_POS,
     ENV_OBS_PIXELS,
+    GRASP_OFFSET,
+    INFO_GRASP_OFFSET,
     INFO_GRIPPER_CLOSED,
     INFO_GRIPPING,
     INFO_HIDDEN_VALUE,
@@ -242,6 +244,9 @@ class TrialResult:
     progress: dict[str, float] = field(default_factory=dict)
     """The task's progress measures (`INFO_PROGRESS`), each its maximum over the trial's steps;
     empty for a task without any or an env that does not report them."""
+    grasp_offset: np.ndarray = field(default_factory=lambda: np.zeros((0, len(GRASP_OFFSET))))
+    """float64[T, 4]: after the step, the tool against the nearest grasp of the task's plan
+    (`INFO_GRASP_OFFSET`, entries `GRASP_OFFSET`); empty from an env that does not say."""
 
 
 @dataclass
@@ -261,6 +266,7 @@ class _Trial:
     logged_phase: list[int] = field(default_factory=list)
     logged_closed: list[bool] = field(default_factory=list)
     logged_gripping: list[bool] = field(default_factory=list)
+    logged_grasp_offset: list[np.ndarray] = field(default_factory=list)
     progress: dict[str, float] = field(default_factory=dict)
     frames: list[dict[str, np.ndarray]] = field(default_factory=list)
     watchdog_flags: dict[str, int] = field(default_factory=dict)
@@ -304,6 +310,8 @@ class _Trial:
         if INFO_GRIPPING in info:
             self.logged_closed.append(bool(info[INFO_GRIPPER_CLOSED][row]))
             self.logged_gripping.append(bool(info[INFO_GRIPPING][row]))
+        if INFO_GRASP_OFFSET in info:
+            self.logged_grasp_offset.append(np.asarray(info[INFO_GRASP_OFFSET][row], np.float64))
         if INFO_PROGRESS in info:
             for name, value in _row(info, INFO_PROGRESS, row).items():
                 self.progress[name] = max(float(value), self.progress.get(name, -np.inf))
@@ -325,6 +333,9 @@ class _Trial:
             gripper_closed=np.array(self.logged_closed, dtype=bool),
             gripping=np.array(self.logged_gripping, dtype=bool),
             progress=dict(self.progress),
+            grasp_offset=np.array(self.logged_grasp_offset, np.float64).reshape(
+                -1, len(GRASP_OFFSET)
+            ),
         )
 
 

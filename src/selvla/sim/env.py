@@ -33,6 +33,7 @@ from selvla.core.constants import (
     ENV_OBS_PIXELS,
     FPS,
     GRIPPER,
+    INFO_GRASP_OFFSET,
     INFO_GRIPPER_CLOSED,
     INFO_GRIPPING,
     INFO_HIDDEN_VALUE,
@@ -55,6 +56,7 @@ from selvla.core.constants import (
 from selvla.core.errors import InvalidValueError, check_name
 from selvla.sim import robot, workcell
 from selvla.sim.expert import ScriptedExpert
+from selvla.sim.grasp_offset import GraspGoals
 from selvla.sim.recovering_expert import RecoveringExpert
 from selvla.sim.rgb import RGBCamera, RGBConfig
 from selvla.sim.tactile import TactileConfig, TactileSensor
@@ -210,6 +212,7 @@ class WorkCellEnv(gym.Env):
             _ACTION_LOW.astype(np.float32), _ACTION_HIGH.astype(np.float32), dtype=np.float32
         )
         self._gripper_command = 0.0
+        self._grasp_goals = GraspGoals([])  # the episode's, from reset on
         self._steps = 0
         self._noise_rng = np.random.default_rng(0)
         self._last_pixels: dict[str, np.ndarray] = {}
@@ -234,6 +237,7 @@ class WorkCellEnv(gym.Env):
         data.ctrl[:6] = home
         data.ctrl[6:8] = robot.gripper_target(0.0)
         self.task.initialize_episode(model, data, layout_rng, hidden=_hidden_option(options))
+        self._grasp_goals = GraspGoals(self.task.plan())
         self._temperature = self.task.geom_temperature(model)
         mujoco.mj_forward(model, data)
         for _ in range(round(SETTLE_SECONDS / model.opt.timestep)):
@@ -320,6 +324,7 @@ class WorkCellEnv(gym.Env):
             # Whether a close holds something (`selvla.eval.report.grasps`).
             INFO_GRIPPER_CLOSED: self._gripper_command > 0.5,
             INFO_GRIPPING: self.task.gripping(self.model, self.data),
+            INFO_GRASP_OFFSET: self._grasp_goals.offset(self.model, self.data),
             INFO_PROGRESS: self.task.progress(self.model, self.data),
             # Privileged, for the skill ceiling's input only (`OBS_PRIVILEGED`).
             INFO_HIDDEN_VALUE: int(self.task.hidden_value),
