@@ -71,6 +71,12 @@ def parser() -> argparse.ArgumentParser:
             help=f"join the final recipe's results on {seeds} seeds: PRESET "
             f"({', '.join(competence.FINAL_PRESETS)}) from arm ARM of results/STEM.json",
         )
+    p.add_argument(
+        "--collect-workers",
+        type=int,
+        default=1,
+        help="expert processes collecting each dataset (the datasets are the same for any number)",
+    )
     p.add_argument("--no-progress", action="store_true")
     return p
 
@@ -96,6 +102,7 @@ def main(argv: list[str]) -> int:
         args.trials,
         tasks,
         test=test,
+        collect_workers=args.collect_workers,
         progress=not args.no_progress,
     )
     results = competence.run_arms(setups)

@@ -42,8 +42,10 @@ def test_arms_share_data_and_runs_only_where_nothing_they_train_differs(tmp_path
 
 def test_an_arm_sampling_the_recipes_policy_differently_shares_its_run(tmp_path):
     names = ["noise_1", "recipe", "query_every_4"]
-    setups = {s.name: s for s in competence.arm_setups(tmp_path, names, TINY, 2, TASKS)}
+    listed = competence.arm_setups(tmp_path, names, TINY, 2, TASKS, collect_workers=2)
+    setups = {s.name: s for s in listed}
     config = {name: s.pipeline.config for name, s in setups.items()}
+    assert {c.collect_workers for c in config.values()} == {2}
     assert config["noise_1"].runs_dir == config["recipe"].runs_dir
     assert config["query_every_4"].runs_dir == config["recipe"].runs_dir
     assert [n for n, s in setups.items() if s.trains] == ["recipe"]

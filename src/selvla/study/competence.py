@@ -335,10 +335,12 @@ def arm_setups(
     tasks: tuple[str, ...],
     *,
     test: bool = False,
+    collect_workers: int = 1,
     progress: bool = True,
 ) -> list[ArmSetup]:
     """The pipelines of arms `names`, on validation seeds under ROOT/arms/<arm>, or with
-    `test` on the test seeds under ROOT/test/<arm> (evaluating the run validated before).
+    `test` on the test seeds under ROOT/test/<arm> (evaluating the run validated before);
+    `collect_workers` expert processes collect their datasets.
 
     Arms with the same data share ROOT/data/<episodes>_<codec>; an arm with the same data and
     training as an arm before it in `ARMS` evaluates that arm's run, whichever arms this call
@@ -381,6 +383,7 @@ def arm_setups(
             dagger_gripper_label=arm.dagger_gripper_label,
             dagger_onto=dagger_onto,
             max_steps=recipe.max_steps,
+            collect_workers=collect_workers,
             progress=progress,
         )
         trains = owners[name] == name and not test
