@@ -21,12 +21,16 @@ timings do. That run's own provenance goes under "_meta_pi0_flops".
 `--flow-samples K [K ...]` times only the paper preset's training step at each number of flow
 draws per observation (`PolicyConfig.flow_samples`) and writes
 results/model_speed_flow_samples.json: what the competence arm `flow_samples_4` costs per step.
+`--train-options FIELD=VALUE ...` does the same for any `PolicyConfig` fields (e.g.
+`keypoints=32 token_grid=8`), each beside the defaults, into
+results/model_speed_train_options.json.
 Times are medians of this thread's CPU time (`time.thread_time`, torch on one thread): other
 processes on a shared machine do not inflate it. Wall-clock medians are recorded beside them.
 Writes results/model_speed.json.
 """
 
 import argparse
+import dataclasses
 import json
 import statistics
 import time
@@ -134,21 +138,26 @@ def time_train_step(
     }
 
 
-def time_flow_samples(
-    samples: list[int], batch_size: int, steps: int, clock: Callable[[], float]
+def time_train_variants(
+    variants: dict[str, dict[str, Any]],
+    batch_size: int,
+    steps: int,
+    clock: Callable[[], float],
+    results: str,
 ) -> int:
-    """The paper preset's training step at each `flow_samples`, and its ratio to 1 draw."""
-    if any(k < 1 for k in samples):
-        raise InvalidValueError(f"--flow-samples {samples}: each must be >= 1")
-    rows = {}
-    for k in sorted({1, *samples}):
-        config = policy_config("router_wrist_prompt", flow_samples=k)
-        rows[k] = time_train_step(config, batch_size, steps, clock)
-    base = rows[1]["train_step_ms"]
+    """The paper preset's training step with each variant's `PolicyConfig` overrides (the
+    first variant is the baseline of the ratios), measured in one run; writes results/RESULTS."""
+    rows = {
+        label: time_train_step(
+            policy_config("router_wrist_prompt", **overrides), batch_size, steps, clock
+        )
+        for label, overrides in variants.items()
+    }
+    base = next(iter(rows.values()))["train_step_ms"]
     for row in rows.values():
-        row["ratio_to_one_draw"] = row["train_step_ms"] / base
-    print(format_table(["flow_samples", "train ms", "wall ms", "ratio"],
-                       [[k, r["train_step_ms"], r["train_step_wall_ms"], r["ratio_to_one_draw"]]
+        row["ratio"] = row["train_step_ms"] / base
+    print(format_table(["variant", "train ms", "wall ms", "ratio"],
+                       [[k, r["train_step_ms"], r["train_step_wall_ms"], r["ratio"]]
                         for k, r in rows.items()]))  # fmt: skip
     payload = {
         "settings": {
@@ -158,10 +167,26 @@ def time_flow_samples(
             "train_steps": steps,
             "clock": clock.__name__,
         },
-        "flow_samples": {str(k): r for k, r in rows.items()},
+        "variants": {label: {"overrides": variants[label], **r} for label, r in rows.items()},
     }
-    print(f"wrote {write_results('model_speed_flow_samples', payload)}")
+    print(f"wrote {write_results(results, payload)}")
     return 0
+
+
+def option_variants(options: list[str]) -> dict[str, dict[str, Any]]:
+    """`["keypoints=32", "token_grid=8"]` → {"default": {}, "keypoints=32": {"keypoints": 32},
+    ...}: each `PolicyConfig` field set to a JSON value, the preset's defaults first."""
+    variants: dict[str, dict[str, Any]] = {"default": {}}
+    for option in options:
+        name, sep, value = option.partition("=")
+        if not sep or name not in {f.name for f in dataclasses.fields(PolicyConfig)}:
+            raise InvalidValueError(f"--train-options {option!r}: expected FIELD=VALUE, FIELD "
+                                    "a PolicyConfig field (e.g. keypoints=32)")  # fmt: skip
+        try:
+            variants[option] = {name: json.loads(value)}
+        except json.JSONDecodeError as error:
+            raise InvalidValueError(f"--train-options {option!r}: {value!r} is not JSON") from error
+    return variants
 
 
 def flops(config: PolicyConfig) -> dict[str, float]:
@@ -249,13 +274,30 @@ def main(argv: list[str]) -> int:
         metavar="K",
         help="time only router_wrist_prompt's training step at these flow_samples",
     )
+    parser.add_argument(
+        "--train-options",
+        nargs="+",
+        metavar="FIELD=VALUE",
+        help="time only router_wrist_prompt's training step with each PolicyConfig field set "
+        "(a JSON value), beside its defaults: results/model_speed_train_options.json",
+    )
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     if args.pi0_flops_only:
         return recount_pi0_flops()
     clock = time.thread_time if args.threads == 1 else time.perf_counter
     if args.flow_samples:
-        return time_flow_samples(args.flow_samples, args.train_batch, args.train_steps, clock)
+        if any(k < 1 for k in args.flow_samples):
+            raise InvalidValueError(f"--flow-samples {args.flow_samples}: each must be >= 1")
+        variants = {str(k): {"flow_samples": k} for k in sorted({1, *args.flow_samples})}
+        return time_train_variants(
+            variants, args.train_batch, args.train_steps, clock, "model_speed_flow_samples"
+        )
+    if args.train_options:
+        return time_train_variants(
+            option_variants(args.train_options), args.train_batch, args.train_steps, clock,
+            "model_speed_train_options",
+        )  # fmt: skip
     # One torch thread runs in this thread: its CPU time is the compute, whatever else runs on
     # the machine. With more threads only wall time covers the work.
 

@@ -1,4 +1,5 @@
-"""The image encoder's token grid: the default 4x4 at 64 px, and the finer 8x8 option."""
+"""The image encoder's token grid (the default 4x4 at 64 px, the finer 8x8 option) and its
+spatial-softmax keypoint token."""
 
 import pytest
 import torch
@@ -8,6 +9,7 @@ from selvla.core.errors import InvalidValueError
 from selvla.model import SIZES, Policy, PolicyConfig, policy_config
 from selvla.model.image_encoder import ImageEncoder
 from selvla.model.profiling import count_chunk_flops, meta_batch, meta_policy, synthetic_batch
+from selvla.model.spatial_softmax import SpatialSoftmax
 
 
 def obs_of(batch):
@@ -74,3 +76,58 @@ def test_profiling_counts_the_finer_grid(normalizer):
         flops[grid] = real
     for component in ("encoders", "router_gating", "backbone", "action_expert"):
         assert flops[4][component] > flops[2][component], component
+
+
+def test_spatial_softmax_finds_a_hot_spot_between_cells():
+    keypoints = SpatialSoftmax(channels=1, keypoints=1)
+    with torch.no_grad():
+        keypoints.score.weight.fill_(1.0)
+        keypoints.score.bias.zero_()
+        keypoints.log_temperature.fill_(-3.0)  # sharp: the mean sits on the hot cells
+    features = torch.zeros(1, 1, 8, 8)
+    features[0, 0, 2, 5] = features[0, 0, 2, 6] = 1.0  # row 2; between columns 5 and 6
+    ((x, y),) = keypoints(features)[0].tolist()
+    assert x == pytest.approx((5.5 + 0.5) / 4 - 1, abs=1e-3)  # cell centres at (i + 0.5) / 4 - 1
+    assert y == pytest.approx((2 + 0.5) / 4 - 1, abs=1e-3)
+
+
+def test_keypoints_add_one_token_per_view_that_moves_with_the_image(generator):
+    config = policy_config("router_wrist_prompt", keypoints=8)
+    assert config.dims.tokens_per_view == 17 and config.dims.keypoints == 8
+    encoder = ImageEncoder(config.dims, config.views).eval()
+    pixels = torch.zeros(2, 64, 64, 3, dtype=torch.uint8)
+    pixels[0, 10:20, 10:20] = 255  # a bright square top left; in the other image bottom right
+    pixels[1, 44:54, 44:54] = 255
+    tokens = encoder(pixels, "wrist")
+    assert tokens.shape == (2, 17, SIZES["cpu"].width)
+    assert encoder.keypoints is not None
+    _, middle = encoder.trunk.with_features(pixels.permute(0, 3, 1, 2).float() / 127.5 - 1)
+    points = encoder.keypoints(middle)
+    assert points.shape == (2, 8, 2) and points.abs().max() <= 1
+    assert not torch.allclose(points[0], points[1])
+    assert policy_config("router_wrist_prompt").dims.tokens_per_view == 16  # off by default
+
+
+def test_keypoints_need_a_conv_stem():
+    with pytest.raises(InvalidValueError, match=r"keypoints=4: .* vit encoder has none"):
+        policy_config("rgb_only", size="pi0", keypoints=4)
+    with pytest.raises(InvalidValueError, match="keypoints=-1"):
+        policy_config("rgb_only", keypoints=-1)
+
+
+def test_a_keypoint_policy_trains_a_step_and_round_trips(normalizer, generator, tmp_path):
+    torch.manual_seed(0)
+    config = policy_config("router_wrist_prompt", size="tiny", horizon=4, keypoints=4)
+    policy = Policy(config, normalizer)
+    assert policy.num_prefix_tokens == 4 + 1 + config.dims.prompt_tokens + 1  # 2x2 grid + 1
+    batch = synthetic_batch(config, 3, generator=generator)
+    loss, _ = policy.train().compute_loss(batch)
+    loss.backward()
+    assert policy.image_encoder.keypoints.score.weight.grad.abs().sum() > 0
+    policy.save_pretrained(tmp_path)
+    loaded = Policy.from_pretrained(tmp_path).eval()
+    assert loaded.config == config
+    noise = torch.randn(3, config.horizon, config.action_dim, generator=generator)
+    a, _ = policy.eval().predict_action_chunk(obs_of(batch), noise=noise)
+    b, _ = loaded.predict_action_chunk(obs_of(batch), noise=noise)
+    assert torch.equal(a, b)

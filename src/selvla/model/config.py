@@ -42,6 +42,9 @@ class ModelSize:
         conv_stride: total downsampling of the conv stem, one of `CONV_STRIDES`: 16 (its two
             3x3 convs have stride 2), 8 (the last keeps stride 1) or 4 (both keep stride 1).
             Set per policy through `PolicyConfig.token_grid`, not in a named size.
+        keypoints: spatial-softmax keypoints of the conv stem (`SpatialSoftmax`), read from
+            its middle feature map and embedded as one more token per view; 0 = none. Set
+            per policy through `PolicyConfig.keypoints`.
         width: D, the backbone width every image and prompt token is projected to.
         depth: backbone layers; the action expert has as many (it reads one KV cache per layer).
         heads / kv_heads / head_dim: attention shape shared by backbone and expert (pi0 style).
@@ -71,6 +74,7 @@ class ModelSize:
     prompt_tokens: int
     vocab_size: int
     conv_stride: int = 16
+    keypoints: int = 0
 
     def __post_init__(self) -> None:
         check_name("encoder kind", self.encoder, ENCODER_KINDS)
@@ -88,6 +92,13 @@ class ModelSize:
                 f"image_size={self.image_size} must be a multiple of {self.stride} for a "
                 f"{self.encoder} encoder"
             )
+        if not isinstance(self.keypoints, int) or self.keypoints < 0:
+            raise InvalidValueError(f"keypoints={self.keypoints!r} must be an int >= 0")
+        if self.keypoints and self.encoder != "conv":
+            raise InvalidValueError(
+                f"keypoints={self.keypoints}: spatial-softmax keypoints read the conv stem's "
+                f"feature map; a {self.encoder} encoder has none"
+            )
         if self.prompt_tokens < 2 or self.vocab_size < 3:
             raise InvalidValueError("prompt_tokens must be >= 2 and vocab_size >= 3")
 
@@ -103,8 +114,8 @@ class ModelSize:
 
     @property
     def tokens_per_view(self) -> int:
-        """N: image tokens one view contributes."""
-        return self.token_grid**2
+        """N: image tokens one view contributes (the grid, and the keypoint token if any)."""
+        return self.token_grid**2 + (1 if self.keypoints else 0)
 
 
 SIZES = {
@@ -171,6 +182,11 @@ class PolicyConfig:
             size's own (image_size / 16 for the conv stem: 4x4 at 64 px). The conv stem also
             gives image_size / 8 (8x8 = 64 tokens at 64 px) and image_size / 4; a ViT only its
             own (change its patch_size instead). The backbone's prefix grows with N.
+        keypoints: spatial-softmax keypoints per view (`ModelSize.keypoints`; Levine et al.
+            2016, the image encoder of robomimic and Diffusion Policy): K expected (x, y)
+            positions of learned features, embedded as one extra token per view, so the policy
+            reads where things are in the image at finer than a token's 16 px. 0 = none (the
+            default); conv encoders only.
         random_shift: pad in pixels of the random-shift augmentation (DrQ, Diffusion Policy),
             applied to every view in `compute_loss` while the module is in training mode, never
             at inference; 0 disables it. At most image_size / 4. About image_size / 16 (4 at
@@ -207,6 +223,7 @@ class PolicyConfig:
     state_dim: int = STATE_DIM
     action_dim: int = ACTION_DIM
     token_grid: int = 0
+    keypoints: int = 0
     random_shift: int = 0
     privileged: bool = False
     previous_action: bool = False
@@ -251,7 +268,7 @@ class PolicyConfig:
         for flag in ("privileged", "previous_action", "delta_actions"):
             if not isinstance(getattr(self, flag), bool):
                 raise InvalidValueError(f"{flag}={getattr(self, flag)!r} must be True or False")
-        image_size = SIZES[self.size].image_size
+        image_size = self.dims.image_size  # building the size also checks the keypoints
         if not isinstance(self.random_shift, int) or not 0 <= self.random_shift <= image_size // 4:
             raise InvalidValueError(
                 f"random_shift={self.random_shift!r} must be an int in [0, {image_size // 4}] "
@@ -278,11 +295,14 @@ class PolicyConfig:
 
     @property
     def dims(self) -> ModelSize:
-        """The model size, with `token_grid` applied to the conv stem's stride."""
+        """The model size, with `token_grid` applied to the conv stem's stride and
+        `keypoints` to its keypoints."""
         base = SIZES[self.size]
-        if self.token_grid in (0, base.token_grid):
+        own_grid = self.token_grid in (0, base.token_grid)
+        if own_grid and not self.keypoints:
             return base
-        return dataclasses.replace(base, conv_stride=base.image_size // self.token_grid)
+        stride = base.conv_stride if own_grid else base.image_size // self.token_grid
+        return dataclasses.replace(base, conv_stride=stride, keypoints=self.keypoints)
 
     @property
     def routed_views(self) -> tuple[str, ...]:

@@ -1,7 +1,8 @@
 """Per-view image encoder: uint8 pixels → N tokens of width D with a learned view embedding.
 
 Owns the pixel conversion, the visual trunk (a strided conv stem for CPUs, or a SigLIP-like patch
-ViT at pi0 size), the projection to the backbone width and the view embeddings. The trunk's
+ViT at pi0 size), the projection to the backbone width, the optional keypoint token and the view
+embeddings. The trunk's
 weights are shared by all views (as pi0 shares SigLIP); the view embedding tells them apart.
 Knows nothing of routing, prompts or actions.
 """
@@ -10,6 +11,7 @@ import torch
 from torch import nn
 
 from selvla.model.config import ModelSize
+from selvla.model.spatial_softmax import SpatialSoftmax
 from selvla.model.transformer import ViTBlock
 
 
@@ -24,6 +26,8 @@ class ConvStem(nn.Module):
     def __init__(self, width: int, stride: int = 16) -> None:
         super().__init__()
         hidden = max(width // 2, 8)
+        self.middle_channels = hidden
+        """Channels of the middle feature map (`with_features`)."""
         # Stride 1 goes to the last conv first: it is the cheaper place to keep resolution.
         middle, last = {16: (2, 2), 8: (2, 1), 4: (1, 1)}[stride]
         self.layers = nn.Sequential(
@@ -36,7 +40,13 @@ class ConvStem(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """x: [B, 3, H, W] float → [B, (H/stride)*(W/stride), C]."""
-        return self.layers(x).flatten(2).transpose(1, 2)
+        return self.with_features(x)[0]
+
+    def with_features(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """x: [B, 3, H, W] float → (the tokens as `forward`, the feature map after the middle
+        conv [B, middle_channels, H/4/s, W/4/s], s its stride: H/8 at the default stride)."""
+        middle = self.layers[:4](x)
+        return self.layers[4:](middle).flatten(2).transpose(1, 2), middle
 
 
 class PatchViT(nn.Module):
@@ -78,9 +88,22 @@ class ImageEncoder(nn.Module):
         self.view_embedding = nn.ParameterDict(
             {view: nn.Parameter(torch.randn(dims.width) * 0.02) for view in views}
         )
+        self.keypoints: SpatialSoftmax | None = None
+        """The keypoints of the conv stem's middle map, embedded as the last token."""
+        if dims.keypoints:
+            assert isinstance(self.trunk, ConvStem)  # ModelSize allows keypoints only there
+            self.keypoints = SpatialSoftmax(self.trunk.middle_channels, dims.keypoints)
+            self.project_keypoints = nn.Linear(2 * dims.keypoints, dims.width)
 
     def forward(self, images: torch.Tensor, view: str) -> torch.Tensor:
-        """images: [B, H, W, 3] uint8 → tokens [B, N, D] float32."""
+        """images: [B, H, W, 3] uint8 → tokens [B, N, D] float32 (with keypoints, the grid's
+        tokens, then the keypoint token)."""
         x = images.permute(0, 3, 1, 2).float() * (2.0 / 255.0) - 1.0
-        tokens = self.project(self.trunk(x)) + self.position
-        return self.norm(tokens) + self.view_embedding[view]
+        if self.keypoints is None:
+            tokens = self.project(self.trunk(x))
+        else:
+            assert isinstance(self.trunk, ConvStem)
+            grid, middle = self.trunk.with_features(x)
+            points = self.project_keypoints(self.keypoints(middle).flatten(1))  # [B, D]
+            tokens = torch.cat([self.project(grid), points[:, None]], dim=1)
+        return self.norm(tokens + self.position) + self.view_embedding[view]

@@ -223,6 +223,12 @@ ARMS = {
         "8x8 = 64 tokens per 64 px view instead of 4x4 (about half the training speed)",
         train={"policy_overrides": {"token_grid": 8}},
     ),
+    "keypoints_32": Arm(
+        "32 spatial-softmax keypoints per view (the conv stem's 8x8 middle map) as one more "
+        "token per view: where features are, finer than a token's 16 px (+1 % per training "
+        "step, results/model_speed_train_options.json)",
+        train={"policy_overrides": {"keypoints": 32}},
+    ),
     "steps_20k": Arm(
         "20,000 training steps instead of 10,000", train={"steps": 20_000}, curve_every=10_000
     ),
