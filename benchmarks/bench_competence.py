@@ -72,6 +72,15 @@ def parser() -> argparse.ArgumentParser:
             f"({', '.join(competence.FINAL_PRESETS)}) from arm ARM of results/STEM.json",
         )
     p.add_argument(
+        "--earlier",
+        nargs="+",
+        default=[],
+        metavar="ARM=FILE",
+        help="read arm ARM's results from FILE, an earlier `selvla eval --task all` of its run "
+        "on the same seeds (e.g. recipe=results/grasps_privileged.json), instead of training "
+        "and evaluating it here: its paired differences still hold",
+    )
+    p.add_argument(
         "--collect-workers",
         type=int,
         default=1,
@@ -105,6 +114,13 @@ def main(argv: list[str]) -> int:
         collect_workers=args.collect_workers,
         progress=not args.no_progress,
     )
+    earlier = {}
+    for item in args.earlier:
+        arm, sep, file = item.partition("=")
+        if not sep or not file:
+            parser().error(f"--earlier {item!r}: expected ARM=FILE")
+        earlier[arm] = Path(file)
+    setups = competence.with_earlier_results(setups, earlier)
     results = competence.run_arms(setups)
     seeds = competence.seed_range(args.trials, test=test)
     payload = competence.competence_payload(

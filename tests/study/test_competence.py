@@ -306,3 +306,45 @@ def test_the_recovery_arm_collects_its_own_data_with_early_closes(tmp_path):
     assert recovery.data_dir.name == "1_h264-lossless_early0.5"
     assert recovery.data_dir != setups["recipe"].pipeline.config.data_dir
     assert setups["recovery_0.5"].trains
+
+
+def test_an_arm_read_from_its_earlier_evaluation_is_paired_without_rerunning(tmp_path):
+    (first,) = competence.arm_setups(tmp_path / "a", ["recipe"], TINY, 2, TASKS)
+    competence.run_arms([first])
+    earlier = first.pipeline.eval_dir("rgb_only", TASKS[0]) / "results.json"
+    before = json.loads(earlier.read_text())["tasks"][TASKS[0]]
+
+    setups = competence.arm_setups(tmp_path / "b", ["recipe", "random_shift"], TINY, 2, TASKS)
+    setups = competence.with_earlier_results(setups, {"recipe": earlier})
+    results = competence.run_arms(setups)
+    assert not (tmp_path / "b" / "arms" / "recipe").exists()  # neither trained nor evaluated
+    assert results["recipe"][TASKS[0]]["average"] == before["average"]
+    payload = competence.competence_payload(
+        setups, results, TINY, competence.seed_range(2, test=False), reduced=True
+    )
+    assert payload["paired_vs_recipe"]["random_shift"]["trials"] == 2
+    assert payload["arms"]["recipe"]["earlier_results"] == str(earlier)
+
+
+def test_earlier_results_must_be_that_arms_run_evaluated_alike(tmp_path):
+    (first,) = competence.arm_setups(tmp_path / "a", ["recipe"], TINY, 2, TASKS)
+    competence.run_arms([first])
+    earlier = first.pipeline.eval_dir("rgb_only", TASKS[0]) / "results.json"
+
+    def setups(names, trials=2):
+        return competence.arm_setups(tmp_path / "b", names, TINY, trials, TASKS)
+
+    with pytest.raises(InvalidValueError, match="not arm 'random_shift'"):
+        competence.with_earlier_results(setups(["random_shift"]), {"random_shift": earlier})
+    with pytest.raises(InvalidValueError, match="trials: 2 there, 3 here"):
+        competence.with_earlier_results(setups(["recipe"], trials=3), {"recipe": earlier})
+    with pytest.raises(InvalidValueError, match="arm 'receding_8' needs the run"):
+        competence.with_earlier_results(setups(["recipe", "receding_8"]), {"recipe": earlier})
+    with pytest.raises(InvalidValueError, match="not among the arms"):
+        competence.with_earlier_results(setups(["random_shift"]), {"recipe": earlier})
+    with pytest.raises(InvalidValueError, match="not a `selvla eval` results file"):
+        competence.with_earlier_results(setups(["recipe"]), {"recipe": tmp_path / "missing"})
+    longer = replace(TINY, train={**TINY.train, "steps": 3})
+    (other,) = competence.arm_setups(tmp_path / "c", ["recipe"], longer, 2, TASKS)
+    with pytest.raises(InvalidValueError, match="trained with other steps"):
+        competence.with_earlier_results([other], {"recipe": earlier})

@@ -16,7 +16,7 @@ per preset (`FINAL_PRESETS`), from the ablations that measured it.
 """
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +30,7 @@ from selvla.eval.rollout import (
     VALIDATION_SEED_START,
 )
 from selvla.sim import TASK_NAMES
+from selvla.study.earlier import earlier_results
 from selvla.study.pipeline import Pipeline, PipelineConfig
 from selvla.study.report import eval_scores, preset_summary, trial_scores
 from selvla.train.trainer import POLICY_DIR
@@ -331,6 +332,9 @@ class ArmSetup:
     name: str
     pipeline: Pipeline
     trains: bool
+    earlier: Path | None = None
+    """A `selvla eval` results file of this arm's run on its seeds, read instead of training
+    and evaluating it here (`with_earlier_results`)."""
 
 
 def arm_setups(
@@ -432,20 +436,52 @@ def run_arms(setups: list[ArmSetup]) -> dict[str, dict[str, Any]]:
     needs, `Arm.builds_on`, however deep), then arms evaluated, so that an arm that
     evaluates another's run finds it trained when both are in `setups`. An arm built on one not
     in `setups` needs that arm trained before."""
-    for setup in setups:
+    here = [s for s in setups if s.earlier is None]
+    for setup in here:
         setup.pipeline.claim()
         setup.pipeline.collect()
-    for setup in sorted(setups, key=lambda s: _build_depth(s.name)):
+    for setup in sorted(here, key=lambda s: _build_depth(s.name)):
         if setup.trains:
             setup.pipeline.dagger()
             setup.pipeline.train(setup.pipeline.config.presets[0])
     results = {}
     for setup in setups:
         pipeline, preset = setup.pipeline, setup.pipeline.config.presets[0]
+        if setup.earlier is not None:
+            tasks = earlier_results(setup.earlier, pipeline)["tasks"]
+            results[setup.name] = {
+                task: {k: v for k, v in tasks[task].items() if k != "episodes"}
+                for task in pipeline.config.tasks
+            }
+            continue
         results[setup.name] = {
             task: pipeline.evaluate(preset, task)["result"] for task in pipeline.config.tasks
         }
     return results
+
+
+def with_earlier_results(setups: list[ArmSetup], earlier: dict[str, Path]) -> list[ArmSetup]:
+    """`setups` with the arms named in `earlier` read from those `selvla eval` results files of
+    their runs (`selvla.study.earlier`) instead of trained and evaluated here. Refused for an
+    arm not among `setups`, and for an arm whose run another arm here evaluates or builds on
+    (that run is not here to use)."""
+    by_name = {s.name: s for s in setups}
+    for name, path in earlier.items():
+        if name not in by_name:
+            raise InvalidValueError(
+                f"earlier results of {name!r}: not among the arms {list(by_name)}"
+            )
+        earlier_results(path, by_name[name].pipeline)  # refuse a wrong file now
+    runs = {by_name[name].pipeline.config.runs_dir for name in earlier}
+    for s in setups:
+        needs = [n for n in ARMS[s.name].builds_on() if n in earlier]
+        shares = s.name not in earlier and s.pipeline.config.runs_dir in runs
+        if needs or shares:
+            raise InvalidValueError(
+                f"arm {s.name!r} needs the run of {needs or 'an arm'} read from earlier results; "
+                "run that arm here instead"
+            )
+    return [replace(s, earlier=earlier.get(s.name)) for s in setups]
 
 
 def _build_depth(name: str) -> int:
@@ -455,9 +491,10 @@ def _build_depth(name: str) -> int:
 
 def curve_steps(setup: ArmSetup) -> list[int]:
     """The steps whose exported policies make the arm's success-vs-steps curve (the final
-    policy's step last); empty for an arm without one (`Arm.curve_every`) or not trained here."""
+    policy's step last); empty for an arm without one (`Arm.curve_every`) or not trained here
+    (its results read from earlier, or its run another arm's)."""
     every = ARMS[setup.name].curve_every
-    if not every or not setup.trains:
+    if not every or not setup.trains or setup.earlier is not None:
         return []
     train = setup.pipeline.config.train_overrides
     exported, steps = train.get("export_every", 0), train["steps"]
@@ -511,7 +548,10 @@ def _paired(
     by_name = {s.name: s for s in setups}
 
     def scores(name: str) -> dict[str, float]:
-        pipeline = by_name[name].pipeline
+        setup = by_name[name]
+        pipeline = setup.pipeline
+        if setup.earlier is not None:
+            return eval_scores(dict.fromkeys(pipeline.config.tasks, setup.earlier))
         return trial_scores(pipeline, pipeline.config.presets[0], pipeline.config.tasks)
 
     pairs = {s.name: other(s.name) for s in setups}
@@ -567,6 +607,7 @@ def _describe_arm(arm: Arm, setup: ArmSetup) -> dict[str, Any]:
         "dagger_from": arm.dagger_from,
         "init_from": arm.init_from,
         "trained_its_own_policy": setup.trains,
+        **({"earlier_results": str(setup.earlier)} if setup.earlier is not None else {}),
         # The oracle rule its data's labels follow (None: collected before it was recorded).
         "label_rule": setup.pipeline.stage_result("collect").get("label_rule"),
     }
@@ -737,7 +778,7 @@ def final_payload(
 
     scores = {
         check_name("preset with a validation source", preset, validation): eval_scores(
-            {task: Path(folder) / task for task in tasks[preset]}
+            {task: Path(folder) / task / "results.json" for task in tasks[preset]}
         )
         for preset, folder in (evals or {}).items()
     }

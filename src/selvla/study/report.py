@@ -44,15 +44,15 @@ def preset_summary(per_task: dict[str, Any]) -> dict[str, Any]:
 
 def trial_scores(pipeline: Pipeline, preset: str, tasks: tuple[str, ...]) -> dict[str, float]:
     """ "task/seed" → the share of that trial's sub-tasks done, from each task's results.json."""
-    return eval_scores({task: pipeline.eval_dir(preset, task) for task in tasks})
+    return eval_scores({task: pipeline.eval_dir(preset, task) / "results.json" for task in tasks})
 
 
-def eval_scores(folders: dict[str, Path]) -> dict[str, float]:
-    """ "task/seed" → the share of that trial's sub-tasks done, from the results.json that
-    `selvla eval` wrote into each task's folder ({task: folder})."""
+def eval_scores(files: dict[str, Path]) -> dict[str, float]:
+    """ "task/seed" → the share of that trial's sub-tasks done, from the results files that
+    `selvla eval` wrote ({task: its results.json}; one file may hold several tasks)."""
     scores = {}
-    for task, folder in folders.items():
-        results = json.loads((folder / "results.json").read_text())
+    for task, path in files.items():
+        results = json.loads(path.read_text())
         for episode in results["tasks"][task]["episodes"]:
             done = list(episode["subtask_success"].values())
             scores[f"{task}/{episode['seed']}"] = sum(done) / len(done)

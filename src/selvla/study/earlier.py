@@ -1,0 +1,64 @@
+"""An arm's results from an earlier evaluation of its run, read instead of running it again.
+
+Run folders do not always outlive a session, and a competence arm's paired difference needs
+the other arm's trials on the same seeds. An arm evaluated before, by `selvla eval --task all` on
+its run (e.g. `results/grasps_privileged.json`, the privileged recipe on the validation seeds),
+can stand in for training and evaluating it again, if it is that arm: its run folder ends in
+`arms/<the arm that owns the run>/runs/<preset>`, it was trained with the arm's config, and it
+was evaluated on the same seeds and trials with the same execution. Anything else is refused,
+naming the difference. What the file cannot show is the data the run trained on (the train
+config does not record the dataset); the run folder's name stands for it.
+"""
+
+import json
+from pathlib import Path
+from typing import Any
+
+from selvla.core.errors import InvalidValueError
+from selvla.study.pipeline import Pipeline
+from selvla.train.config import TrainConfig
+from selvla.train.run_folder import config_differences
+
+
+def earlier_results(path: Path, pipeline: Pipeline) -> dict[str, Any]:
+    """The `selvla eval` results file at `path` ({"tasks": {task: summary}, "meta", "rollout"}),
+    checked to be an evaluation of `pipeline`'s run with its settings."""
+    try:
+        results = json.loads(Path(path).read_text())
+        meta, rollout, tasks = results["meta"], results["rollout"], results["tasks"]
+    except (OSError, json.JSONDecodeError, KeyError, TypeError) as error:
+        raise InvalidValueError(f"{path}: not a `selvla eval` results file ({error})") from error
+    config = pipeline.config
+    preset = config.presets[0]
+    owner = Path(config.runs_dir or pipeline.root / "runs").parent.name
+    tail = Path(meta["run"]).parts[-4:]
+    if tail != ("arms", owner, "runs", preset):
+        raise InvalidValueError(
+            f"{path} evaluated the run {meta['run']}, not arm {owner!r}'s run of {preset!r} "
+            f"(a folder ending in arms/{owner}/runs/{preset})"
+        )
+    differ = config_differences(TrainConfig.from_dict(meta["train"]), pipeline.train_config(preset))
+    if differ:
+        raise InvalidValueError(f"{path}: its run was trained with other {', '.join(differ)}")
+    wanted = {
+        "seed_start": config.eval_seed_start,
+        "trials": config.trials,
+        "execute_steps": config.execute_steps,
+        "temporal_ensemble": config.temporal_ensemble,
+        "max_steps": config.max_steps,
+    }
+    other = {k: (rollout.get(k), v) for k, v in wanted.items() if rollout.get(k) != v}
+    if config.noise_temperature is not None:
+        sampled = meta["policy_config"]["noise_temperature"]
+        if sampled != config.noise_temperature:
+            other["noise_temperature"] = (sampled, config.noise_temperature)
+    missing = [t for t in config.tasks if t not in tasks]
+    if other or missing:
+        shown = "; ".join(
+            f"{k}: {there!r} there, {here!r} here" for k, (there, here) in other.items()
+        )
+        raise InvalidValueError(
+            f"{path}: evaluated otherwise ({shown or 'same settings'}"
+            f"{'; tasks missing: ' + ', '.join(missing) if missing else ''})"
+        )
+    return results
