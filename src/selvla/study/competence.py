@@ -241,6 +241,7 @@ ARMS = {
         episodes_per_task=200,
         train={"steps": 20_000},
         curve_every=10_000,
+        control="demos_200",
     ),
     "chunk_32": Arm(
         "32-step action chunks instead of 16 (each ensembled prediction looks twice as far)",
