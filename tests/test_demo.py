@@ -1,7 +1,9 @@
-"""`selvla demo` end to end at toy scale: one demonstration, two training steps, one short
-trial. Checks the wiring and the report, not the policy's quality (the demo itself does that)."""
+"""`selvla demo` end to end at toy scale: one demonstration, two training steps, two short trials
+(two envs on a two-core machine). Checks the wiring and the report, not the policy's quality (the
+demo itself does that)."""
 
 import json
+import os
 import time
 
 import pytest
@@ -13,7 +15,7 @@ from selvla.demo import main
 torch.set_num_threads(1)
 
 TOY = ["--tasks", "battery_sorting", "--episodes", "1", "--steps", "2", "--batch-size", "4"]
-TOY += ["--trials", "1", "--size", "tiny", "--image-size", "32", "--max-steps", "6"]
+TOY += ["--trials", "2", "--size", "tiny", "--image-size", "32", "--max-steps", "6"]
 TOY += ["--no-progress"]
 
 
@@ -28,7 +30,10 @@ def test_demo_writes_its_report_and_resumes(tmp_path):
     numbers = json.loads(results.read_text())
     task = numbers["tasks"]["battery_sorting"]
     assert numbers["average"] == task["average"] == sum(task["subtasks"].values()) / 2
-    assert task["trials"] == 1 and numbers["seconds"] >= 100
+    assert task["trials"] == 2 and numbers["seconds"] >= 100
+    assert numbers["config"]["workers"] == (
+        os.cpu_count() or 1
+    )  # collected and evaluated on every core
     assert set(numbers["stage_seconds"]) == {
         "collect",
         "train_router_wrist_prompt",
