@@ -41,7 +41,9 @@ policies on validation seeds scored 32.5 % at 2,500 and 59.4 % at 5,000 steps of
 beside collection and ensembled evaluation. Measured from a fresh clone at 77922d0 (beside one
 evaluation for its first 7 minutes): 19 min 32 s in all, 33.9 % average sub-task success on
 ten test seeds per task (results/demo.json), within the 25-minute aim and below the 40 % one.
-At 6,000 steps (798cd55, one thread, under load): 42 min 16 s, 33.3 %."""
+At 6,000 steps (798cd55, one thread, under load): 42 min 16 s, 33.3 %. Those timings collected
+and evaluated in one process; since then `--workers` (default: every core) collects with that
+many expert processes and evaluates in that many envs, which is not yet timed end to end."""
 
 
 def parser() -> argparse.ArgumentParser:
