@@ -42,17 +42,29 @@ def test_a_vit_keeps_its_own_grid():
         policy_config("rgb_only", size="pi0", token_grid=8)
 
 
-@pytest.mark.parametrize("name", ["rgb_only", "static_multimodal", "router_wrist_prompt"])
-def test_a_finer_grid_trains_a_step_and_round_trips(name, normalizer, generator, tmp_path):
+@pytest.mark.parametrize(
+    ("name", "overrides", "tokens"),
+    [
+        ("rgb_only", {"token_grid": 4}, 16),  # the tiny size's own grid is 2x2
+        ("static_multimodal", {"token_grid": 4}, 16),
+        ("router_wrist_prompt", {"token_grid": 4}, 16),
+        ("router_wrist_prompt", {"keypoints": 4}, 4 + 1),  # 2x2 and the keypoint token
+    ],
+)
+def test_a_finer_encoder_trains_a_step_and_round_trips(
+    name, overrides, tokens, normalizer, generator, tmp_path
+):
     torch.manual_seed(0)
-    config = policy_config(name, size="tiny", horizon=4, token_grid=4)  # tiny default: 2x2
+    config = policy_config(name, size="tiny", horizon=4, **overrides)
     policy = Policy(config, normalizer)
     views = len(config.views) if config.fusion == "sequence" else 1
-    assert policy.num_prefix_tokens == views * 16 + config.dims.prompt_tokens + 1
+    assert policy.num_prefix_tokens == views * tokens + config.dims.prompt_tokens + 1
     batch = synthetic_batch(config, 3, generator=generator)
     optimizer = torch.optim.AdamW(policy.parameters(), lr=1e-3)
     loss, _ = policy.train().compute_loss(batch)
     loss.backward()
+    if config.keypoints:  # the keypoints learn
+        assert policy.image_encoder.keypoints.score.weight.grad.abs().sum() > 0
     optimizer.step()
     assert torch.isfinite(loss)
     assert torch.isfinite(policy.compute_loss(batch)[0])
@@ -113,21 +125,3 @@ def test_keypoints_need_a_conv_stem():
         policy_config("rgb_only", size="pi0", keypoints=4)
     with pytest.raises(InvalidValueError, match="keypoints=-1"):
         policy_config("rgb_only", keypoints=-1)
-
-
-def test_a_keypoint_policy_trains_a_step_and_round_trips(normalizer, generator, tmp_path):
-    torch.manual_seed(0)
-    config = policy_config("router_wrist_prompt", size="tiny", horizon=4, keypoints=4)
-    policy = Policy(config, normalizer)
-    assert policy.num_prefix_tokens == 4 + 1 + config.dims.prompt_tokens + 1  # 2x2 grid + 1
-    batch = synthetic_batch(config, 3, generator=generator)
-    loss, _ = policy.train().compute_loss(batch)
-    loss.backward()
-    assert policy.image_encoder.keypoints.score.weight.grad.abs().sum() > 0
-    policy.save_pretrained(tmp_path)
-    loaded = Policy.from_pretrained(tmp_path).eval()
-    assert loaded.config == config
-    noise = torch.randn(3, config.horizon, config.action_dim, generator=generator)
-    a, _ = policy.eval().predict_action_chunk(obs_of(batch), noise=noise)
-    b, _ = loaded.predict_action_chunk(obs_of(batch), noise=noise)
-    assert torch.equal(a, b)
