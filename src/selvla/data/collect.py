@@ -143,32 +143,7 @@ def collect(
             total=total, initial=resumed_from, desc="collect", unit="ep", disable=not progress
         )
         for task in plan.tasks:
-            record = tasks_state[task]
-            streak = 0
-            episodes = pool.episodes(
-                task, record["next_seed"], image_size=config.image_size[0], views=config.views,
-                **plan.perturbation,
-            )  # fmt: skip
-            with closing(episodes):
-                while record["collected"] < plan.episodes_per_task:
-                    seed, episode = next(episodes)
-                    bar.set_postfix(task=task, seed=seed)
-                    record["next_seed"] = seed + 1
-                    if plan.keep_failed or (episode.success and all(episode.success.values())):
-                        writer.state = {"plan": plan_json["plan"], "tasks": tasks_state}
-                        record["collected"] += 1
-                        writer.add_episode(episode)  # commits the episode and the seeds state
-                        bar.update(1)
-                        streak = 0
-                    else:
-                        record["failed"].append(seed)
-                        writer.save_state({"plan": plan_json["plan"], "tasks": tasks_state})
-                        streak += 1
-                        if streak >= plan.max_failures:
-                            raise DatasetError(
-                                f"{task}: the expert failed {streak} seeds in a row (last "
-                                f"{seed}); committed episodes are kept, rerun to resume"
-                            )
+            _collect_task(writer, pool, task, plan, plan_json["plan"], tasks_state, bar)
         bar.close()
         writer.finalize(collection=plan_json)
         frames = sum(r.length for r in writer.episodes)
@@ -180,6 +155,45 @@ def collect(
             {t: list(s["failed"]) for t, s in tasks_state.items()},
             time.perf_counter() - start,
         )
+
+
+def _collect_task(
+    writer: DatasetWriter,
+    pool: ExpertPool,
+    task: str,
+    plan: CollectPlan,
+    recorded_plan: dict[str, Any],
+    tasks_state: dict[str, Any],
+    bar: tqdm,
+) -> None:
+    """Collect `task`'s missing episodes from its next seed on, committing each kept episode
+    with the seeds state (`tasks_state[task]`, updated in place)."""
+    record = tasks_state[task]
+    streak = 0
+    episodes = pool.episodes(
+        task, record["next_seed"], image_size=writer.config.image_size[0],
+        views=writer.config.views, **plan.perturbation,
+    )  # fmt: skip
+    with closing(episodes):
+        while record["collected"] < plan.episodes_per_task:
+            seed, episode = next(episodes)
+            bar.set_postfix(task=task, seed=seed)
+            record["next_seed"] = seed + 1
+            if plan.keep_failed or (episode.success and all(episode.success.values())):
+                writer.state = {"plan": recorded_plan, "tasks": tasks_state}
+                record["collected"] += 1
+                writer.add_episode(episode)  # commits the episode and the seeds state
+                bar.update(1)
+                streak = 0
+            else:
+                record["failed"].append(seed)
+                writer.save_state({"plan": recorded_plan, "tasks": tasks_state})
+                streak += 1
+                if streak >= plan.max_failures:
+                    raise DatasetError(
+                        f"{task}: the expert failed {streak} seeds in a row (last {seed}); "
+                        "committed episodes are kept, rerun to resume"
+                    )
 
 
 def _finished_collection(root: Path) -> dict[str, Any] | None:
