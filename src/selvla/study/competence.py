@@ -436,7 +436,8 @@ def run_arms(setups: list[ArmSetup]) -> dict[str, dict[str, Any]]:
     Datasets are collected first, then runs trained (an arm built on others after the runs it
     needs, `Arm.builds_on`, however deep), then arms evaluated, so that an arm that
     evaluates another's run finds it trained when both are in `setups`. An arm built on one not
-    in `setups` needs that arm trained before."""
+    in `setups` needs that arm trained before. An arm with earlier results
+    (`with_earlier_results`) is neither trained nor evaluated: its results are read."""
     here = [s for s in setups if s.earlier is None]
     for setup in here:
         setup.pipeline.claim()
