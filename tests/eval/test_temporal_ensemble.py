@@ -178,3 +178,33 @@ def test_eval_cli_evaluates_an_exported_policy_beside_the_final_ones_results(mon
     assert seen["policy_step"] is None and seen["out_dir"] is None
     with pytest.raises(InvalidValueError, match="--policy-step choose a local policy"):
         cli.main(["--server", "ws://127.0.0.1:9", "--out", "o", "--policy-step", "5000"])
+
+
+def test_the_gripper_can_follow_the_newest_chunk_while_the_joints_are_ensembled():
+    from selvla.core.constants import GRIPPER
+
+    executed, _, _ = run(execute_steps=1, temporal_ensemble=0.5, gripper_newest=True)
+    ensembled = np.stack([reference(t, 0.5, every=1) for t in range(LENGTH)])
+    joints = [i for i in range(A) if i != GRIPPER]
+    np.testing.assert_allclose(executed[:, joints], ensembled[:, joints], atol=1e-5)
+    newest = np.stack([prediction(t, 0) for t in range(LENGTH)])  # queried at t, offset 0
+    np.testing.assert_allclose(executed[:, GRIPPER], newest[:, GRIPPER], atol=1e-5)
+    with pytest.raises(InvalidValueError, match="gripper_newest needs temporal ensembling"):
+        RolloutConfig(temporal_ensemble=None, gripper_newest=True)
+
+
+def test_the_gripper_newest_setting_reaches_the_evaluation(monkeypatch, tmp_path):
+    from selvla.eval import cli
+    from selvla.study import competence
+
+    seen = {}
+    monkeypatch.setattr(cli, "evaluate_run", lambda *a, **kw: seen.update(kw) or {})
+    monkeypatch.setattr(cli, "to_markdown", lambda *a, **kw: "")
+    cli.main(["--run", "r", "--gripper-newest"])
+    assert seen["gripper_newest"] is True
+    names = ["demos_200_steps_20k", "demos_200_steps_20k_gripper_newest"]
+    setups = competence.arm_setups(tmp_path, names, competence.Recipe(), 2, ("battery_sorting",))
+    plain, newest = (s.pipeline.config for s in setups)
+    assert newest.gripper_newest and not plain.gripper_newest
+    assert newest.runs_dir == plain.runs_dir and not setups[1].trains  # evaluates its run
+    assert "gripper_newest" not in setups[0].pipeline._describe()  # roots claimed before resume

@@ -101,6 +101,12 @@ def parser() -> argparse.ArgumentParser:
         action="store_true",
         help="mask black, saturated and frozen views as missing before the policy sees them",
     )
+    p.add_argument(
+        "--gripper-newest",
+        action="store_true",
+        help="with temporal ensembling, execute the gripper command from the newest chunk "
+        "(the joints stay ensembled)",
+    )
     return p
 
 
@@ -166,4 +172,5 @@ def _rollout(args: argparse.Namespace) -> dict[str, Any]:
         timeline_trials=args.timelines,
         faults=tuple(args.fault),
         watchdog=args.watchdog,
+        gripper_newest=args.gripper_newest,
     )

@@ -27,6 +27,7 @@ from selvla.core.constants import (
     ENV_OBS_AGENT_POS,
     ENV_OBS_PIXELS,
     GRASP_OFFSET,
+    GRIPPER,
     INFO_GRASP_OFFSET,
     INFO_GRIPPER_CLOSED,
     INFO_GRIPPING,
@@ -120,10 +121,15 @@ class TemporalEnsemble:
 
     The policy is queried every `every` steps (ACT: every step) and whenever no kept chunk
     covers the step. Weights are computed from shifted exponents, so no m overflows.
+
+    `newest`: action dimensions executed from the newest chunk that covers the step instead of
+    the ensemble (`RolloutConfig.gripper_newest`: the gripper, so that a close follows the
+    latest observation of where the fingers are, not a majority of older predictions).
     """
 
     coefficient: float
     every: int = 1
+    newest: tuple[int, ...] = ()
     chunks: deque[tuple[int, np.ndarray]] = field(default_factory=deque)
     last_query: int | None = None
 
@@ -143,7 +149,9 @@ class TemporalEnsemble:
         predictions = np.stack([chunk[step - start] for start, chunk in self.chunks])
         exponents = -self.coefficient * np.arange(len(predictions), dtype=np.float64)
         weights = np.exp(exponents - exponents.max())
-        return (weights @ predictions.astype(np.float64) / weights.sum()).astype(np.float32)
+        action = (weights @ predictions.astype(np.float64) / weights.sum()).astype(np.float32)
+        action[list(self.newest)] = predictions[-1, list(self.newest)]
+        return action
 
     def _drop_expired(self, step: int) -> None:
         # Chunks are kept in query order and have one length, so they expire oldest first.
@@ -175,6 +183,8 @@ class RolloutConfig:
             (`selvla.eval.faults`); each view must be one of `views`.
         watchdog: run the sensor watchdog (`selvla.eval.watchdog`) on every batch before the
             policy sees it: black, saturated or frozen views are masked as missing.
+        gripper_newest: with `temporal_ensemble`, execute the gripper command from the newest
+            chunk and ensemble only the joints (`TemporalEnsemble.newest`).
     """
 
     trials: int = 50
@@ -189,6 +199,7 @@ class RolloutConfig:
     temporal_ensemble: float | None = TEMPORAL_ENSEMBLE
     faults: tuple[str, ...] = ()
     watchdog: bool = False
+    gripper_newest: bool = False
 
     def __post_init__(self) -> None:
         for name in ("trials", "num_envs", "execute_steps", "image_size"):
@@ -197,13 +208,18 @@ class RolloutConfig:
         if self.seed_start < 0 or (self.max_steps is not None and self.max_steps < 1):
             raise InvalidValueError("rollout seed_start must be >= 0 and max_steps >= 1")
         check_coefficient(self.temporal_ensemble)
+        if self.gripper_newest and self.temporal_ensemble is None:
+            raise InvalidValueError(
+                "gripper_newest needs temporal ensembling: receding-horizon execution already "
+                "executes every dimension from the newest chunk"
+            )
         for fault in map(parse_fault, self.faults):
             if fault.view not in self.views:
                 raise InvalidValueError(f"fault {fault}: the policy reads only {self.views}")
 
     def chunk_executor(self) -> ChunkExecutor:
         """A fresh executor for one trial, as this config chooses."""
-        return chunk_executor(self.execute_steps, self.temporal_ensemble)
+        return chunk_executor(self.execute_steps, self.temporal_ensemble, self.gripper_newest)
 
 
 def check_coefficient(m: float | None) -> None:
@@ -216,12 +232,15 @@ def check_coefficient(m: float | None) -> None:
         )
 
 
-def chunk_executor(execute_steps: int, temporal_ensemble: float | None) -> ChunkExecutor:
+def chunk_executor(
+    execute_steps: int, temporal_ensemble: float | None, gripper_newest: bool = False
+) -> ChunkExecutor:
     """A fresh executor for one episode: `TemporalEnsemble(temporal_ensemble)` querying every
-    `execute_steps` steps, or with `temporal_ensemble` None `RecedingHorizon(execute_steps)`."""
+    `execute_steps` steps (the gripper from the newest chunk with `gripper_newest`), or with
+    `temporal_ensemble` None `RecedingHorizon(execute_steps)`."""
     if temporal_ensemble is None:
         return RecedingHorizon(execute_steps)
-    return TemporalEnsemble(temporal_ensemble, execute_steps)
+    return TemporalEnsemble(temporal_ensemble, execute_steps, (GRIPPER,) if gripper_newest else ())
 
 
 @dataclass

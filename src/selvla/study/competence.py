@@ -98,7 +98,7 @@ class Arm:
         about: what the lever is, for the report.
         train: `TrainConfig` overrides on top of the recipe's (`policy_overrides` included).
         rollout: closed-loop execution overrides (`execute_steps`, `temporal_ensemble`, None
-            for receding horizon, `noise_temperature`).
+            for receding horizon, `noise_temperature`, `gripper_newest`).
         episodes_per_task: demonstrations per task; None = the recipe's.
         codec: the dataset's codec; None = the recipe's.
         early_close: recovery demonstrations (`CollectPlan.early_close`); None = the recipe's.
@@ -243,6 +243,14 @@ ARMS = {
         curve_every=10_000,
         control="demos_200",
     ),
+    "demos_200_steps_20k_gripper_newest": Arm(
+        "demos_200_steps_20k's policy with its gripper command executed from the newest chunk, "
+        "the joints still ensembled (missed grasps closed 15-32 mm above the grasp point)",
+        episodes_per_task=200,
+        train={"steps": 20_000},
+        rollout={"gripper_newest": True},
+        control="demos_200_steps_20k",
+    ),
     "chunk_32": Arm(
         "32-step action chunks instead of 16 (each ensembled prediction looks twice as far)",
         train={"horizon": 32},
@@ -382,6 +390,7 @@ def arm_setups(
             trials=trials,
             execute_steps=arm.rollout.get("execute_steps", recipe.execute_steps),
             temporal_ensemble=arm.rollout.get("temporal_ensemble", recipe.temporal_ensemble),
+            gripper_newest=arm.rollout.get("gripper_newest", False),
             noise_temperature=arm.rollout.get("noise_temperature"),
             eval_seed_start=EVAL_SEED_START if test else VALIDATION_SEED_START,
             codec=codec,

@@ -76,6 +76,8 @@ class PipelineConfig:
         temporal_ensemble: ACT's temporal ensembling coefficient m there
             (`RolloutConfig.temporal_ensemble`, the default execution); None =
             receding-horizon execution.
+        gripper_newest: with temporal ensembling, the gripper command from the newest chunk
+            (`RolloutConfig.gripper_newest`), in evaluation.
         noise_temperature: the sampler's noise scale for evaluation
             (`PolicyConfig.noise_temperature`); None = each policy's own.
         record_trials: trials per task recorded as video.
@@ -118,6 +120,7 @@ class PipelineConfig:
     collect_workers: int = 1
     execute_steps: int = EXECUTE_STEPS
     temporal_ensemble: float | None = TEMPORAL_ENSEMBLE
+    gripper_newest: bool = False
     noise_temperature: float | None = None
     record_trials: int = 1
     max_steps: int | None = None
@@ -161,7 +164,11 @@ class PipelineConfig:
             action_noise=self.action_noise,
             early_close=self.early_close,
         )
-        RolloutConfig(execute_steps=self.execute_steps, temporal_ensemble=self.temporal_ensemble)
+        RolloutConfig(
+            execute_steps=self.execute_steps,
+            temporal_ensemble=self.temporal_ensemble,
+            gripper_newest=self.gripper_newest,
+        )
 
 
 HELDOUT_EPISODES = 10
@@ -219,6 +226,8 @@ class Pipeline:
             described["temporal_ensemble"] = c.temporal_ensemble
         if c.noise_temperature is not None:
             described["noise_temperature"] = c.noise_temperature
+        if c.gripper_newest:
+            described["gripper_newest"] = True
         if c.action_noise:
             described["action_noise"] = c.action_noise
         if c.early_close:
@@ -469,6 +478,7 @@ class Pipeline:
                 num_envs=self.config.num_envs,
                 execute_steps=self.config.execute_steps,
                 temporal_ensemble=self.config.temporal_ensemble,
+                gripper_newest=self.config.gripper_newest,
                 noise_temperature=self.config.noise_temperature,
                 record_trials=self.config.record_trials,
                 max_steps=self.config.max_steps,
