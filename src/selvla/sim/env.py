@@ -237,12 +237,12 @@ class WorkCellEnv(gym.Env):
         data.ctrl[:6] = home
         data.ctrl[6:8] = robot.gripper_target(0.0)
         self.task.initialize_episode(model, data, layout_rng, hidden=_hidden_option(options))
-        self._grasp_goals = GraspGoals(self.task.plan())
         self._temperature = self.task.geom_temperature(model)
         mujoco.mj_forward(model, data)
         for _ in range(round(SETTLE_SECONDS / model.opt.timestep)):
             mujoco.mj_step(model, data)
         self.expert.reset(model, data)
+        self._grasp_goals = GraspGoals(self.expert.stages)  # the plan the expert just built
         self.world_phase.reset(model, data)
         self._gripper_command = 0.0
         self._steps = 0

@@ -47,8 +47,9 @@ def earlier_results(path: Path, pipeline: Pipeline) -> dict[str, Any]:
         "temporal_ensemble": config.temporal_ensemble,
         "max_steps": config.max_steps,
     }
-    wanted["gripper_newest"] = config.gripper_newest  # False where a file predates it
-    got = {k: rollout.get(k, False if k == "gripper_newest" else None) for k in wanted}
+    wanted["gripper_newest"] = config.gripper_newest
+    predates = {"gripper_newest": False}  # what a file written before the setting existed did
+    got = {k: rollout.get(k, predates.get(k)) for k in wanted}
     other = {k: (got[k], v) for k, v in wanted.items() if got[k] != v}
     if config.noise_temperature is not None:
         sampled = meta["policy_config"]["noise_temperature"]
