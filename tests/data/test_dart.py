@@ -57,21 +57,23 @@ def test_dart_noise_is_seeded_by_the_layout_seed(monkeypatch):
     assert not np.array_equal(first.state[: len(other.state)], other.state[: len(first.state)])
 
 
-@pytest.mark.parametrize(("perturbation", "value"), [("action_noise", 0.05), ("early_close", 0.5)])
-def test_a_collection_with_another_perturbation_is_another_plan(tmp_path, perturbation, value):
+@pytest.mark.parametrize(
+    ("option", "value"), [("action_noise", 0.05), ("early_close", 0.5), ("grasp_settle", 5)]
+)
+def test_a_collection_with_another_expert_option_is_another_plan(tmp_path, option, value):
     calls = []
 
-    def expert(task, seed, image_size=64, views=(), action_noise=0.0, early_close=0.0):
-        calls.append({"action_noise": action_noise, "early_close": early_close}[perturbation])
+    def expert(task, seed, image_size=64, views=(), **options):
+        calls.append(options[option])
         episode = make_episode(6, seed, task, size=image_size)
         episode.images = {v: episode.images[v] for v in views}
         return episode
 
     config = WriterConfig(image_size=(16, 16), views=("wrist",))
-    plan = CollectPlan(("battery_sorting",), 1, **{perturbation: value})
+    plan = CollectPlan(("battery_sorting",), 1, **{option: value})
     collect(tmp_path / "ds", plan, expert, config, progress=False)
     assert calls == [value]
-    assert DatasetReader(tmp_path / "ds").collection["plan"][perturbation] == value
+    assert DatasetReader(tmp_path / "ds").collection["plan"][option] == value
 
 
 def test_recovery_episodes_are_seeded_and_hold_a_closed_gripper_labelled_open():

@@ -56,7 +56,7 @@ def fake_sim(monkeypatch):
         """`SimExpert`'s interface over the fake `run_expert` (looked up per call, so a test
         may swap it)."""
 
-        def __call__(self, task, seed, image_size=64, views=(), action_noise=0.0, early_close=0.0):
+        def __call__(self, task, seed, image_size=64, views=(), action_noise=0.0, **_options):
             return module.run_expert(
                 task, seed, image_size=image_size, views=views, action_noise=action_noise
             )

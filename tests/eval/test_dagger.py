@@ -116,7 +116,9 @@ def test_a_collection_that_keeps_failures_writes_the_failed_rollouts(tmp_path, r
     _, episode = rollout
     failed = []
 
-    def expert(task, seed, image_size=64, views=(), action_noise=0.0, early_close=0.0):
+    def expert(
+        task, seed, image_size=64, views=(), action_noise=0.0, early_close=0.0, grasp_settle=0
+    ):
         failed.append(seed)
         return episode
 

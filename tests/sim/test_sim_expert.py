@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from selvla.core.constants import PHASES, VIEWS
+from selvla.core.errors import InvalidValueError
 from selvla.sim import TASK_NAMES, get_task_spec, make_env, run_expert
 from selvla.sim.expert import min_jerk, nearest_half_turn
 
@@ -65,3 +66,33 @@ def test_expert_motion_before_the_decision_ignores_the_hidden_variable(name, las
 def test_motion_helpers():
     assert min_jerk(0.0) == 0.0 and min_jerk(1.0) == 1.0 and 0.49 < min_jerk(0.5) < 0.51
     assert nearest_half_turn(3.0, 0.0) == pytest.approx(3.0 - np.pi)
+
+
+def _closes(episode):
+    """Frames at which the gripper label goes from open to closed."""
+    gripper = episode.action[:, -1]
+    return [t for t in range(1, len(episode)) if gripper[t] > 0.5 >= gripper[t - 1]]
+
+
+@pytest.mark.parametrize("name", TASK_NAMES)
+def test_a_settled_expert_stands_still_at_each_grasp_pose_before_it_closes(name):
+    settle = 5
+    plain = run_expert(name, seed=7, views=())
+    env = make_env(name, views=(), grasp_settle=settle)
+    settled = run_expert(name, seed=7, env=env.unwrapped, views=())
+    env.close()
+    assert all(settled.success.values()), settled.success
+    grasping = PHASES.index("grasping")
+    closes = [t for t in _closes(settled) if settled.phase[t] == grasping]
+    assert closes and len(closes) == len([t for t in _closes(plain) if plain.phase[t] == grasping])
+    for t in closes:
+        # The joint targets stood still for the settle, the gripper open, before the close.
+        still = settled.action[t - settle : t + 1, :6]
+        np.testing.assert_allclose(still, still[-1:].repeat(len(still), 0), atol=1e-4)
+        assert (settled.action[t - settle : t, -1] < 0.5).all()
+    assert len(settled) > len(plain)
+
+
+def test_a_settle_as_long_as_the_timeout_is_refused():
+    with pytest.raises(InvalidValueError, match="grasp_settle=30"):
+        make_env("battery_sorting", views=(), grasp_settle=30)

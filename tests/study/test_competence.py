@@ -308,6 +308,16 @@ def test_the_recovery_arm_collects_its_own_data_with_early_closes(tmp_path):
     assert setups["recovery_0.5"].trains
 
 
+def test_the_settle_arms_collect_their_own_settled_data():
+    names = ["recipe", "settle_5", "demos_200_settle_5"]
+    setups = {
+        s.name: s.pipeline.config for s in competence.arm_setups(Path("r"), names, TINY, 2, TASKS)
+    }
+    assert setups["settle_5"].grasp_settle == 5 and setups["recipe"].grasp_settle == 0
+    assert setups["settle_5"].data_dir.name == "1_h264-lossless_settle5"
+    assert setups["demos_200_settle_5"].data_dir.name == "200_h264-lossless_settle5"
+
+
 def test_an_arm_read_from_its_earlier_evaluation_is_paired_without_rerunning(tmp_path):
     (first,) = competence.arm_setups(tmp_path / "a", ["recipe"], TINY, 2, TASKS)
     competence.run_arms([first])

@@ -41,6 +41,8 @@ class CollectPlan:
             preceded by the gripper closing too early above it (`selvla.sim.EarlyClose`), the
             recovering expert labelling the way out; 0 = none. At most one of this and
             `action_noise`.
+        grasp_settle: control steps the expert stands still at each grasp pose, the gripper
+            open, before it closes (`selvla.sim.expert.ScriptedExpert`); 0 = none.
         keep_failed: keep an episode whatever its success (DAgger: the executed actions were a
             policy's, the recorded ones the expert's labels, and a failed rollout's labels are
             the ones that teach recovery); False skips an episode that failed any sub-task.
@@ -52,6 +54,7 @@ class CollectPlan:
     max_failures: int = 20
     action_noise: float = 0.0
     early_close: float = 0.0
+    grasp_settle: int = 0
     keep_failed: bool = False
 
     def __post_init__(self) -> None:
@@ -70,6 +73,10 @@ class CollectPlan:
             raise InvalidValueError(
                 f"early-close probability must be in [0, 1], got {self.early_close}"
             )
+        if self.grasp_settle < 0:
+            raise InvalidValueError(
+                f"grasp settle must be ≥ 0 control steps, got {self.grasp_settle}"
+            )
         if self.early_close and self.action_noise:
             raise InvalidValueError(
                 f"action noise {self.action_noise} and early close {self.early_close}: choose "
@@ -77,9 +84,13 @@ class CollectPlan:
             )
 
     @property
-    def perturbation(self) -> dict[str, float]:
-        """The expert's keyword arguments for what perturbs its executed actions."""
-        return {"action_noise": self.action_noise, "early_close": self.early_close}
+    def expert_options(self) -> dict[str, Any]:
+        """The expert's keyword arguments: what perturbs its executed actions, how it grasps."""
+        return {
+            "action_noise": self.action_noise,
+            "early_close": self.early_close,
+            "grasp_settle": self.grasp_settle,
+        }
 
 
 @dataclass
@@ -172,7 +183,7 @@ def _collect_task(
     streak = 0
     episodes = pool.episodes(
         task, record["next_seed"], image_size=writer.config.image_size[0],
-        views=writer.config.views, **plan.perturbation,
+        views=writer.config.views, **plan.expert_options,
     )  # fmt: skip
     with closing(episodes):
         while record["collected"] < plan.episodes_per_task:

@@ -37,6 +37,13 @@ def main(argv: list[str]) -> int:
         "the way out (0 = none; not with --action-noise)",
     )
     parser.add_argument(
+        "--grasp-settle",
+        type=int,
+        default=0,
+        help="control steps (15 Hz) the expert stands still at each grasp pose, the gripper "
+        "open, before it closes (0 = closes on arrival)",
+    )
+    parser.add_argument(
         "--workers",
         type=int,
         default=1,
@@ -54,6 +61,7 @@ def main(argv: list[str]) -> int:
         first_seed=args.seed,
         action_noise=args.action_noise,
         early_close=args.early_close,
+        grasp_settle=args.grasp_settle,
     )
     config = WriterConfig(
         views=views, image_size=(args.image_size, args.image_size), codec=args.codec

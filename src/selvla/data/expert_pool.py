@@ -19,7 +19,8 @@ from selvla.core.episode import Episode
 from selvla.core.errors import InvalidValueError
 
 Expert = Callable[..., Episode]
-"""`expert(task, seed, image_size=..., views=..., action_noise=..., early_close=...) -> Episode`,
+"""`expert(task, seed, image_size=..., views=..., action_noise=..., early_close=...,
+grasp_settle=...) -> Episode`,
 e.g. `selvla.data.sim_expert.SimExpert()`."""
 
 _worker_expert: Expert | None = None

@@ -12,6 +12,9 @@ the expert's clean actions. Each episode's noise is seeded by its layout seed.
 Recovery demonstrations (`early_close` > 0): the gripper closes too early above some grasps
 (`selvla.sim.EarlyClose`) and the recovering expert, which labels every step, shows the way
 out; also seeded by the layout seed.
+
+Settled grasps (`grasp_settle` > 0): the expert stands still at every grasp pose, the gripper
+open, for that many control steps before it closes (`selvla.sim.expert.ScriptedExpert`).
 """
 
 from collections.abc import Sequence
@@ -32,8 +35,9 @@ EARLY_CLOSE_STREAM = 0xEC
 
 
 class SimExpert:
-    """`expert(task, seed, image_size=64, views=..., action_noise=0.0, early_close=0.0) ->
-    Episode` over `selvla.sim.run_expert`; at most one of `action_noise` and `early_close`."""
+    """`expert(task, seed, image_size=64, views=..., action_noise=0.0, early_close=0.0,
+    grasp_settle=0) -> Episode` over `selvla.sim.run_expert`; at most one of `action_noise` and
+    `early_close`."""
 
     def __init__(self) -> None:
         self._env: Any = None
@@ -48,15 +52,18 @@ class SimExpert:
         views: Sequence[str] = VIEWS,
         action_noise: float = 0.0,
         early_close: float = 0.0,
+        grasp_settle: int = 0,
     ) -> Episode:
         views = tuple(views)
         # Recovery needs the expert that reads the world; clean and DART episodes are the
         # scripted expert's (the recovering one acts the same on them, only slower to run).
         kind = "recovering" if early_close else "scripted"
-        key = (task, image_size, views, kind)
+        key = (task, image_size, views, kind, grasp_settle)
         if key != self._key:
             self.close()
-            self._env = make_env(task, image_size=image_size, views=views, expert=kind).unwrapped
+            self._env = make_env(
+                task, image_size=image_size, views=views, expert=kind, grasp_settle=grasp_settle
+            ).unwrapped
             self._key = key
         noise, actor = None, None
         if action_noise > 0:

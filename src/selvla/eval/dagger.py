@@ -46,8 +46,9 @@ held-out demonstrations (200000..) and the validation seeds (300000..)."""
 
 
 class DaggerExpert:
-    """`expert(task, seed, image_size=64, views=..., action_noise=0.0, early_close=0.0) ->
-    Episode`: `policy` acts, the recovering expert labels.
+    """`expert(task, seed, image_size=64, views=..., action_noise=0.0, early_close=0.0,
+    grasp_settle=0) -> Episode`: `policy` acts, the recovering expert labels (settling at each
+    grasp pose for `grasp_settle` steps, as the demonstrations' expert did).
 
     Args:
         policy: the policy whose states are labelled; it must read `views` at the image size
@@ -88,6 +89,7 @@ class DaggerExpert:
         views: Sequence[str] = VIEWS,
         action_noise: float = 0.0,
         early_close: float = 0.0,
+        grasp_settle: int = 0,
     ) -> Episode:
         if action_noise or early_close:
             raise InvalidValueError(
@@ -95,7 +97,7 @@ class DaggerExpert:
                 f"{early_close}): the policy's own errors are what they collect"
             )
         views = tuple(views)
-        key = (task, image_size, views)
+        key = (task, image_size, views, grasp_settle)
         if key != self._key:
             self.close()
             env = make_env(
@@ -104,6 +106,7 @@ class DaggerExpert:
                 views=views,
                 expert="recovering",
                 max_steps=self.max_steps,
+                grasp_settle=grasp_settle,
             )
             self._env, self._key = cast(WorkCellEnv, env.unwrapped), key
         assert self._env is not None

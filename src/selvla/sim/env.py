@@ -158,6 +158,8 @@ class WorkCellEnv(gym.Env):
         thermal, tactile, rgb: sensor models (rgb: mount error, vibration, noise).
         expert: which expert `expert_action` runs and the phase annotation follows, a key of
             `EXPERTS`.
+        grasp_settle: control steps that expert stands still at each grasp pose before closing
+            (`ScriptedExpert`'s `grasp_settle`).
     """
 
     # gymnasium declares `metadata` an instance attribute; a ClassVar would contradict it.
@@ -174,6 +176,7 @@ class WorkCellEnv(gym.Env):
         tactile: TactileConfig | None = None,
         rgb: RGBConfig | None = None,
         expert: str = "scripted",
+        grasp_settle: int = 0,
     ) -> None:
         check_name("expert", expert, EXPERTS)
         self.task = make_task(task)
@@ -189,7 +192,7 @@ class WorkCellEnv(gym.Env):
         self.model = workcell.build_model(self.task.objects_xml(), self.task_spec.name)
         self.data = mujoco.MjData(self.model)
         self.task.bind(self.model)
-        self.expert = EXPERTS[expert](self.task)
+        self.expert = EXPERTS[expert](self.task, grasp_settle=grasp_settle)
         self.world_phase = WorldPhase(self.task)
         self._rgb = {view: RGBCamera(self.model, view, rgb or RGBConfig()) for view in RGB_VIEWS}
         self.thermal = ThermalSensor(thermal or ThermalConfig())

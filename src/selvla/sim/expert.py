@@ -14,6 +14,7 @@ import mujoco
 import numpy as np
 
 from selvla.core.constants import ACTION_DIM, FPS, GRIPPER
+from selvla.core.errors import InvalidValueError
 from selvla.sim import robot
 from selvla.sim.ik import ArmIK
 from selvla.sim.tasks.base import Stage, Task
@@ -46,6 +47,9 @@ class ScriptedExpert:
         tolerance: a move ends once the tcp is within this distance (m) of its goal.
         timeout: control steps a stage may overrun its planned length before the machine moves
             on anyway (a stuck stage must not stall the episode).
+        grasp_settle: control steps the tool stands still at a grasp pose, the gripper open,
+            before the grasping stage closes it, so that a learner's close comes with the arm at
+            rest there, not on the way down; 0 closes as soon as the move onto the grasp ends.
     """
 
     def __init__(
@@ -55,11 +59,17 @@ class ScriptedExpert:
         yaw_speed: float = 2.5,
         tolerance: float = 0.008,
         timeout: int = 30,
+        grasp_settle: int = 0,
     ) -> None:
+        if not 0 <= grasp_settle < timeout:
+            raise InvalidValueError(
+                f"grasp_settle={grasp_settle!r}: expected control steps in [0, {timeout})"
+            )
         self.task = task
         self.ik = ArmIK()
         self.speed, self.yaw_speed = speed, yaw_speed
         self.tolerance, self.timeout = tolerance, timeout
+        self.grasp_settle = int(grasp_settle)
         self._arm_qpos: np.ndarray | None = None
 
     # --- stage bookkeeping -------------------------------------------------------------------
@@ -108,6 +118,9 @@ class ScriptedExpert:
             self._cumulative[-1] / self.speed, abs(self.goal_yaw - self.start_yaw) / self.yaw_speed
         )
         self.duration = max(stage.steps, math.ceil(seconds * FPS))
+        following = self.stages[self.index + 1 :][:1]
+        onto_grasp = stage.goal is not None and [s.phase for s in following] == ["grasping"]
+        self.settle = self.grasp_settle if onto_grasp else 0
 
     def _stage_done(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
         stage = self.stage
@@ -117,7 +130,13 @@ class ScriptedExpert:
         if stage.goal is None:
             return self.k >= self.duration
         error = float(np.linalg.norm(data.site(robot.TCP_SITE).xpos - self.goal_pos))
-        return overdue or (self.k >= self.duration + 1 and error < self.tolerance)
+        return overdue or (self.arrived and error < self.tolerance)
+
+    @property
+    def arrived(self) -> bool:
+        """Whether the move's planned time, and the settle at a grasp pose after it, are over
+        (a move's waypoint stays at its goal from its `duration` on)."""
+        return self.k >= self.duration + 1 + self.settle
 
     def observe(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         """Advance the stage machine after one control step of the env."""

@@ -101,9 +101,7 @@ class RecoveringExpert(ScriptedExpert):
         if self._cruise and after is not None and after.goal is not None and error < NEAR_M:
             return True  # a via point: the next stage moves on from here
         overdue = self.k >= self.duration + self.timeout
-        return self.k >= self.duration + 1 and (
-            error < self.tolerance or (overdue and error < NEAR_M)
-        )
+        return self.arrived and (error < self.tolerance or (overdue and error < NEAR_M))
 
     @property
     def _next_stage(self) -> Stage | None:

@@ -53,6 +53,8 @@ class Recipe:
         action_noise: DART σ of the demonstrations (0 = clean).
         early_close: chance of an early close before each object's first grasp in the
             demonstrations (`CollectPlan.early_close`; 0 = none).
+        grasp_settle: control steps the demonstrations' expert stands still at each grasp pose
+            before closing (`CollectPlan.grasp_settle`; 0 = none).
         max_steps: evaluation episode cap; None = each task's own (tests shorten it).
     """
 
@@ -74,6 +76,7 @@ class Recipe:
     image_size: int = 64
     action_noise: float = 0.0
     early_close: float = 0.0
+    grasp_settle: int = 0
     max_steps: int | None = None
 
     def describe(self) -> dict[str, Any]:
@@ -87,7 +90,32 @@ class Recipe:
             "image_size": self.image_size,
             "action_noise": self.action_noise,
             "early_close": self.early_close,
+            "grasp_settle": self.grasp_settle,
         }
+
+
+@dataclass(frozen=True)
+class Demonstrations:
+    """What an arm's training demonstrations are (`PipelineConfig`'s fields of the same names);
+    arms with equal ones share a dataset."""
+
+    episodes_per_task: int
+    codec: str
+    action_noise: float
+    early_close: float
+    grasp_settle: int
+
+    @property
+    def folder(self) -> str:
+        """The dataset's folder name under ROOT/data, e.g. `50_h264-lossless_early0.5`."""
+        name = f"{self.episodes_per_task}_{self.codec}"
+        if self.action_noise:
+            name += f"_dart{self.action_noise:g}"
+        if self.early_close:
+            name += f"_early{self.early_close:g}"
+        if self.grasp_settle:
+            name += f"_settle{self.grasp_settle}"
+        return name
 
 
 @dataclass(frozen=True)
@@ -104,6 +132,8 @@ class Arm:
         early_close: recovery demonstrations (`CollectPlan.early_close`); None = the recipe's.
         action_noise: DART σ of the demonstrations (`CollectPlan.action_noise`); None = the
             recipe's.
+        grasp_settle: the demonstrations' settle at each grasp pose (`CollectPlan.grasp_settle`);
+            None = the recipe's.
         curve_every: evaluate the run's exported policies every this many steps, the
             success-vs-steps curve the checkpoint is chosen from (a multiple of the recipe's
             `export_every`); 0 = the final policy only.
@@ -125,6 +155,7 @@ class Arm:
     codec: str | None = None
     action_noise: float | None = None
     early_close: float | None = None
+    grasp_settle: int | None = None
     curve_every: int = 0
     dagger_from: str | None = None
     dagger_episodes: int = 50
@@ -132,14 +163,14 @@ class Arm:
     init_from: str | None = None
     control: str | None = None
 
-    def data(self, recipe: "Recipe") -> tuple[int, str, float, float]:
-        """(demonstrations per task, codec, DART σ, early-close chance) of this arm's
-        demonstrations."""
-        return (
+    def data(self, recipe: "Recipe") -> Demonstrations:
+        """This arm's demonstrations: the recipe's with what the arm changes."""
+        return Demonstrations(
             self.episodes_per_task or recipe.episodes_per_task,
             self.codec or recipe.codec,
             recipe.action_noise if self.action_noise is None else self.action_noise,
             recipe.early_close if self.early_close is None else self.early_close,
+            recipe.grasp_settle if self.grasp_settle is None else self.grasp_settle,
         )
 
     def trained_on(self, recipe: "Recipe") -> tuple[Any, ...]:
@@ -150,7 +181,7 @@ class Arm:
             if self.dagger_from is None
             else (self.dagger_from, self.dagger_episodes, self.dagger_gripper_label)
         )
-        return (*self.data(recipe), dagger, self.init_from)
+        return (self.data(recipe), dagger, self.init_from)
 
     def builds_on(self) -> tuple[str, ...]:
         """The arms whose trained runs this arm's training needs (drives its rollouts or
@@ -250,6 +281,18 @@ ARMS = {
         train={"steps": 20_000},
         rollout={"gripper_newest": True},
         control="demos_200_steps_20k",
+    ),
+    "settle_5": Arm(
+        "demonstrations whose expert stands still 5 control steps (1/3 s) at each grasp pose, "
+        "the gripper open, before it closes, so that a close is shown with the arm at rest "
+        "there (the policies' missed grasps closed 9-32 mm above the grasp point)",
+        grasp_settle=5,
+    ),
+    "demos_200_settle_5": Arm(
+        "settle_5's demonstrations, 200 per task",
+        episodes_per_task=200,
+        grasp_settle=5,
+        control="demos_200",
     ),
     "chunk_32": Arm(
         "32-step action chunks instead of 16 (each ensembled prediction looks twice as far)",
@@ -368,7 +411,7 @@ def arm_setups(
     setups = []
     for name in names:
         arm = ARMS[check_name("arm", name, ARMS)]
-        episodes, codec, noise, early_close = arm.data(recipe)
+        data = arm.data(recipe)
         dagger_policy = (
             None
             if arm.dagger_from is None
@@ -383,7 +426,7 @@ def arm_setups(
         config = PipelineConfig(
             root=root / ("test" if test else "arms") / name,
             tasks=tasks,
-            episodes_per_task=episodes,
+            episodes_per_task=data.episodes_per_task,
             image_size=recipe.image_size,
             presets=(recipe.preset,),
             train_overrides=train,
@@ -393,10 +436,11 @@ def arm_setups(
             gripper_newest=arm.rollout.get("gripper_newest", False),
             noise_temperature=arm.rollout.get("noise_temperature"),
             eval_seed_start=EVAL_SEED_START if test else VALIDATION_SEED_START,
-            codec=codec,
-            action_noise=noise,
-            early_close=early_close,
-            data_dir=root / "data" / _data_name(episodes, codec, noise, early_close),
+            codec=data.codec,
+            action_noise=data.action_noise,
+            early_close=data.early_close,
+            grasp_settle=data.grasp_settle,
+            data_dir=root / "data" / data.folder,
             runs_dir=root / "arms" / owners[name] / "runs",
             dagger_policy=dagger_policy,
             dagger_episodes=arm.dagger_episodes,
@@ -409,16 +453,6 @@ def arm_setups(
         trains = owners[name] == name and not test
         setups.append(ArmSetup(name, Pipeline(config), trains=trains))
     return setups
-
-
-def _data_name(episodes: int, codec: str, noise: float, early_close: float) -> str:
-    """The folder name of a dataset under ROOT/data, e.g. `50_h264-lossless_early0.5`."""
-    name = f"{episodes}_{codec}"
-    if noise:
-        name += f"_dart{noise:g}"
-    if early_close:
-        name += f"_early{early_close:g}"
-    return name
 
 
 def _run_owners(recipe: Recipe) -> dict[str, str]:
@@ -615,6 +649,7 @@ def _describe_arm(arm: Arm, setup: ArmSetup) -> dict[str, Any]:
         "codec": arm.codec,
         "action_noise": arm.action_noise,
         "early_close": arm.early_close,
+        "grasp_settle": arm.grasp_settle,
         "dagger_from": arm.dagger_from,
         "init_from": arm.init_from,
         "trained_its_own_policy": setup.trains,

@@ -91,6 +91,8 @@ class PipelineConfig:
             held-out demonstrations are always clean.
         early_close: recovery demonstrations (`CollectPlan.early_close`): the chance of an
             early close before each object's first grasp; the held-out ones are always clean.
+        grasp_settle: control steps the expert stands still at each grasp pose before closing
+            (`CollectPlan.grasp_settle`), in the training and the held-out demonstrations.
         data_dir: the training dataset's folder; None = ROOT/data. Pipelines that differ only
             in what they train share one (the competence arms).
         runs_dir: the folder of the training runs; None = ROOT/runs. Pipelines that differ only
@@ -128,6 +130,7 @@ class PipelineConfig:
     codec: str = "h264-lossless"
     action_noise: float = 0.0
     early_close: float = 0.0
+    grasp_settle: int = 0
     data_dir: Path | None = None
     runs_dir: Path | None = None
     dagger_policy: Path | None = None
@@ -163,6 +166,7 @@ class PipelineConfig:
             self.episodes_per_task,
             action_noise=self.action_noise,
             early_close=self.early_close,
+            grasp_settle=self.grasp_settle,
         )
         RolloutConfig(
             execute_steps=self.execute_steps,
@@ -232,6 +236,8 @@ class Pipeline:
             described["action_noise"] = c.action_noise
         if c.early_close:
             described["early_close"] = c.early_close
+        if c.grasp_settle:
+            described["grasp_settle"] = c.grasp_settle
         if c.dagger_policy is not None:
             onto = {} if c.dagger_onto is None else {"onto": str(c.dagger_onto)}
             if c.dagger_gripper_label != "expert":
@@ -353,6 +359,7 @@ class Pipeline:
                         first_seed,
                         action_noise=action_noise,
                         early_close=early_close,
+                        grasp_settle=self.config.grasp_settle,
                     ),
                     expert,
                     WriterConfig(image_size=(size, size), codec=self.config.codec),
@@ -388,7 +395,11 @@ class Pipeline:
                 temporal_ensemble=config.temporal_ensemble,
             )
             plan = CollectPlan(
-                config.tasks, config.dagger_episodes, DAGGER_FIRST_SEED, keep_failed=True
+                config.tasks,
+                config.dagger_episodes,
+                DAGGER_FIRST_SEED,
+                grasp_settle=config.grasp_settle,
+                keep_failed=True,
             )
             try:
                 report = collect(
