@@ -18,6 +18,11 @@ Writes
   on every sub-task at iid σ 0.05 (≈ 2 cm RMS at the gripper). With `--expert recovering`, the
   same sweep of the expert that reads the world (`selvla.sim.recovering_expert`), written to
   `results/sim_tolerance_recovering.json`.
+- `results/sim_descent.json` (`--parts descent`, not in the default parts): how the expert ends
+  its moves onto the grasps, without and with `--grasp-settle` steps of standing still there,
+  over `--descent-seeds` layouts per task from seed 50000: {task: {"settle_<n>": {"success",
+  "median_steps", "height_mm_before_close": [the tool's median height above the grasp point
+  DESCENT_STEPS, ..., 1, 0 control steps before each close of a grasping stage]}}}.
 """
 
 import argparse
@@ -33,7 +38,15 @@ from torch import nn
 from tqdm import tqdm
 
 from selvla.core.bench import format_table, write_results
-from selvla.core.constants import PHASES, VIEWS
+from selvla.core.constants import (
+    GRASP_OFFSET,
+    INFO_GRASP_OFFSET,
+    INFO_GRIPPER_CLOSED,
+    INFO_PHASE,
+    INFO_SUBTASK_SUCCESS,
+    PHASES,
+    VIEWS,
+)
 from selvla.data.normalizer import JOINT_FLOOR_RAD
 from selvla.eval.wilson import rate_with_interval
 from selvla.sim import TASK_NAMES, get_task_spec, run_expert
@@ -45,6 +58,9 @@ from selvla.sim.tolerance import (
     run_cell,
     sweep_seeds,
 )
+
+DESCENT_STEPS = 6
+"""`--parts descent` reports the tool's height this many control steps before a close, and after."""
 
 TEST_SEED_OFFSET = 10_000
 """Held-out probe seeds start here, far from the training seeds."""
@@ -107,6 +123,50 @@ def bench_expert(seeds: int) -> dict:
         rows.append([task, "all", solved / seeds])
         rows.append([task, "median steps", float(statistics.median(lengths))])
     print(format_table(["task", "sub-task", "success"], rows))
+    return result
+
+
+def descent_before_closes(task: str, seeds: int, settle: int) -> dict:
+    """The expert on `seeds` layouts from 50000 with `settle` (`ScriptedExpert.grasp_settle`):
+    success, median episode length and the tool's height above the grasp point (mm, median over
+    every close of a grasping stage) DESCENT_STEPS..0 control steps before each such close."""
+    env = WorkCellEnv(task, views=(), grasp_settle=settle)
+    heights, lengths, solved = [], [], 0
+    for seed in range(50_000, 50_000 + seeds):
+        env.reset(seed=seed)
+        above: list[float] = []
+        closed, info = False, {}
+        for _ in range(env.max_steps):
+            _, _, terminated, truncated, info = env.step(env.expert_action())
+            above.append(float(info[INFO_GRASP_OFFSET][GRASP_OFFSET.index("up_mm")]))
+            closes = info[INFO_GRIPPER_CLOSED] and not closed
+            if closes and info[INFO_PHASE] == "grasping" and len(above) > DESCENT_STEPS:
+                heights.append(above[-DESCENT_STEPS - 1 :])
+            closed = info[INFO_GRIPPER_CLOSED]
+            if terminated or truncated:
+                break
+        solved += all(info[INFO_SUBTASK_SUCCESS].values())
+        lengths.append(len(above))
+    env.close()
+    return {
+        "success": solved / seeds,
+        "median_steps": float(statistics.median(lengths)),
+        "closes": len(heights),
+        "height_mm_before_close": np.median(heights, axis=0).round(1).tolist(),
+    }
+
+
+def bench_descent(seeds: int, settle: int) -> dict:
+    result, rows = {}, []
+    for task in TASK_NAMES:
+        result[task] = {}
+        for steps in sorted({0, settle}):
+            cell = descent_before_closes(task, seeds, steps)
+            result[task][f"settle_{steps}"] = cell
+            rows.append([task, steps, cell["success"], cell["median_steps"],
+                         " ".join(f"{h:g}" for h in cell["height_mm_before_close"])])  # fmt: skip
+    header = ["task", "settle", "success", "median steps", f"mm above, {DESCENT_STEPS}..0 before"]
+    print(format_table(header, rows))
     return result
 
 
@@ -283,6 +343,10 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--epochs", type=int, default=30)
     parser.add_argument("--expert-seeds", type=int, default=100)
     parser.add_argument("--tolerance-seeds", type=int, default=20, help="seeds per sweep cell")
+    parser.add_argument("--descent-seeds", type=int, default=10, help="layouts per task")
+    parser.add_argument(
+        "--grasp-settle", type=int, default=5, help="the settled expert of --parts descent"
+    )
     parser.add_argument(
         "--expert", default="scripted", choices=sorted(EXPERTS), help="the tolerance sweep's expert"
     )
@@ -306,6 +370,8 @@ def main(argv: list[str]) -> int:
     if "tolerance" in parts:
         name = "sim_tolerance" + ("" if args.expert == "scripted" else f"_{args.expert}")
         write(name, bench_tolerance(args.tolerance_seeds, args.tasks, args.expert))
+    if "descent" in parts:
+        write("sim_descent", bench_descent(args.descent_seeds, args.grasp_settle))
     if "probe" in parts:
         write(
             "modality_probe",
