@@ -41,9 +41,10 @@ policies on validation seeds scored 32.5 % at 2,500 and 59.4 % at 5,000 steps of
 beside collection and ensembled evaluation. Measured from a fresh clone at 77922d0 (beside one
 evaluation for its first 7 minutes): 19 min 32 s in all, 33.9 % average sub-task success on
 ten test seeds per task (results/demo.json), within the 25-minute aim and below the 40 % one.
-At 6,000 steps (798cd55, one thread, under load): 42 min 16 s, 33.3 %. Those timings collected
-and evaluated in one process; since then `--workers` (default: every core) collects with that
-many expert processes and evaluates in that many envs, which is not yet timed end to end."""
+At 6,000 steps (798cd55, one thread, under load): 42 min 16 s, 33.3 %. With `--workers`
+(default: every core; that many expert processes collect and that many envs evaluate), from a
+fresh clone at d6932e5 alone on the machine: 20 min 49 s, 30.0 % (collection 189 s instead of
+269 s; training 734 s, this machine's spread)."""
 
 
 def parser() -> argparse.ArgumentParser:
