@@ -21,8 +21,9 @@ Writes
 - `results/sim_descent.json` (`--parts descent`, not in the default parts): how the expert ends
   its moves onto the grasps, without and with `--grasp-settle` steps of standing still there,
   over `--descent-seeds` layouts per task from seed 50000: {task: {"settle_<n>": {"success",
-  "median_steps", "height_mm_before_close": [the tool's median height above the grasp point
-  DESCENT_STEPS, ..., 1, 0 control steps before each close of a grasping stage]}}}.
+  "median_steps", "closes" (closes of a grasping stage counted), "height_mm_before_close": [the
+  tool's median height above the grasp point DESCENT_STEPS, ..., 1, 0 control steps before
+  each of them]}}}.
 """
 
 import argparse
@@ -60,7 +61,7 @@ from selvla.sim.tolerance import (
 )
 
 DESCENT_STEPS = 6
-"""`--parts descent` reports the tool's height this many control steps before a close, and after."""
+"""`--parts descent` reports the tool's height at each of this many control steps before a close."""
 
 TEST_SEED_OFFSET = 10_000
 """Held-out probe seeds start here, far from the training seeds."""
@@ -152,7 +153,7 @@ def descent_before_closes(task: str, seeds: int, settle: int) -> dict:
         "success": solved / seeds,
         "median_steps": float(statistics.median(lengths)),
         "closes": len(heights),
-        "height_mm_before_close": np.median(heights, axis=0).round(1).tolist(),
+        "height_mm_before_close": np.median(heights, axis=0).round(1).tolist() if heights else [],
     }
 
 

@@ -1,11 +1,14 @@
 """DART-style collection: the env executes the perturbed action, the episode records the
 expert's clean one, and the plan remembers the noise."""
 
+import json
+
 import numpy as np
 import pytest
 
 from selvla.core.constants import GRIPPER
 from selvla.core.errors import InvalidValueError
+from selvla.data import layout
 from selvla.data.collect import CollectPlan, collect
 from selvla.data.reader import DatasetReader
 from selvla.data.sim_expert import SimExpert
@@ -104,3 +107,33 @@ def test_recovery_episodes_are_seeded_and_hold_a_closed_gripper_labelled_open():
 def test_a_bad_recovery_plan_is_refused(kwargs, match):
     with pytest.raises(InvalidValueError, match=match):
         CollectPlan(("battery_sorting",), 1, **kwargs)
+
+
+def test_an_unfinished_collection_from_before_grasp_settle_resumes(tmp_path):
+    seeds = []
+
+    def expert(task, seed, image_size=64, views=(), **options):
+        if seed == 1 and not seeds[1:]:
+            seeds.append(seed)
+            raise KeyboardInterrupt
+        seeds.append(seed)
+        episode = make_episode(6, seed, task, size=image_size)
+        episode.images = {v: episode.images[v] for v in views}
+        return episode
+
+    config = WriterConfig(image_size=(16, 16), views=("wrist",))
+    plan = CollectPlan(("battery_sorting",), 2)
+    with pytest.raises(KeyboardInterrupt):
+        collect(tmp_path / "ds", plan, expert, config, progress=False)
+    progress_path = tmp_path / "ds" / layout.PROGRESS_FILE
+    progress = json.loads(progress_path.read_text())
+    del progress["state"]["plan"]["grasp_settle"]  # written before the setting existed
+    progress_path.write_text(json.dumps(progress))
+    collect(tmp_path / "ds", plan, expert, config, progress=False)
+    assert [e.seed for e in DatasetReader(tmp_path / "ds").episodes] == [0, 1]
+
+
+@pytest.mark.parametrize("settle", [-1, 2.5])
+def test_a_grasp_settle_that_is_not_a_whole_number_of_steps_is_refused(settle):
+    with pytest.raises(InvalidValueError, match="grasp settle must be a whole number"):
+        CollectPlan(("battery_sorting",), 1, grasp_settle=settle)

@@ -22,11 +22,11 @@ def _expert_rollout(env, seed):
             return np.stack(actions), info
 
 
-@pytest.mark.parametrize("seed", [3, 11])
+@pytest.mark.parametrize(("seed", "settle"), [(3, 0), (11, 0), (3, 5)])
 @pytest.mark.parametrize("task", ["battery_sorting", "wire_selection", "valve_operation"])
-def test_on_its_own_rollouts_it_acts_exactly_as_the_scripted_expert(task, seed):
-    scripted = make_env(task, views=()).unwrapped
-    recovering = make_env(task, views=(), expert="recovering").unwrapped
+def test_on_its_own_rollouts_it_acts_exactly_as_the_scripted_expert(task, seed, settle):
+    scripted = make_env(task, views=(), grasp_settle=settle).unwrapped
+    recovering = make_env(task, views=(), expert="recovering", grasp_settle=settle).unwrapped
     ours, info = _expert_rollout(recovering, seed)
     theirs, _ = _expert_rollout(scripted, seed)
     assert np.array_equal(ours, theirs)

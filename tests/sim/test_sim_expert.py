@@ -93,6 +93,7 @@ def test_a_settled_expert_stands_still_at_each_grasp_pose_before_it_closes(name)
     assert len(settled) > len(plain)
 
 
-def test_a_settle_as_long_as_the_timeout_is_refused():
-    with pytest.raises(InvalidValueError, match="grasp_settle=30"):
-        make_env("battery_sorting", views=(), grasp_settle=30)
+@pytest.mark.parametrize("settle", [-1, 2.5])
+def test_a_settle_that_is_not_a_whole_number_of_steps_is_refused(settle):
+    with pytest.raises(InvalidValueError, match=f"grasp_settle={settle}"):
+        make_env("battery_sorting", views=(), grasp_settle=settle)

@@ -73,9 +73,10 @@ class CollectPlan:
             raise InvalidValueError(
                 f"early-close probability must be in [0, 1], got {self.early_close}"
             )
-        if self.grasp_settle < 0:
+        if not isinstance(self.grasp_settle, int) or self.grasp_settle < 0:
             raise InvalidValueError(
-                f"grasp settle must be ≥ 0 control steps, got {self.grasp_settle}"
+                f"grasp settle must be a whole number ≥ 0 of control steps, got "
+                f"{self.grasp_settle!r}"
             )
         if self.early_close and self.action_noise:
             raise InvalidValueError(
@@ -139,7 +140,7 @@ def collect(
         ExpertPool(expert, workers) as pool,
     ):
         state = writer.state
-        if state and state.get("plan") != plan_json["plan"]:
+        if state and _with_defaults(state.get("plan")) != plan_json["plan"]:
             raise DatasetError(
                 f"{writer.progress_path}: an unfinished collection with plan {state.get('plan')} "
                 "is here; rerun with that plan to resume, or pass --overwrite"
@@ -219,8 +220,13 @@ def _finished_collection(root: Path) -> dict[str, Any] | None:
     if "config" in recorded:
         recorded["config"] = WriterConfig.from_json(recorded["config"]).to_json()
     if "plan" in recorded:
-        recorded["plan"] = asdict(CollectPlan(**recorded["plan"]))
+        recorded["plan"] = _with_defaults(recorded["plan"])
     return _comparable(recorded)
+
+
+def _with_defaults(plan: dict[str, Any] | None) -> dict[str, Any] | None:
+    """A recorded plan with the settings added since it was written at their defaults."""
+    return None if plan is None else _comparable(asdict(CollectPlan(**plan)))
 
 
 def _comparable(plan_json: dict[str, Any]) -> dict[str, Any]:

@@ -61,15 +61,15 @@ class ScriptedExpert:
         timeout: int = 30,
         grasp_settle: int = 0,
     ) -> None:
-        if not 0 <= grasp_settle < timeout:
+        if isinstance(grasp_settle, bool) or not isinstance(grasp_settle, int) or grasp_settle < 0:
             raise InvalidValueError(
-                f"grasp_settle={grasp_settle!r}: expected control steps in [0, {timeout})"
+                f"grasp_settle={grasp_settle!r}: expected a whole number of control steps ≥ 0"
             )
         self.task = task
         self.ik = ArmIK()
         self.speed, self.yaw_speed = speed, yaw_speed
         self.tolerance, self.timeout = tolerance, timeout
-        self.grasp_settle = int(grasp_settle)
+        self.grasp_settle = grasp_settle
         self._arm_qpos: np.ndarray | None = None
 
     # --- stage bookkeeping -------------------------------------------------------------------
@@ -118,25 +118,46 @@ class ScriptedExpert:
             self._cumulative[-1] / self.speed, abs(self.goal_yaw - self.start_yaw) / self.yaw_speed
         )
         self.duration = max(stage.steps, math.ceil(seconds * FPS))
-        following = self.stages[self.index + 1 :][:1]
-        onto_grasp = stage.goal is not None and [s.phase for s in following] == ["grasping"]
-        self.settle = self.grasp_settle if onto_grasp else 0
+        self.settle = self.grasp_settle if self.moving_onto_grasp else 0
+
+    @property
+    def _next_stage(self) -> Stage | None:
+        """The stage after the current one; None in the last."""
+        return self.stages[self.index + 1] if self.index + 1 < len(self.stages) else None
+
+    @property
+    def moving_onto_grasp(self) -> bool:
+        """Whether the stage is a move with the gripper open and the next one a grasp (the
+        gripper closing in place)."""
+        after = self._next_stage
+        return (
+            after is not None
+            and self.stage.goal is not None
+            and after.goal is None
+            and after.gripper >= robot.GRIPPER_THRESHOLD
+            and self.stage.gripper < robot.GRIPPER_THRESHOLD
+        )
+
+    @property
+    def overdue(self) -> bool:
+        """Whether the stage has overrun its planned length (and settle) by `timeout` steps."""
+        return self.k >= self.duration + self.settle + self.timeout
+
+    @property
+    def planned_time_over(self) -> bool:
+        """Whether a move's planned time, and the settle at a grasp pose after it, are over (its
+        waypoint is at the goal from step `duration - 1` on)."""
+        return self.k >= self.duration + 1 + self.settle
 
     def _stage_done(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
         stage = self.stage
-        overdue = self.k >= self.duration + self.timeout
+        overdue = self.overdue
         if stage.until is not None:
             return overdue or (self.k >= self.duration and stage.until(model, data))
         if stage.goal is None:
             return self.k >= self.duration
         error = float(np.linalg.norm(data.site(robot.TCP_SITE).xpos - self.goal_pos))
-        return overdue or (self.arrived and error < self.tolerance)
-
-    @property
-    def arrived(self) -> bool:
-        """Whether the move's planned time, and the settle at a grasp pose after it, are over
-        (a move's waypoint stays at its goal from its `duration` on)."""
-        return self.k >= self.duration + 1 + self.settle
+        return overdue or (self.planned_time_over and error < self.tolerance)
 
     def observe(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         """Advance the stage machine after one control step of the env."""

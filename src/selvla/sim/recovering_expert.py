@@ -52,7 +52,6 @@ import numpy as np
 from selvla.core.constants import FPS
 from selvla.sim import robot
 from selvla.sim.expert import ScriptedExpert, tool_yaw
-from selvla.sim.tasks.base import Stage
 
 CONFIRM_STEPS = 3
 """Control steps (0.2 s) the world must call for another stage before the expert jumps there."""
@@ -100,13 +99,8 @@ class RecoveringExpert(ScriptedExpert):
         after = self._next_stage
         if self._cruise and after is not None and after.goal is not None and error < NEAR_M:
             return True  # a via point: the next stage moves on from here
-        overdue = self.k >= self.duration + self.timeout
-        return self.arrived and (error < self.tolerance or (overdue and error < NEAR_M))
-
-    @property
-    def _next_stage(self) -> Stage | None:
-        """The stage after the current one; None in the last."""
-        return self.stages[self.index + 1] if self.index + 1 < len(self.stages) else None
+        near = error < self.tolerance or (self.overdue and error < NEAR_M)
+        return self.planned_time_over and near
 
     def observe(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         """Advance the stage machine after one control step; then jump to the stage the world
@@ -138,19 +132,6 @@ class RecoveringExpert(ScriptedExpert):
             return False
         goal = np.asarray(after.goal(model, data)[0])
         return bool(np.linalg.norm(data.site(robot.TCP_SITE).xpos[:2] - goal[:2]) < ABOVE_M)
-
-    @property
-    def moving_onto_grasp(self) -> bool:
-        """Whether the stage is a move with the gripper open and the next one a grasp (the
-        gripper closing in place)."""
-        after = self._next_stage
-        return (
-            after is not None
-            and self.stage.goal is not None
-            and after.goal is None
-            and after.gripper >= robot.GRIPPER_THRESHOLD
-            and self.stage.gripper < robot.GRIPPER_THRESHOLD
-        )
 
     def _grasp_begun(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
         """Whether the stage is a move onto a grasp and the gripper is commanded closed with

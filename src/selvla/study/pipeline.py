@@ -92,7 +92,8 @@ class PipelineConfig:
         early_close: recovery demonstrations (`CollectPlan.early_close`): the chance of an
             early close before each object's first grasp; the held-out ones are always clean.
         grasp_settle: control steps the expert stands still at each grasp pose before closing
-            (`CollectPlan.grasp_settle`), in the training and the held-out demonstrations.
+            (`CollectPlan.grasp_settle`), in the training and the held-out demonstrations and
+            in the labels of a DAgger round.
         data_dir: the training dataset's folder; None = ROOT/data. Pipelines that differ only
             in what they train share one (the competence arms).
         runs_dir: the folder of the training runs; None = ROOT/runs. Pipelines that differ only
