@@ -282,6 +282,14 @@ ARMS = {
         rollout={"gripper_newest": True},
         control="demos_200_steps_20k",
     ),
+    "demos_200_steps_20k_noise_1": Arm(
+        "demos_200_steps_20k's policy sampled from noise of temperature 1 (pi0's) instead of "
+        "0.5 (its failed valve episodes sat still beside the button for 120 steps)",
+        episodes_per_task=200,
+        train={"steps": 20_000},
+        rollout={"noise_temperature": 1.0},
+        control="demos_200_steps_20k",
+    ),
     "settle_5": Arm(
         "demonstrations whose expert stands still 5 control steps (1/3 s) at each grasp pose, "
         "the gripper open, before it closes, so that a close is shown with the arm at rest "
