@@ -150,7 +150,8 @@ class TemporalEnsemble:
         exponents = -self.coefficient * np.arange(len(predictions), dtype=np.float64)
         weights = np.exp(exponents - exponents.max())
         action = (weights @ predictions.astype(np.float64) / weights.sum()).astype(np.float32)
-        action[list(self.newest)] = predictions[-1, list(self.newest)]
+        if self.newest:  # every env step: nothing to copy in the default execution
+            action[list(self.newest)] = predictions[-1, list(self.newest)]
         return action
 
     def _drop_expired(self, step: int) -> None:

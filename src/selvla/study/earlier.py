@@ -46,8 +46,8 @@ def earlier_results(path: Path, pipeline: Pipeline) -> dict[str, Any]:
         "execute_steps": config.execute_steps,
         "temporal_ensemble": config.temporal_ensemble,
         "max_steps": config.max_steps,
+        "gripper_newest": config.gripper_newest,
     }
-    wanted["gripper_newest"] = config.gripper_newest
     predates = {"gripper_newest": False}  # what a file written before the setting existed did
     got = {k: rollout.get(k, predates.get(k)) for k in wanted}
     other = {k: (got[k], v) for k, v in wanted.items() if got[k] != v}
