@@ -190,9 +190,11 @@ def test_a_crash_with_concurrency_drops_the_queued_episodes(toy_workflow, make_s
     for worker in set(threading.enumerate()) - before:  # the pool's: let them run out
         worker.join(30)
         assert not worker.is_alive()
-    # The crashed episode, the one in flight beside it, and at most the one its worker took
-    # before the queue was dropped: the 17 queued episodes never start.
-    assert started <= {0, 1, 2} and len(backend.calls) <= 4  # of 40 chunks
+    # The crashed episode and at most one more per worker, each blocked in its first chunk
+    # until the crash reached the caller (which ones is a race between the workers and the
+    # queue's drain): the other queued episodes never start.
+    assert 0 in started and len(started) <= 3
+    assert len(backend.calls) <= 4  # of 40 chunks
 
 
 def test_per_image_phases_resolve_phases_shorter_than_a_chunk(toy_workflow, make_source, tmp_path):
