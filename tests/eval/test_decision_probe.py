@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from selvla.core.constants import OBS_PRIVILEGED
-from selvla.eval.decision_probe import decision_queries, probe_policy
+from selvla.eval.decision_probe import decision_queries, probe_policy, query_batch
 from selvla.sim.decisions import START_FRAMES, Rollout
 
 T, H = 12, 4
@@ -24,6 +24,7 @@ def rollout(hidden: int) -> Rollout:
     state = np.zeros((T, 7), np.float32)
     return Rollout(
         hidden=hidden,
+        signal=np.full(T, hidden, np.float32),
         stage=STAGES,
         world_stage=STAGES,
         action=action,
@@ -79,3 +80,19 @@ def test_no_deciding_stage_is_an_error():
     a.goal_divergence_mm = b.goal_divergence_mm = {0: 0.0, 1: 0.0, 2: 0.0}
     with pytest.raises(ValueError, match="no stage decides"):
         probe_policy(Stub(True), "battery_sorting", decision_queries([(a, b)], 3, H))
+
+
+def test_a_query_carries_the_privileged_signal_of_its_frame():
+    turning = rollout(0)
+    turning.signal = (np.arange(T) >= 4).astype(np.float32)  # e.g. the other battery now nearest
+    queries = decision_queries([(turning, rollout(1))], stages=3, horizon=H)
+    batch = query_batch(queries, "p")
+    expected = [float(q.rollout.signal[q.frame]) for q in queries]
+    assert batch[OBS_PRIVILEGED][:, 0].tolist() == expected
+    assert {
+        (q.frame, v) for q, v in zip(queries, expected, strict=True) if q.rollout is turning
+    } == {
+        (3, 0.0),
+        (4, 1.0),
+        (5, 1.0),
+    }

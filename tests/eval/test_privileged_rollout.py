@@ -1,6 +1,6 @@
-"""The closed loop hands a privileged policy the hidden variable of its own env, read from the
-env's info at reset and after each step; without it in the info the key is absent and a
-privileged policy says so."""
+"""The closed loop hands a privileged policy the privileged signal of its own env, read from the
+env's info at reset and after each step (it may change within an episode); without it in the
+info the key is absent and a privileged policy says so."""
 
 import functools
 
@@ -10,7 +10,7 @@ import pytest
 import torch
 from eval_fakes import SPEC, FakeEnv
 
-from selvla.core.constants import INFO_HIDDEN_VALUE, OBS_PRIVILEGED, image_key
+from selvla.core.constants import INFO_PRIVILEGED_SIGNAL, OBS_PRIVILEGED, image_key
 from selvla.core.errors import InvalidValueError
 from selvla.eval import rollout
 from selvla.eval.rollout import RolloutConfig, obs_to_batch, rollout_task
@@ -25,7 +25,15 @@ class HiddenEnv(FakeEnv):
     policy can tell from the image which value its row must carry)."""
 
     def _info(self):
-        return {**super()._info(), INFO_HIDDEN_VALUE: int(self.shade % 2)}
+        return {**super()._info(), INFO_PRIVILEGED_SIGNAL: int(self.shade % 2)}
+
+
+class TurningEnv(FakeEnv):
+    """FakeEnv whose signal turns from 0 to 1 after its second step, as the battery nearest the
+    tool does when the arm moves on to the other one."""
+
+    def _info(self):
+        return {**super()._info(), INFO_PRIVILEGED_SIGNAL: int(self.t >= 2)}
 
 
 class RecordingPolicy:
@@ -85,6 +93,13 @@ def test_every_query_carries_its_own_envs_hidden_variable(monkeypatch):
     shades = {shade for shade, _ in policy.rows}
     assert len(shades) > 1 and {value for _, value in policy.rows} == {0.0, 1.0}
     assert all(value == shade % 2 for shade, value in policy.rows)
+
+
+def test_a_query_carries_the_signal_of_its_step_not_of_the_reset():
+    policy = RecordingPolicy()
+    (result,), _ = _run(policy, TurningEnv, trials=1)  # queries at steps 0, 2, 4 (2 executed each)
+    assert result.steps == 6
+    assert [value for _, value in policy.rows] == [0.0, 1.0, 1.0]
 
 
 def test_a_privileged_policy_runs_in_the_closed_loop():

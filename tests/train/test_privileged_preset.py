@@ -1,12 +1,17 @@
 """The `privileged` training preset (the skill ceiling): rgb_only's recipe plus the hidden
-variable; a dataset that lacks it is refused before any work, one that has it trains."""
+variable; a dataset that lacks it (or holds the episode's bit of older collections) is refused
+before any work, one that has it trains, and a run trained on the episode's bit is not
+evaluated."""
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
 
-from selvla.core.errors import DatasetError
+from selvla.core.errors import CheckpointError, DatasetError
+from selvla.data import layout
+from selvla.eval.evaluator import check_privileged_signal
 from selvla.model import Policy
 from selvla.train import checkpoint
 from selvla.train.config import TRAIN_PRESETS, train_config
@@ -33,16 +38,37 @@ def test_a_dataset_without_the_hidden_variable_is_refused(tiny_dataset, tmp_path
     assert not (tmp_path / "run").exists()
 
 
-def test_it_trains_on_a_dataset_with_the_hidden_variable(tmp_path):
+def _privileged_dataset(root):
     from selvla.data import DatasetWriter, WriterConfig
 
-    with DatasetWriter(tmp_path / "data", WriterConfig(image_size=(32, 32))) as writer:
+    with DatasetWriter(root, WriterConfig(image_size=(32, 32))) as writer:
         for seed in range(2):
             episode = make_episode(8, seed, size=32, pixels="noise")
             episode.privileged = np.full((8, 1), float(seed), np.float32)
             writer.add_episode(episode)
         writer.finalize()
-    train(train_config("privileged", **TINY), tmp_path / "data", tmp_path / "run", progress=False)
+    return root
+
+
+def test_it_trains_on_a_dataset_with_the_hidden_variable(tmp_path):
+    data = _privileged_dataset(tmp_path / "data")
+    train(train_config("privileged", **TINY), data, tmp_path / "run", progress=False)
     exported = Policy.from_pretrained(tmp_path / "run" / "policy")
     assert exported.config.privileged and exported.privileged_proj is not None
     assert checkpoint.latest(tmp_path / "run") is not None
+    record = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert record["data"]["privileged"] == layout.PRIVILEGED_NAME
+    check_privileged_signal(tmp_path / "run", record, exported)  # evaluated as it trained
+    record["data"]["privileged"] = None  # a run from before the per-step signal
+    with pytest.raises(CheckpointError, match=r"episode's hidden bit.*Retrain"):
+        check_privileged_signal(tmp_path / "run", record, exported)
+
+
+def test_a_dataset_of_the_episodes_bit_is_refused(tmp_path):
+    data = _privileged_dataset(tmp_path / "data")
+    info = json.loads((data / layout.INFO_PATH).read_text())
+    info["features"]["observation.privileged"]["names"] = ["hidden_value"]
+    (data / layout.INFO_PATH).write_text(json.dumps(info))
+    with pytest.raises(DatasetError, match=r"holds the episode's hidden bit.*re-collect"):
+        train(train_config("privileged", **TINY), data, tmp_path / "run", progress=False)
+    assert not (tmp_path / "run").exists()

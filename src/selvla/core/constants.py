@@ -94,8 +94,11 @@ INFO_ORACLE_CAMERAS = "oracle_cameras"
 """Info key of the oracle camera labels of the phase: float32[K-1] in `ROUTED_VIEWS` order."""
 
 INFO_HIDDEN_VALUE = "hidden_value"
-"""Info key of the episode's hidden variable, 0 or 1 (int); privileged: it feeds
-`OBS_PRIVILEGED` and nothing else."""
+"""Info key of the episode's hidden variable, 0 or 1 (int); privileged, for diagnostics."""
+
+INFO_PRIVILEGED_SIGNAL = "privileged_signal"
+"""Info key of the hidden variable as a perfect sensor reports it at this step, 0 or 1 (int;
+`Task.privileged_signal`); privileged: it feeds `OBS_PRIVILEGED` and nothing else."""
 
 INFO_SUBTASK_SUCCESS = "subtask_success"
 """Info key of sub-task success: {sub-task name: bool}."""

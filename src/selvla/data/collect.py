@@ -145,6 +145,12 @@ def collect(
                 f"{writer.progress_path}: an unfinished collection with plan {state.get('plan')} "
                 "is here; rerun with that plan to resume, or pass --overwrite"
             )
+        if state and state.get("privileged") != layout.PRIVILEGED_NAME:
+            raise DatasetError(
+                f"{writer.progress_path}: an unfinished collection from before the per-frame "
+                "privileged signal is here (its episodes hold the episode's hidden bit); pass "
+                "--overwrite to start it again"
+            )
         tasks_state: dict[str, Any] = state.get("tasks") or {
             task: {"collected": 0, "next_seed": plan.first_seed, "failed": []}
             for task in plan.tasks
@@ -192,20 +198,26 @@ def _collect_task(
             bar.set_postfix(task=task, seed=seed)
             record["next_seed"] = seed + 1
             if plan.keep_failed or (episode.success and all(episode.success.values())):
-                writer.state = {"plan": recorded_plan, "tasks": tasks_state}
+                writer.state = _progress(recorded_plan, tasks_state)
                 record["collected"] += 1
                 writer.add_episode(episode)  # commits the episode and the seeds state
                 bar.update(1)
                 streak = 0
             else:
                 record["failed"].append(seed)
-                writer.save_state({"plan": recorded_plan, "tasks": tasks_state})
+                writer.save_state(_progress(recorded_plan, tasks_state))
                 streak += 1
                 if streak >= plan.max_failures:
                     raise DatasetError(
                         f"{task}: the expert failed {streak} seeds in a row (last {seed}); "
                         "committed episodes are kept, rerun to resume"
                     )
+
+
+def _progress(plan: dict[str, Any], tasks_state: dict[str, Any]) -> dict[str, Any]:
+    """The writer's progress state: the plan, the seeds state per task, and the privileged
+    signal its episodes record (so that a resume never mixes two kinds)."""
+    return {"plan": plan, "tasks": tasks_state, "privileged": layout.PRIVILEGED_NAME}
 
 
 def _finished_collection(root: Path) -> dict[str, Any] | None:

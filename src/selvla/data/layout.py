@@ -134,9 +134,15 @@ def label_feature() -> dict[str, Any]:
     return {"dtype": "float32", "shape": [len(ROUTED_VIEWS)], "names": list(ROUTED_VIEWS)}
 
 
+PRIVILEGED_NAME = "privileged_signal"
+"""The name of `observation.privileged`'s one entry: the hidden variable as sensed at each frame
+(`Task.privileged_signal`). Collections before 2026-12-23 recorded the episode's bit under
+"hidden_value" instead, which the skill ceiling no longer reads."""
+
+
 def privileged_feature() -> dict[str, Any]:
     """`observation.privileged`: the simulator's hidden variable, for the skill ceiling only."""
-    return {"dtype": "float32", "shape": [1], "names": ["hidden_value"]}
+    return {"dtype": "float32", "shape": [1], "names": [PRIVILEGED_NAME]}
 
 
 def build_features(

@@ -135,9 +135,17 @@ class DatasetReader:
 
     @property
     def has_privileged(self) -> bool:
-        """Whether the frames carry `observation.privileged`, the simulator's hidden variable
-        (recorded by collections since the skill-ceiling preset; absent in older ones)."""
-        return OBS_PRIVILEGED in self.features
+        """Whether the frames carry `observation.privileged` as the skill ceiling reads it: the
+        hidden variable as sensed at each frame (`layout.PRIVILEGED_NAME`). Collections from
+        before the skill-ceiling preset lack the feature; those from before the per-frame
+        signal (`privileged_outdated`) recorded the episode's bit and count as lacking it."""
+        return OBS_PRIVILEGED in self.features and not self.privileged_outdated
+
+    @property
+    def privileged_outdated(self) -> bool:
+        """Whether `observation.privileged` holds the episode's bit of older collections."""
+        feature = self.features.get(OBS_PRIVILEGED)
+        return feature is not None and feature.get("names") != [layout.PRIVILEGED_NAME]
 
     @property
     def num_frames(self) -> int:

@@ -143,7 +143,7 @@ class DaggerExpert:
                     [0],
                     [env.task_spec.prompt],
                     views,
-                    hidden=np.array([env.hidden_value], dtype=np.float32),
+                    hidden=np.array([env.privileged_signal], dtype=np.float32),
                     previous=previous[0][None],
                 )
                 with torch.no_grad():

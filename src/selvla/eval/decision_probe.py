@@ -97,7 +97,7 @@ def query_batch(queries: list[DecisionQuery], prompt: str) -> dict[str, Any]:
     previous = np.stack(
         [q.rollout.action[q.frame - 1] if q.frame else q.rollout.state[0] for q in queries]
     )
-    hidden = np.array([float(q.rollout.hidden) for q in queries])
+    hidden = np.array([q.rollout.signal[q.frame] for q in queries])
     obs = {ENV_OBS_PIXELS: pixels, ENV_OBS_AGENT_POS: state}
     rows = list(range(len(queries)))
     return obs_to_batch(obs, rows, [prompt] * len(queries), views, hidden, previous)

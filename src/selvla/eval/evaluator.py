@@ -157,6 +157,21 @@ def with_noise_temperature(policy: "LoadedPolicy", temperature: float) -> "Loade
     return policy
 
 
+def check_privileged_signal(run: Path, record: dict[str, Any], policy: "LoadedPolicy") -> None:
+    """Refuse a privileged run trained on another signal than the one the simulator now gives
+    (older runs: the episode's hidden bit, where the env reports it as sensed at each step)."""
+    from selvla.data.layout import PRIVILEGED_NAME
+
+    if getattr(policy.config, "privileged", False) and (
+        record.get("data", {}).get("privileged") != PRIVILEGED_NAME
+    ):
+        raise CheckpointError(
+            f"run {run} trained its privileged policy on the episode's hidden bit (a collection "
+            f"from before the per-step signal, {PRIVILEGED_NAME!r}); the simulator now gives the "
+            "hidden variable as sensed at each step. Retrain it on a new collection"
+        )
+
+
 def run_image_size(run: Path, record: dict[str, Any], policy: "LoadedPolicy") -> int:
     """The side to render a run's views at: the one its data had (its `read_run` record), else
     (older runs) the side its policy encodes."""
@@ -209,6 +224,7 @@ def evaluate_run(
         **rollout,
     )
     check_unseen_seeds(run, record, config)
+    check_privileged_signal(run, record, policy)
     evaluator = Evaluator(names, config, Path(out_dir) if out_dir else run / "eval", progress)
     meta = {
         "run": str(run),

@@ -31,9 +31,9 @@ from selvla.core.constants import (
     INFO_GRASP_OFFSET,
     INFO_GRIPPER_CLOSED,
     INFO_GRIPPING,
-    INFO_HIDDEN_VALUE,
     INFO_ORACLE_CAMERAS,
     INFO_PHASE_INDEX,
+    INFO_PRIVILEGED_SIGNAL,
     INFO_PROGRESS,
     INFO_SUBTASK_SUCCESS,
     INFO_TASK,
@@ -442,8 +442,8 @@ class _VectorRollout:
         self.obs: dict[str, Any] = {}
         self.prompts: list[str] = []
         self.hidden = np.full(envs.num_envs, np.nan, dtype=np.float32)
-        """Each env's hidden variable, as the reset info of its episode reports it (constant
-        through an episode; NaN: not reported), for the privileged skill-ceiling policy only."""
+        """Each env's hidden variable as its latest info reports it (`INFO_PRIVILEGED_SIGNAL`,
+        read at every step; NaN: not reported), for the privileged skill-ceiling policy only."""
         self.previous = np.zeros((envs.num_envs, ACTION_DIM), dtype=np.float32)
         """The action each env executed last (its state after a reset): OBS_PREVIOUS_ACTION."""
         self.watchdog = SensorWatchdog(config.views) if config.watchdog else None
@@ -486,6 +486,7 @@ class _VectorRollout:
         the next ones. Returns how many trials finished."""
         self.previous = self._next_actions()
         self.obs, _, terminated, truncated, info = self.envs.step(self.previous)
+        self._read_hidden(info, range(self.envs.num_envs))
         ended = np.logical_or(terminated, truncated)
         reset = np.zeros(len(self.trials), dtype=bool)
         seeds: list[int | None] = [None] * len(self.trials)
@@ -554,13 +555,13 @@ class _VectorRollout:
                 self.prompts[row] = str(info[INFO_TASK][row])
 
     def _read_hidden(self, info: dict[str, Any], rows: Iterable[int]) -> None:
-        if INFO_HIDDEN_VALUE not in info:
+        if INFO_PRIVILEGED_SIGNAL not in info:
             return
         # The vector env marks which envs' infos carried the key (`_key`).
-        present = info.get("_" + INFO_HIDDEN_VALUE)
+        present = info.get("_" + INFO_PRIVILEGED_SIGNAL)
         for row in rows:
             if present is None or present[row]:
-                self.hidden[row] = float(info[INFO_HIDDEN_VALUE][row])
+                self.hidden[row] = float(info[INFO_PRIVILEGED_SIGNAL][row])
 
 
 @torch.no_grad()

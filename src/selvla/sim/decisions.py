@@ -36,6 +36,7 @@ import numpy as np
 from selvla.core.constants import (
     ENV_OBS_AGENT_POS,
     ENV_OBS_PIXELS,
+    INFO_PRIVILEGED_SIGNAL,
     INFO_STAGE_INDEX,
     ROUTED_VIEWS,
     VIEWS,
@@ -77,6 +78,7 @@ class Rollout:
     """One expert episode on a forced hidden value, frame by frame."""
 
     hidden: int
+    signal: np.ndarray  # float32[T]: what the skill ceiling reads at each frame
     stage: np.ndarray  # int64[T]: the expert's stage of each frame
     world_stage: np.ndarray  # int64[T]: the world-state tracker's stage of each frame
     action: np.ndarray  # float32[T, 7]
@@ -105,7 +107,7 @@ def expert_rollout(
     observation, info = env.reset(seed=int(seed), options={"hidden_value": hidden})
     if twin is not None:
         twin.reset(seed=int(seed), options={"hidden_value": 1 - env.hidden_value})
-    stage, world, action, state = [], [], [], []
+    signal, stage, world, action, state = [], [], [], [], []
     images: dict[str, list[np.ndarray]] = {view: [] for view in env.views}
     divergence: dict[int, float] = {}
     while True:
@@ -113,6 +115,7 @@ def expert_rollout(
         if twin is not None and index not in divergence:
             divergence[index] = _counterfactual_mm(env, twin, index)
         command = env.expert_action()
+        signal.append(info[INFO_PRIVILEGED_SIGNAL])
         stage.append(index)
         world.append(env.world_phase.index)
         action.append(command)
@@ -124,6 +127,7 @@ def expert_rollout(
             break
     return Rollout(
         hidden=env.hidden_value,
+        signal=np.array(signal, dtype=np.float32),
         stage=np.array(stage, dtype=np.int64),
         world_stage=np.array(world, dtype=np.int64),
         action=np.stack(action).astype(np.float32),

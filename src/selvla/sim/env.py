@@ -42,6 +42,7 @@ from selvla.core.constants import (
     INFO_PHASE,
     INFO_PHASE_INDEX,
     INFO_PHYSICS_DIVERGED,
+    INFO_PRIVILEGED_SIGNAL,
     INFO_PROGRESS,
     INFO_STAGE_INDEX,
     INFO_SUBTASK_SUCCESS,
@@ -300,6 +301,12 @@ class WorkCellEnv(gym.Env):
         """The episode's hidden variable (privileged; for probes and tests, not policies)."""
         return self.task.hidden_value
 
+    @property
+    def privileged_signal(self) -> int:
+        """The hidden variable as sensed now (`Task.privileged_signal`): the skill ceiling's
+        input, as the step's info reports it."""
+        return int(self.task.privileged_signal(self.model, self.data))
+
     # --- observation and info ------------------------------------------------------------------
     def _observation(self) -> dict[str, Any]:
         state = np.empty(STATE_DIM, dtype=np.float32)
@@ -329,8 +336,9 @@ class WorkCellEnv(gym.Env):
             INFO_GRIPPING: self.task.gripping(self.model, self.data),
             INFO_GRASP_OFFSET: self._grasp_goals.offset(self.model, self.data),
             INFO_PROGRESS: self.task.progress(self.model, self.data),
-            # Privileged, for the skill ceiling's input only (`OBS_PRIVILEGED`).
+            # Privileged: the episode's bit, and what the skill ceiling reads (`OBS_PRIVILEGED`).
             INFO_HIDDEN_VALUE: int(self.task.hidden_value),
+            INFO_PRIVILEGED_SIGNAL: self.privileged_signal,
         }
 
     def _gel_in_contact(self) -> bool:

@@ -15,9 +15,9 @@ import numpy as np
 from selvla.core.constants import (
     ENV_OBS_AGENT_POS,
     ENV_OBS_PIXELS,
-    INFO_HIDDEN_VALUE,
     INFO_ORACLE_CAMERAS,
     INFO_PHASE_INDEX,
+    INFO_PRIVILEGED_SIGNAL,
     INFO_SUBTASK_SUCCESS,
     VIEWS,
 )
@@ -62,7 +62,7 @@ def run_expert(
     Returns:
         Episode with T frames: images view → uint8[T, H, W, 3], state/action float32[T, 7],
         phase int64[T], camera_labels {"oracle": float32[T, 3]}, privileged float32[T, 1] (the
-        hidden variable of each frame's info), success per sub-task.
+        hidden variable as sensed at each frame, `Task.privileged_signal`), success per sub-task.
     """
     if action_noise is not None and actor is not None:
         raise InvalidValueError("run_expert takes action_noise or an actor, not both")
@@ -80,7 +80,7 @@ def run_expert(
             action.append(command)
             phase.append(info[INFO_PHASE_INDEX])
             oracle.append(info[INFO_ORACLE_CAMERAS])
-            hidden.append(info[INFO_HIDDEN_VALUE])
+            hidden.append(info[INFO_PRIVILEGED_SIGNAL])
             if actor is not None:
                 executed = actor(observation, command)
             else:

@@ -16,6 +16,7 @@ from selvla.core.constants import ACTION, OBS_PRIVILEGED, image_key
 from selvla.core.delta_actions import DELTA_ACTION
 from selvla.core.errors import CheckpointError, DatasetError
 from selvla.data import Dataset, DatasetReader
+from selvla.data.layout import PRIVILEGED_NAME
 from selvla.data.normalizer import DEFAULT_MODES, Normalizer
 from selvla.model import Policy, apply_lora, load_base_weights
 from selvla.train.config import TrainConfig
@@ -26,7 +27,8 @@ def check_dataset(config: TrainConfig, data_path: Path) -> dict[str, Any]:
     """Fail before any work if the dataset is missing or lacks a view, the requested label
     source or, for a privileged policy, the hidden variable (`observation.privileged`).
 
-    Returns what the run folder records about the data (episodes, label sources, seeds).
+    Returns what the run folder records about the data (episodes, label sources, seeds, and
+    the name of the privileged signal when the frames carry it).
     """
     if not data_path.exists():
         raise DatasetError(f"dataset {data_path} does not exist; record one with `selvla collect`")
@@ -49,10 +51,14 @@ def check_dataset(config: TrainConfig, data_path: Path) -> dict[str, Any]:
                 f"{policy_config.dims.image_size} or choose another --size"
             )
     if policy_config.privileged and not reader.has_privileged:
+        what = (
+            "holds the episode's hidden bit, not the hidden variable as sensed at each frame"
+            if reader.privileged_outdated
+            else f"has no {OBS_PRIVILEGED!r} feature (the task's hidden variable)"
+        )
         raise DatasetError(
-            f"dataset {data_path} has no {OBS_PRIVILEGED!r} feature (the task's hidden "
-            f"variable) that policy {config.policy!r} reads (collections made before the "
-            "simulator recorded it lack it); re-collect it with `selvla collect`"
+            f"dataset {data_path} {what}, which policy {config.policy!r} reads (older "
+            "collections); re-collect it with `selvla collect` (--overwrite, or another --out)"
         )
     sources = list(reader.label_sources)
     if config.label_source is not None and config.label_source not in sources:
@@ -69,6 +75,7 @@ def check_dataset(config: TrainConfig, data_path: Path) -> dict[str, Any]:
         "label_sources": sources,
         "tasks": sorted({e.task_name for e in episodes}),
         "seeds": sorted({int(e.seed) for e in episodes}),
+        "privileged": PRIVILEGED_NAME if reader.has_privileged else None,
     }
 
 

@@ -205,6 +205,12 @@ class Task:
         whose sub-tasks are plain outcomes (an object in its bin) has none."""
         return {}
 
+    def privileged_signal(self, model: mujoco.MjModel, data: mujoco.MjData) -> int:
+        """The hidden variable as a perfect sensor of `spec.deciding_view` reports it now, 0 or
+        1: what the skill ceiling reads (`INFO_PRIVILEGED_SIGNAL`). The episode's
+        `hidden_value` unless the sensor would show something that changes with the world."""
+        return self.hidden_value
+
     def plan(self) -> list[Stage]:
         """The expert's stages, in order; goals read the state lazily when a stage starts."""
         raise NotImplementedError

@@ -9,6 +9,7 @@ the same whatever the hidden variable; only the thermal camera shows which batte
 import mujoco
 import numpy as np
 
+from selvla.sim.robot import TCP_SITE
 from selvla.sim.tasks.base import (
     PICK_AND_PLACE_PHASES,
     Stage,
@@ -145,6 +146,15 @@ class BatterySorting(Task):
         return any(
             gripped(data, geoms, self._finger_pair) for geoms in self._battery_geoms.values()
         )
+
+    def privileged_signal(self, model: mujoco.MjModel, data: mujoco.MjData) -> int:
+        """Whether the battery nearest the tool centre is the hot one: what a thermal camera
+        shows of the battery in hand or about to be grasped, first pick or second. (The
+        episode's bit, whether the left battery is hot, would leave the policy to remember
+        which pick it is on.)"""
+        tcp = data.site(TCP_SITE).xpos
+        nearest = min(BATTERIES, key=lambda name: float(np.linalg.norm(data.body(name).xpos - tcp)))
+        return int(nearest == self.hot)
 
     def subtask_success(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, bool]:
         normal = data.body(self.normal).xpos
