@@ -81,6 +81,15 @@ def parser() -> argparse.ArgumentParser:
         "and evaluating it here: its paired differences still hold",
     )
     p.add_argument(
+        "--before",
+        nargs="+",
+        default=[],
+        metavar="ARM=FILE",
+        help="pair arm ARM, trained and evaluated here, with FILE, an earlier `selvla eval --task "
+        "all` of its run on the same seeds made with other code (e.g. before a change to the "
+        "simulator): what that change did to the same arm",
+    )
+    p.add_argument(
         "--collect-workers",
         type=int,
         default=1,
@@ -114,23 +123,30 @@ def main(argv: list[str]) -> int:
         collect_workers=args.collect_workers,
         progress=not args.no_progress,
     )
-    earlier = {}
-    for item in args.earlier:
-        arm, sep, file = item.partition("=")
-        if not sep or not file:
-            parser().error(f"--earlier {item!r}: expected ARM=FILE")
-        earlier[arm] = Path(file)
+    earlier, before = _arm_files(args.earlier, "--earlier"), _arm_files(args.before, "--before")
     setups = competence.with_earlier_results(setups, earlier)
+    competence.check_before(setups, before)
     results = competence.run_arms(setups)
     seeds = competence.seed_range(args.trials, test=test)
     payload = competence.competence_payload(
-        setups, results, recipe, seeds, reduced, curves=not args.no_curves
+        setups, results, recipe, seeds, reduced, curves=not args.no_curves, before=before
     )
     # Another preset (the privileged ceiling) writes its own file beside the recipe's.
     name = "competence_ablation"
     name += "" if args.preset == competence.Recipe.preset else f"_{args.preset}"
     name = args.results or name + ("_test" if test else "")
     return write_table(name, payload, competence.competence_markdown(payload))
+
+
+def _arm_files(items: list[str], flag: str) -> dict[str, Path]:
+    """{ARM: FILE} of `ARM=FILE` items."""
+    out = {}
+    for item in items:
+        arm, sep, file = item.partition("=")
+        if not sep or not file:
+            parser().error(f"{flag} {item!r}: expected ARM=FILE")
+        out[arm] = Path(file)
+    return out
 
 
 def join_final(args: argparse.Namespace) -> int:

@@ -358,3 +358,30 @@ def test_earlier_results_must_be_that_arms_run_evaluated_alike(tmp_path):
     (other,) = competence.arm_setups(tmp_path / "c", ["recipe"], longer, 2, TASKS)
     with pytest.raises(InvalidValueError, match="trained with other steps"):
         competence.with_earlier_results([other], {"recipe": earlier})
+
+
+def test_an_arm_is_paired_with_its_own_earlier_evaluation(tmp_path):
+    (first,) = competence.arm_setups(tmp_path / "a", ["recipe"], TINY, 2, TASKS)
+    competence.run_arms([first])
+    earlier = first.pipeline.eval_dir("rgb_only", TASKS[0]) / "results.json"
+
+    setups = competence.arm_setups(tmp_path / "b", ["recipe"], TINY, 2, TASKS)
+    with pytest.raises(InvalidValueError, match="not among the arms"):
+        competence.check_before(setups, {"random_shift": earlier})
+    with pytest.raises(InvalidValueError, match="trials: 2 there, 3 here"):
+        competence.check_before(
+            competence.arm_setups(tmp_path / "b", ["recipe"], TINY, 3, TASKS), {"recipe": earlier}
+        )
+    competence.check_before(setups, {"recipe": earlier})
+    results = competence.run_arms(setups)  # trained and evaluated here, unlike --earlier
+    assert (tmp_path / "b" / "arms" / "recipe").exists()
+    payload = competence.competence_payload(
+        setups, results, TINY, competence.seed_range(2, test=False), reduced=True,
+        before={"recipe": earlier},
+    )  # fmt: skip
+    delta = payload["paired_vs_before"]["recipe"]
+    then = json.loads(earlier.read_text())["tasks"][TASKS[0]]["average"]
+    assert delta["file"] == str(earlier) and delta["trials"] == 2
+    assert delta["average"] == pytest.approx(then)
+    assert delta["mean"] == pytest.approx(results["recipe"][TASKS[0]]["average"] - then)
+    assert "- recipe minus its earlier evaluation" in competence.competence_markdown(payload)

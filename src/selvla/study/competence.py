@@ -594,22 +594,56 @@ def paired_vs_control(setups: list[ArmSetup]) -> dict[str, dict[str, Any]]:
     }
 
 
+def check_before(setups: list[ArmSetup], before: dict[str, Path]) -> None:
+    """Refuse, before any work, a `before` file that is not an earlier evaluation of its arm's
+    run with the arm's config, seeds and execution (`earlier_results`), or names no arm here."""
+    by_name = {s.name: s for s in setups}
+    for name, path in before.items():
+        if name not in by_name:
+            raise InvalidValueError(
+                f"before results of {name!r}: not among the arms {list(by_name)}"
+            )
+        earlier_results(path, by_name[name].pipeline)
+
+
+def paired_vs_before(setups: list[ArmSetup], before: dict[str, Path]) -> dict[str, Any]:
+    """{arm: {"file", "tasks": {task: average}, "average", **the paired difference}}: each arm
+    named in `before` minus its own earlier evaluation (`selvla eval --task all` of its run,
+    `check_before`), paired by seed: what a change to the code between the two (the simulator,
+    the data) did to the same arm."""
+    by_name = {s.name: s for s in setups}
+    out = {}
+    for name, path in before.items():
+        tasks = by_name[name].pipeline.config.tasks
+        earlier = earlier_results(path, by_name[name].pipeline)["tasks"]
+        averages = {task: float(earlier[task]["average"]) for task in tasks}
+        out[name] = {
+            "file": str(path),
+            "tasks": averages,
+            "average": sum(averages.values()) / len(averages),
+            **paired_difference(
+                _arm_scores(by_name[name]), eval_scores(dict.fromkeys(tasks, path))
+            ),
+        }
+    return out
+
+
+def _arm_scores(setup: ArmSetup) -> dict[str, float]:
+    """ "task/seed" → the share of that trial's sub-tasks the arm did (here or read earlier)."""
+    pipeline = setup.pipeline
+    if setup.earlier is not None:
+        return eval_scores(dict.fromkeys(pipeline.config.tasks, setup.earlier))
+    return trial_scores(pipeline, pipeline.config.presets[0], pipeline.config.tasks)
+
+
 def _paired(
     setups: list[ArmSetup], other: Callable[[str], str | None]
 ) -> dict[str, tuple[str, dict[str, Any]]]:
     """{arm: (other(arm), its paired difference from that arm)} where that arm is in `setups`."""
     by_name = {s.name: s for s in setups}
-
-    def scores(name: str) -> dict[str, float]:
-        setup = by_name[name]
-        pipeline = setup.pipeline
-        if setup.earlier is not None:
-            return eval_scores(dict.fromkeys(pipeline.config.tasks, setup.earlier))
-        return trial_scores(pipeline, pipeline.config.presets[0], pipeline.config.tasks)
-
     pairs = {s.name: other(s.name) for s in setups}
     return {
-        name: (base, paired_difference(scores(name), scores(base)))
+        name: (base, paired_difference(_arm_scores(by_name[name]), _arm_scores(by_name[base])))
         for name, base in pairs.items()
         if base is not None and base in by_name
     }
@@ -623,12 +657,14 @@ def competence_payload(
     reduced: bool,
     *,
     curves: bool = True,
+    before: dict[str, Path] | None = None,
 ) -> dict[str, Any]:
     """`results/competence_ablation*.json`: each arm in `results/table1.json`'s layout
     (`presets.<arm>.tasks.<task>.average`, sub-tasks with intervals), the paired differences,
     what each arm changes, the seeds, and the stage times. `reduced`: a smaller budget than
     the recipe's (fewer steps, demonstrations, trials or tasks), said in every output.
-    `curves`: evaluate the success-vs-steps curves (one evaluation per exported policy)."""
+    `curves`: evaluate the success-vs-steps curves (one evaluation per exported policy).
+    `before`: arms paired with their own earlier evaluations (`paired_vs_before`)."""
     first = setups[0].pipeline.config
     return {
         "reduced": reduced,
@@ -639,6 +675,7 @@ def competence_payload(
         "presets": {name: preset_summary(per_task) for name, per_task in results.items()},
         "paired_vs_recipe": paired_vs_recipe(setups),
         "paired_vs_control": paired_vs_control(setups),
+        "paired_vs_before": paired_vs_before(setups, before or {}),
         "steps_curve": {s.name: steps_curve(s) for s in setups if curves and curve_steps(s)[:-1]},
         "stage_seconds": {
             f"{s.name}/{stage}": seconds
@@ -705,7 +742,12 @@ def competence_markdown(payload: dict[str, Any]) -> str:
             f"- {name} minus its control {delta['control']}, paired by seed: "
             f"{_points(delta)} points."
         )
-    if payload.get("paired_vs_control"):
+    for name, delta in payload.get("paired_vs_before", {}).items():
+        lines.append(
+            f"- {name} minus its earlier evaluation `{delta['file']}` ({100 * delta['average']:.1f}"
+            f"%), paired by seed: {_points(delta)} points."
+        )
+    if payload.get("paired_vs_control") or payload.get("paired_vs_before"):
         lines.append("")
     for name, curve in payload.get("steps_curve", {}).items():
         best = max(curve, key=lambda step: curve[step]["average"])
