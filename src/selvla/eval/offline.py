@@ -170,7 +170,8 @@ def action_error_by_phase(
     if policy.config.privileged and not dataset.reader.has_privileged:
         raise InvalidValueError(
             f"{dataset.reader.root}: no {OBS_PRIVILEGED!r} feature (the task's hidden variable) "
-            "for the privileged policy; re-collect the held-out set with `selvla collect`"
+            "for the privileged policy, or the episode's bit of an older collection; re-collect "
+            "the held-out set with `selvla collect`"
         )
     subset = torch.utils.data.Subset(dataset, range(0, len(dataset), stride))
     loader = torch.utils.data.DataLoader(subset, batch_size=batch_size, shuffle=False)
