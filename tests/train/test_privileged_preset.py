@@ -58,10 +58,11 @@ def test_it_trains_on_a_dataset_with_the_hidden_variable(tmp_path):
     assert checkpoint.latest(tmp_path / "run") is not None
     record = json.loads((tmp_path / "run" / "config.json").read_text())
     assert record["data"]["privileged"] == layout.PRIVILEGED_NAME
-    check_privileged_signal(tmp_path / "run", record, exported)  # evaluated as it trained
+    check_privileged_signal(tmp_path / "run", record, True)  # evaluated as it trained
     record["data"]["privileged"] = None  # a run from before the per-step signal
     with pytest.raises(CheckpointError, match=r"episode's hidden bit.*Retrain"):
-        check_privileged_signal(tmp_path / "run", record, exported)
+        check_privileged_signal(tmp_path / "run", record, True)
+    check_privileged_signal(tmp_path / "run", record, False)  # another preset reads no signal
 
 
 def test_a_dataset_of_the_episodes_bit_is_refused(tmp_path):

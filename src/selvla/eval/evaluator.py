@@ -157,14 +157,13 @@ def with_noise_temperature(policy: "LoadedPolicy", temperature: float) -> "Loade
     return policy
 
 
-def check_privileged_signal(run: Path, record: dict[str, Any], policy: "LoadedPolicy") -> None:
-    """Refuse a privileged run trained on another signal than the one the simulator now gives
-    (older runs: the episode's hidden bit, where the env reports it as sensed at each step)."""
+def check_privileged_signal(run: Path, record: dict[str, Any], privileged: bool) -> None:
+    """Refuse a `privileged` policy's run (its `read_run` record) trained on another signal than
+    the one the simulator now gives (older runs: the episode's hidden bit, where the env reports
+    the hidden variable as sensed at each step)."""
     from selvla.data.layout import PRIVILEGED_NAME
 
-    if getattr(policy.config, "privileged", False) and (
-        record.get("data", {}).get("privileged") != PRIVILEGED_NAME
-    ):
+    if privileged and record.get("data", {}).get("privileged") != PRIVILEGED_NAME:
         raise CheckpointError(
             f"run {run} trained its privileged policy on the episode's hidden bit (a collection "
             f"from before the per-step signal, {PRIVILEGED_NAME!r}); the simulator now gives the "
@@ -224,7 +223,7 @@ def evaluate_run(
         **rollout,
     )
     check_unseen_seeds(run, record, config)
-    check_privileged_signal(run, record, policy)
+    check_privileged_signal(run, record, policy.config.privileged)
     evaluator = Evaluator(names, config, Path(out_dir) if out_dir else run / "eval", progress)
     meta = {
         "run": str(run),

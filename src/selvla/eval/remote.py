@@ -162,12 +162,15 @@ class RemotePolicy:
         )
 
 
-def _check_unseen_seeds(run: Path, config: RolloutConfig) -> dict[str, Any]:
-    from selvla.eval.evaluator import check_unseen_seeds
+def _check_run(run: Path, config: RolloutConfig, privileged: bool) -> dict[str, Any]:
+    """The served run's record, checked as local evaluation checks it (unseen seeds, the
+    privileged signal it trained on)."""
+    from selvla.eval.evaluator import check_privileged_signal, check_unseen_seeds
     from selvla.train.run_folder import read_run
 
     record = read_run(run)
     check_unseen_seeds(run, record, config)
+    check_privileged_signal(run, record, privileged)
     return record
 
 
@@ -194,7 +197,7 @@ def evaluate_remote(
     with PolicyClient(url, api_key) as client:
         meta = client.metadata
         config = RolloutConfig(image_size=meta.image_size, views=meta.views, **rollout)
-        record = _check_unseen_seeds(Path(run_dir), config) if run_dir is not None else {}
+        record = {} if run_dir is None else _check_run(Path(run_dir), config, meta.privileged)
         info = {"server": url, "server_metadata": meta.to_dict(), "run": str(run_dir or "")}
         if record:
             info["train"] = record["train"]
