@@ -384,4 +384,5 @@ def test_an_arm_is_paired_with_its_own_earlier_evaluation(tmp_path):
     assert delta["file"] == str(earlier) and delta["trials"] == 2
     assert delta["average"] == pytest.approx(then)
     assert delta["mean"] == pytest.approx(results["recipe"][TASKS[0]]["average"] - then)
+    assert delta["by_task"][TASKS[0]]["mean"] == pytest.approx(delta["mean"])  # its one task
     assert "- recipe minus its earlier evaluation" in competence.competence_markdown(payload)

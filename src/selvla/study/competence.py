@@ -607,23 +607,28 @@ def check_before(setups: list[ArmSetup], before: dict[str, Path]) -> None:
 
 
 def paired_vs_before(setups: list[ArmSetup], before: dict[str, Path]) -> dict[str, Any]:
-    """{arm: {"file", "tasks": {task: average}, "average", **the paired difference}}: each arm
-    named in `before` minus its own earlier evaluation (`selvla eval --task all` of its run,
-    `check_before`), paired by seed: what a change to the code between the two (the simulator,
-    the data) did to the same arm."""
+    """{arm: {"file", "tasks": {task: earlier average}, "average", "by_task": {task: paired
+    difference}, **the paired difference}}: each arm named in `before` minus its own earlier
+    evaluation (`selvla eval --task all` of its run, `check_before`), paired by seed, over all
+    tasks and per task: what a change to the code between the two (the simulator, the data) did
+    to the same arm."""
     by_name = {s.name: s for s in setups}
     out = {}
     for name, path in before.items():
         tasks = by_name[name].pipeline.config.tasks
         earlier = earlier_results(path, by_name[name].pipeline)["tasks"]
         averages = {task: float(earlier[task]["average"]) for task in tasks}
+        now, then = _arm_scores(by_name[name]), eval_scores(dict.fromkeys(tasks, path))
+
+        def of(task: str, scores: dict[str, float]) -> dict[str, float]:
+            return {k: v for k, v in scores.items() if k.split("/")[0] == task}
+
         out[name] = {
             "file": str(path),
             "tasks": averages,
             "average": sum(averages.values()) / len(averages),
-            **paired_difference(
-                _arm_scores(by_name[name]), eval_scores(dict.fromkeys(tasks, path))
-            ),
+            "by_task": {t: paired_difference(of(t, now), of(t, then)) for t in tasks},
+            **paired_difference(now, then),
         }
     return out
 
@@ -743,9 +748,10 @@ def competence_markdown(payload: dict[str, Any]) -> str:
             f"{_points(delta)} points."
         )
     for name, delta in payload.get("paired_vs_before", {}).items():
+        per_task = "; ".join(f"{t} {_points(d)}" for t, d in delta["by_task"].items())
         lines.append(
             f"- {name} minus its earlier evaluation `{delta['file']}` ({100 * delta['average']:.1f}"
-            f"%), paired by seed: {_points(delta)} points."
+            f"%), paired by seed: {_points(delta)} points ({per_task})."
         )
     if payload.get("paired_vs_control") or payload.get("paired_vs_before"):
         lines.append("")
