@@ -619,18 +619,19 @@ def paired_vs_before(setups: list[ArmSetup], before: dict[str, Path]) -> dict[st
         earlier = earlier_results(path, by_name[name].pipeline)["tasks"]
         averages = {task: float(earlier[task]["average"]) for task in tasks}
         now, then = _arm_scores(by_name[name]), eval_scores(dict.fromkeys(tasks, path))
-
-        def of(task: str, scores: dict[str, float]) -> dict[str, float]:
-            return {k: v for k, v in scores.items() if k.split("/")[0] == task}
-
         out[name] = {
             "file": str(path),
             "tasks": averages,
             "average": sum(averages.values()) / len(averages),
-            "by_task": {t: paired_difference(of(t, now), of(t, then)) for t in tasks},
+            "by_task": {t: paired_difference(_of_task(t, now), _of_task(t, then)) for t in tasks},
             **paired_difference(now, then),
         }
     return out
+
+
+def _of_task(task: str, scores: dict[str, float]) -> dict[str, float]:
+    """The "task/seed" scores of `task` only."""
+    return {key: value for key, value in scores.items() if key.split("/")[0] == task}
 
 
 def _arm_scores(setup: ArmSetup) -> dict[str, float]:
