@@ -518,13 +518,7 @@ def with_earlier_results(setups: list[ArmSetup], earlier: dict[str, Path]) -> li
     their runs (`selvla.study.earlier`) instead of trained and evaluated here. Refused for an
     arm not among `setups`, and for an arm whose run another arm here evaluates or builds on
     (that run is not here to use)."""
-    by_name = {s.name: s for s in setups}
-    for name, path in earlier.items():
-        if name not in by_name:
-            raise InvalidValueError(
-                f"earlier results of {name!r}: not among the arms {list(by_name)}"
-            )
-        earlier_results(path, by_name[name].pipeline)  # refuse a wrong file now
+    by_name = _check_results_files(setups, earlier, "earlier")  # refuse a wrong file now
     runs = {by_name[name].pipeline.config.runs_dir for name in earlier}
     for s in setups:
         needs = [n for n in ARMS[s.name].builds_on() if n in earlier]
@@ -597,13 +591,22 @@ def paired_vs_control(setups: list[ArmSetup]) -> dict[str, dict[str, Any]]:
 def check_before(setups: list[ArmSetup], before: dict[str, Path]) -> None:
     """Refuse, before any work, a `before` file that is not an earlier evaluation of its arm's
     run with the arm's config, seeds and execution (`earlier_results`), or names no arm here."""
+    _check_results_files(setups, before, "before")
+
+
+def _check_results_files(
+    setups: list[ArmSetup], files: dict[str, Path], kind: str
+) -> dict[str, ArmSetup]:
+    """`setups` by name, once every file of `files` ({arm: a `selvla eval` results file}) is
+    an evaluation of its arm's run here (`earlier_results`); `kind` names them in errors."""
     by_name = {s.name: s for s in setups}
-    for name, path in before.items():
+    for name, path in files.items():
         if name not in by_name:
             raise InvalidValueError(
-                f"before results of {name!r}: not among the arms {list(by_name)}"
+                f"{kind} results of {name!r}: not among the arms {list(by_name)}"
             )
         earlier_results(path, by_name[name].pipeline)
+    return by_name
 
 
 def paired_vs_before(setups: list[ArmSetup], before: dict[str, Path]) -> dict[str, Any]:
