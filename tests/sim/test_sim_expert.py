@@ -4,11 +4,10 @@ does not depend on the hidden variable; run_expert records a valid Episode."""
 import numpy as np
 import pytest
 
-from selvla.core.constants import INFO_PHASE_INDEX, PHASES, VIEWS
+from selvla.core.constants import PHASES, VIEWS
 from selvla.core.errors import InvalidValueError
 from selvla.sim import TASK_NAMES, get_task_spec, make_env, run_expert
-from selvla.sim.expert import min_jerk, nearest_half_turn, tool_yaw
-from selvla.sim.tasks.valve_operation import BUTTON_YAW
+from selvla.sim.expert import min_jerk, nearest_half_turn
 
 
 @pytest.mark.parametrize("name", TASK_NAMES)
@@ -98,21 +97,3 @@ def test_a_settled_expert_stands_still_at_each_grasp_pose_before_it_closes(name)
 def test_a_settle_that_is_not_a_whole_number_of_steps_is_refused(settle):
     with pytest.raises(InvalidValueError, match=f"grasp_settle={settle}"):
         make_env("battery_sorting", views=(), grasp_settle=settle)
-
-
-@pytest.mark.parametrize("seed", [0, 3])
-def test_the_valve_expert_undoes_its_turn_before_it_reaches_the_button(seed):
-    # Turned 1.85 rad at the lever, the tool must meet the button at BUTTON_YAW itself, not at
-    # the half turn of it nearest the turned tool (which the symmetric jaw would allow).
-    env = make_env("valve_operation", views=())
-    env.reset(seed=seed)
-    pressing, yaws = PHASES.index("pressing"), []
-    for _ in range(env.max_steps):
-        _, _, terminated, truncated, info = env.step(env.expert_action())
-        if info[INFO_PHASE_INDEX] == pressing:
-            yaws.append(tool_yaw(env.unwrapped.data))
-        if terminated or truncated:
-            break
-    assert all(info["subtask_success"].values()), info["subtask_success"]
-    error = np.remainder(np.array(yaws) - BUTTON_YAW + np.pi, 2 * np.pi) - np.pi
-    assert yaws and np.abs(error).max() < 0.05, yaws

@@ -31,11 +31,6 @@ def nearest_half_turn(yaw: float, reference: float) -> float:
     return yaw + math.pi * round((reference - yaw) / math.pi)
 
 
-def nearest_full_turn(yaw: float, reference: float) -> float:
-    """`yaw` ± k·2π closest to `reference`: the same orientation of the wrist camera."""
-    return yaw + math.tau * round((reference - yaw) / math.tau)
-
-
 def tool_yaw(data: mujoco.MjData) -> float:
     """Yaw (rad) of the tool x axis about world z."""
     xmat = data.site(robot.TCP_SITE).xmat.reshape(3, 3)
@@ -103,12 +98,11 @@ class ScriptedExpert:
         if stage.goal is not None:
             position, yaw = stage.goal(model, data)
             self.goal_pos = np.asarray(position, dtype=np.float64)
-            if stage.turn:
-                self.goal_yaw = self.start_yaw + stage.turn
-            elif stage.exact_yaw:
-                self.goal_yaw = nearest_full_turn(yaw, self.start_yaw)
-            else:
-                self.goal_yaw = nearest_half_turn(yaw, self.start_yaw)
+            self.goal_yaw = (
+                self.start_yaw + stage.turn
+                if stage.turn
+                else nearest_half_turn(yaw, self.start_yaw)
+            )
         points = [self.start_pos]
         if stage.clearance is not None:
             height = max(stage.clearance, self.start_pos[2], self.goal_pos[2])

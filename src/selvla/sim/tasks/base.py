@@ -123,9 +123,6 @@ class Stage:
         until: for hold stages, the stage ends when this predicate holds (or at the timeout).
         turn: if non-zero, the tool turns by exactly this yaw (rad) from its previous goal and
             the goal's own yaw is ignored (a valve must turn one way, not the nearest way).
-        exact_yaw: the tool turns to the goal's yaw itself (the nearest full turn of it), not
-            to the nearest half turn of it (the parallel jaw is symmetric under π, the wrist
-            camera is not): for a move that must end with the camera in one orientation.
     """
 
     phase: str
@@ -135,7 +132,6 @@ class Stage:
     clearance: float | None = None
     until: Callable[[mujoco.MjModel, mujoco.MjData], bool] | None = None
     turn: float = 0.0
-    exact_yaw: bool = False
 
 
 class Task:

@@ -25,6 +25,7 @@ from selvla.sim.tasks.base import (
     Task,
     TaskSpec,
     body_geoms,
+    body_yaw,
     draw_hidden,
     finger_pair,
     gripped,
@@ -69,13 +70,6 @@ EXPERT_PRESS = 0.014
 """How far (m) below the cap's top the expert aims the pads' lower edge: 4 mm past the cap's
 10 mm travel (it aimed 9 mm, and reached 9.6), so that the cap bottoms out even with the tool a few
 millimetres high. Pushed by the arm's position servo, the soft travel limit yields to ~11.8 mm."""
-BUTTON_YAW = math.pi
-"""Tool yaw (rad) towards and onto the button (the round cap takes any), the yaw at home: the
-turn is undone on the way, so that the wrist camera meets the button as it meets every other
-target of the work cell (battery, wire and lever grasps within 0.35 rad of it). Kept at the
-turned yaw (1.85 rad further, until 2026-12-23), the wrist view of the button was rotated ~106°
-from every other approach, and the skill ceiling pressed 30–50 mm beside the cap in 6 of its 7
-button misses (validation seeds)."""
 HOLD_STEPS = 20
 """Control steps (1.3 s) the button must stay pressed to count as held."""
 
@@ -297,12 +291,15 @@ class ValveOperation(Task):
             position, yaw = self._lever(data, self.hot)
             return [*position[:2], 0.15], yaw
 
+        # Towards and onto the button the tool keeps its yaw (the round cap takes any): turning
+        # back to yaw 0 after EXPERT_TURN, the nearest half turn is ±π, past j6's limit.
         def above_button(model, data):
-            return [*data.body("button").xpos[:2], 0.12], BUTTON_YAW
+            return [*data.body("button").xpos[:2], 0.12], body_yaw(data, "link6")
 
         def press(model, data):
             # The pads' lower edge sits 15 mm under the tcp.
-            return [*data.body("button").xpos[:2], BUTTON_TOP - EXPERT_PRESS + 0.015], BUTTON_YAW
+            position = [*data.body("button").xpos[:2], BUTTON_TOP - EXPERT_PRESS + 0.015]
+            return position, body_yaw(data, "link6")
 
         return [
             Stage("approaching", inspect, 0.0, steps=24),
@@ -311,7 +308,7 @@ class ValveOperation(Task):
             Stage("rotating", lever, 1.0, steps=18, turn=EXPERT_TURN),
             Stage("releasing", None, 0.0, steps=6),
             Stage("lifting", above_lever, 0.0),
-            Stage("transporting", above_button, 1.0, exact_yaw=True),
+            Stage("transporting", above_button, 1.0),
             Stage(
                 "pressing",
                 press,
