@@ -16,8 +16,9 @@ Knows nothing of training or of closed-loop scoring; the policy is anything with
 `predict_action_chunk` and a `config` (`selvla.model.Policy`).
 """
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -88,7 +89,18 @@ def decision_queries(
     return queries
 
 
-def query_batch(queries: list[DecisionQuery], prompt: str) -> dict[str, Any]:
+class FrameQuery(Protocol):
+    """A frame of an expert episode at which a policy is asked (`DecisionQuery`,
+    `selvla.eval.aim_probe.AimQuery`): the policy's inputs are the episode's at that frame."""
+
+    @property
+    def rollout(self) -> Rollout: ...
+
+    @property
+    def frame(self) -> int: ...
+
+
+def query_batch(queries: Sequence[FrameQuery], prompt: str) -> dict[str, Any]:
     """The batch contract of `queries` (every view the episodes rendered, the state, the prompt,
     the hidden variable and the previous action, which only the policies that read them use)."""
     views = tuple(queries[0].rollout.images)
