@@ -220,6 +220,12 @@ ARMS = {
         "receding-horizon execution, 8 of each 16-step chunk, instead of temporal ensembling",
         rollout=RECEDING_8,
     ),
+    "ensemble_newer": Arm(
+        "temporal ensembling with m = -0.1 instead of ACT's 0.01: the newest chunk weighs 4.5x "
+        "the oldest instead of 0.86x (a move's first chunks aim where targets usually are, "
+        "results/aim_probe.json)",
+        rollout={"temporal_ensemble": -0.1},
+    ),
     "query_every_4": Arm(
         "temporal ensembling with the policy queried every 4 steps instead of every step "
         "(a quarter of the policy calls)",
