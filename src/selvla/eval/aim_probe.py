@@ -23,10 +23,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import torch
 
 from selvla.core.errors import InvalidValueError
-from selvla.eval.decision_probe import query_batch
+from selvla.eval.decision_probe import ask
 from selvla.model import Policy
 from selvla.sim.decisions import Rollout
 from selvla.sim.kinematics import tcp_position
@@ -97,11 +96,7 @@ def probe_aim(
     "spread_x_mm", "spread_y_mm"} (the spreads: the standard deviation of the expert's aims)."""
     if not queries:
         raise InvalidValueError(f"task {task!r}: no frame to ask the policy at")
-    config = policy.config
-    generator = torch.Generator().manual_seed(seed)
-    noise = torch.randn(len(queries), config.horizon, config.action_dim, generator=generator)
-    chunks, _ = policy.predict_action_chunk(query_batch(queries, task_spec(task).prompt), noise)
-    pairs = zip(chunks.numpy(), queries, strict=True)
+    pairs = zip(ask(policy, task, queries, seed), queries, strict=True)
     aims = np.array([(_tool_at_end(c[: len(q.own)]), _tool_at_end(q.own)) for c, q in pairs])
     phases = task_spec(task).phases
     keys = np.array([(q.stage, q.offset) for q in queries])

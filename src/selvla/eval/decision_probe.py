@@ -115,6 +115,16 @@ def query_batch(queries: Sequence[FrameQuery], prompt: str) -> dict[str, Any]:
     return obs_to_batch(obs, rows, [prompt] * len(queries), views, hidden, previous)
 
 
+def ask(policy: Policy, task: str, queries: Sequence[FrameQuery], seed: int) -> np.ndarray:
+    """float32[Q, H, A]: `policy`'s chunk at every query, sampled from a noise fixed by `seed`
+    (the same queries and seed give the same chunks)."""
+    config = policy.config
+    generator = torch.Generator().manual_seed(seed)
+    noise = torch.randn(len(queries), config.horizon, config.action_dim, generator=generator)
+    chunks, _ = policy.predict_action_chunk(query_batch(queries, task_spec(task).prompt), noise)
+    return chunks.numpy()
+
+
 def path_mm(chunk: np.ndarray, reference: np.ndarray) -> float:
     """Mean tool-tip distance (mm) between the first len(reference) steps of `chunk` [H, 7] and
     `reference` [h, 7]."""
@@ -131,11 +141,7 @@ def probe_policy(
     the mean distance (mm) of the chunks to their own and to the twin expert's actions."""
     if not queries:
         raise InvalidValueError(f"task {task!r}: no stage decides in these episodes")
-    config = policy.config
-    generator = torch.Generator().manual_seed(seed)
-    noise = torch.randn(len(queries), config.horizon, config.action_dim, generator=generator)
-    chunks, _ = policy.predict_action_chunk(query_batch(queries, task_spec(task).prompt), noise)
-    pairs = zip(chunks.numpy(), queries, strict=True)
+    pairs = zip(ask(policy, task, queries, seed), queries, strict=True)
     own, other = np.array([(path_mm(c, q.own), path_mm(c, q.other)) for c, q in pairs]).T
     correct = own < other
     phases = task_spec(task).phases
