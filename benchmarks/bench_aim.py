@@ -15,6 +15,7 @@ from typing import Any
 from selvla.core import atomic
 from selvla.core.bench import (
     format_table,
+    markdown_table,
     parse_named_paths,
     project_root,
     results_stem_error,
@@ -84,10 +85,7 @@ def main(argv: list[str]) -> int:
         for row in stages
     ]
     print(format_table(header, rows))
-    table = "\n".join(
-        ["| " + " | ".join(header) + " |", "|---" * len(header) + "|"]
-        + ["| " + " | ".join(_cell(v) for v in row) + " |" for row in rows]
-    )
+    table = markdown_table(header, [[_cell(v) for v in row] for row in rows])
     text = (
         "# Where does the policy aim? (open loop, at the expert's states)\n\n"
         f"{payload['seeds']}; offset: frames into the stage; rms: the chunk's end against the "

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from selvla.core import atomic
-from selvla.core.bench import format_table, project_root, write_results
+from selvla.core.bench import format_table, markdown_table, project_root, write_results
 from selvla.core.errors import CheckpointError, InvalidValueError
 from selvla.eval.decision_probe import decision_queries, paired_rollouts, probe_policy
 from selvla.eval.report import format_rate
@@ -91,10 +91,7 @@ def main(argv: list[str]) -> int:
         for label, r in results.items()
     ]
     print(format_table(header, rows))
-    table = "\n".join(
-        ["| " + " | ".join(header) + " |", "|---" * len(header) + "|"]
-        + ["| " + " | ".join(row) + " |" for row in rows]
-    )
+    table = markdown_table(header, rows)
     text = (
         "# Does the policy take the decision? (open loop, paired layouts)\n\n"
         f"{payload['seeds']}; a query per episode at each of the first frames of every stage "

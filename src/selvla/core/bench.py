@@ -103,6 +103,12 @@ def format_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
     return "\n".join(lines)
 
 
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    """A Markdown table of already formatted cells."""
+    lines = ["| " + " | ".join(header) + " |", "|---" * len(header) + "|"]
+    return "\n".join(lines + ["| " + " | ".join(row) + " |" for row in rows])
+
+
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="selvla bench", description=__doc__)
     parser.add_argument("name", help=f"one of: {', '.join(available()) or '(none found)'}")
