@@ -2,12 +2,13 @@
 expert's clean one, and the plan remembers the noise."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from selvla.core.constants import GRIPPER
-from selvla.core.errors import InvalidValueError
+from selvla.core.errors import DatasetError, InvalidValueError
 from selvla.data import layout
 from selvla.data.collect import CollectPlan, collect
 from selvla.data.reader import DatasetReader
@@ -77,6 +78,43 @@ def test_a_collection_with_another_expert_option_is_another_plan(tmp_path, optio
     collect(tmp_path / "ds", plan, expert, config, progress=False)
     assert calls == [value]
     assert DatasetReader(tmp_path / "ds").collection["plan"][option] == value
+
+
+def test_noise_tasks_get_the_noise_and_the_other_tasks_are_collected_clean(tmp_path):
+    calls = []
+
+    def expert(task, seed, image_size=64, views=(), **options):
+        calls.append((task, options["action_noise"]))
+        episode = make_episode(6, seed, task, size=image_size)
+        episode.images = {v: episode.images[v] for v in views}
+        return episode
+
+    tasks = ("battery_sorting", "wire_selection", "valve_operation")
+    plan = CollectPlan(
+        tasks, 1, action_noise=0.05, noise_tasks=["valve_operation", "battery_sorting"]
+    )
+    config = WriterConfig(image_size=(16, 16), views=("wrist",))
+    collect(tmp_path / "ds", plan, expert, config, progress=False)
+    assert calls == [("battery_sorting", 0.05), ("wire_selection", 0.0), ("valve_operation", 0.05)]
+    recorded = DatasetReader(tmp_path / "ds").collection["plan"]
+    assert recorded["noise_tasks"] == ["valve_operation", "battery_sorting"]
+    # the same plan finds its dataset finished; every task noisy is another plan
+    assert collect(tmp_path / "ds", plan, expert, config, progress=False).already_complete
+    with pytest.raises(DatasetError, match="another plan"):
+        collect(tmp_path / "ds", replace(plan, noise_tasks=None), expert, config, progress=False)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"noise_tasks": ("wire_selection",)}, r"noise tasks \['wire_selection'\].*plan's tasks"),
+        ({"noise_tasks": ()}, "noise tasks"),
+        ({"noise_tasks": ("battery_sorting",), "action_noise": 0.0}, "action noise > 0"),
+    ],
+)
+def test_noise_tasks_outside_the_plan_or_without_noise_are_refused(kwargs, match):
+    with pytest.raises(InvalidValueError, match=match):
+        CollectPlan(("battery_sorting",), 1, **{"action_noise": 0.05, **kwargs})
 
 
 def test_recovery_episodes_are_seeded_and_hold_a_closed_gripper_labelled_open():

@@ -318,6 +318,43 @@ def test_the_settle_arms_collect_their_own_settled_data():
     assert setups["demos_200_settle_5"].data_dir.name == "200_h264-lossless_settle5"
 
 
+def test_the_per_task_dart_arm_collects_noise_on_its_tasks_only():
+    names = ["recipe", "dart_0.05", "dart_0.05_battery_valve"]
+    tasks = ("battery_sorting", "wire_selection", "valve_operation")
+    setups = {
+        s.pipeline.config.root.name: s.pipeline.config
+        for s in competence.arm_setups(Path("r"), names, TINY, 2, tasks)
+    }
+    per_task = setups["dart_0.05_battery_valve"]
+    assert (per_task.action_noise, per_task.noise_tasks) == (
+        0.05,
+        ("battery_sorting", "valve_operation"),
+    )
+    assert per_task.data_dir.name == "1_h264-lossless_dart0.05_battery_sorting+valve_operation"
+    assert setups["dart_0.05"].noise_tasks is None
+    assert per_task.runs_dir != setups["dart_0.05"].runs_dir
+
+
+@pytest.mark.parametrize(
+    ("tasks", "folder", "noise_tasks"),
+    [
+        (("battery_sorting",), "1_h264-lossless_dart0.05", None),  # noise on every task run
+        (("wire_selection",), "1_h264-lossless", None),  # on none: the recipe's clean data
+        (
+            ("battery_sorting", "wire_selection"),
+            "1_h264-lossless_dart0.05_battery_sorting",
+            ("battery_sorting",),
+        ),
+    ],
+)
+def test_a_per_task_dart_arm_on_fewer_tasks_collects_what_those_tasks_get(
+    tasks, folder, noise_tasks
+):
+    (setup,) = competence.arm_setups(Path("r"), ["dart_0.05_battery_valve"], TINY, 2, tasks)
+    assert setup.pipeline.config.data_dir.name == folder
+    assert setup.pipeline.config.noise_tasks == noise_tasks
+
+
 def test_an_arm_read_from_its_earlier_evaluation_is_paired_without_rerunning(tmp_path):
     (first,) = competence.arm_setups(tmp_path / "a", ["recipe"], TINY, 2, TASKS)
     competence.run_arms([first])

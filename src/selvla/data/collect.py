@@ -37,6 +37,8 @@ class CollectPlan:
         max_failures: give up on a task after this many failed seeds in a row.
         action_noise: DART: σ (normalised action units) of the noise the expert's executed
             joint targets get while its clean actions are recorded; 0 = clean demonstrations.
+        noise_tasks: the tasks whose demonstrations get that noise, the others collected
+            clean; None = every task.
         early_close: recovery demonstrations: the chance that the first grasp of an object is
             preceded by the gripper closing too early above it (`selvla.sim.EarlyClose`), the
             recovering expert labelling the way out; 0 = none. At most one of this and
@@ -53,6 +55,7 @@ class CollectPlan:
     first_seed: int = 0
     max_failures: int = 20
     action_noise: float = 0.0
+    noise_tasks: tuple[str, ...] | None = None
     early_close: float = 0.0
     grasp_settle: int = 0
     keep_failed: bool = False
@@ -78,17 +81,26 @@ class CollectPlan:
                 f"grasp settle must be a whole number ≥ 0 of control steps, got "
                 f"{self.grasp_settle!r}"
             )
+        if self.noise_tasks is not None:
+            object.__setattr__(self, "noise_tasks", tuple(self.noise_tasks))
+            unknown = [t for t in self.noise_tasks if t not in self.tasks]
+            if not self.action_noise or not self.noise_tasks or unknown:
+                raise InvalidValueError(
+                    f"noise tasks {list(self.noise_tasks)}: expected some of the plan's tasks "
+                    f"{list(self.tasks)}, with an action noise > 0 (got {self.action_noise})"
+                )
         if self.early_close and self.action_noise:
             raise InvalidValueError(
                 f"action noise {self.action_noise} and early close {self.early_close}: choose "
                 "one perturbation per collection"
             )
 
-    @property
-    def expert_options(self) -> dict[str, Any]:
-        """The expert's keyword arguments: what perturbs its executed actions, how it grasps."""
+    def expert_options(self, task: str) -> dict[str, Any]:
+        """The expert's keyword arguments for `task`: what perturbs its executed actions, how it
+        grasps."""
+        noisy = self.noise_tasks is None or task in self.noise_tasks
         return {
-            "action_noise": self.action_noise,
+            "action_noise": self.action_noise if noisy else 0.0,
             "early_close": self.early_close,
             "grasp_settle": self.grasp_settle,
         }
@@ -190,7 +202,7 @@ def _collect_task(
     streak = 0
     episodes = pool.episodes(
         task, record["next_seed"], image_size=writer.config.image_size[0],
-        views=writer.config.views, **plan.expert_options,
+        views=writer.config.views, **plan.expert_options(task),
     )  # fmt: skip
     with closing(episodes):
         while record["collected"] < plan.episodes_per_task:

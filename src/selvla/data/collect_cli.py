@@ -10,11 +10,9 @@ from selvla.data.sim_expert import SimExpert
 from selvla.data.writer import WriterConfig
 
 
-def main(argv: list[str]) -> int:
-    from selvla.sim import TASK_NAMES
-
+def _parser(task_names: tuple[str, ...]) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="selvla collect", description=__doc__)
-    parser.add_argument("--task", required=True, help=f"one of {', '.join(TASK_NAMES)} or all")
+    parser.add_argument("--task", required=True, help=f"one of {', '.join(task_names)} or all")
     parser.add_argument("--episodes", type=int, default=50, help="successful episodes per task")
     parser.add_argument("--out", required=True, help="dataset folder")
     parser.add_argument("--image-size", type=int, default=64, help="square image side in pixels")
@@ -27,6 +25,13 @@ def main(argv: list[str]) -> int:
         default=0.0,
         help="DART: sigma (normalised action units) of noise on the executed joint targets; "
         "the recorded actions stay the expert's clean ones (0 = clean demonstrations)",
+    )
+    parser.add_argument(
+        "--noise-tasks",
+        nargs="+",
+        default=None,
+        help="the tasks whose demonstrations get --action-noise, the others collected clean "
+        "(default: every task)",
     )
     parser.add_argument(
         "--early-close",
@@ -51,7 +56,13 @@ def main(argv: list[str]) -> int:
     )
     parser.add_argument("--overwrite", action="store_true", help="replace an existing dataset")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str]) -> int:
+    from selvla.sim import TASK_NAMES
+
+    args = _parser(TASK_NAMES).parse_args(argv)
 
     tasks = TASK_NAMES if args.task == "all" else (check_name("task", args.task, TASK_NAMES),)
     views = tuple(check_name("view", v, VIEWS) for v in args.views)
@@ -60,6 +71,7 @@ def main(argv: list[str]) -> int:
         episodes_per_task=args.episodes,
         first_seed=args.seed,
         action_noise=args.action_noise,
+        noise_tasks=args.noise_tasks,
         early_close=args.early_close,
         grasp_settle=args.grasp_settle,
     )

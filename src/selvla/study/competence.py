@@ -51,6 +51,8 @@ class Recipe:
         codec: video codec of the dataset (`selvla.data.layout.CODECS`).
         image_size: rendered image side.
         action_noise: DART σ of the demonstrations (0 = clean).
+        noise_tasks: the tasks whose demonstrations get that noise (`CollectPlan.noise_tasks`);
+            None = every task.
         early_close: chance of an early close before each object's first grasp in the
             demonstrations (`CollectPlan.early_close`; 0 = none).
         grasp_settle: control steps the demonstrations' expert stands still at each grasp pose
@@ -75,6 +77,7 @@ class Recipe:
     codec: str = "h264-lossless"
     image_size: int = 64
     action_noise: float = 0.0
+    noise_tasks: tuple[str, ...] | None = None
     early_close: float = 0.0
     grasp_settle: int = 0
     max_steps: int | None = None
@@ -89,6 +92,7 @@ class Recipe:
             "codec": self.codec,
             "image_size": self.image_size,
             "action_noise": self.action_noise,
+            **({} if self.noise_tasks is None else {"noise_tasks": list(self.noise_tasks)}),
             "early_close": self.early_close,
             "grasp_settle": self.grasp_settle,
         }
@@ -102,15 +106,29 @@ class Demonstrations:
     episodes_per_task: int
     codec: str
     action_noise: float
+    noise_tasks: tuple[str, ...] | None
     early_close: float
     grasp_settle: int
 
+    def of_tasks(self, tasks: Sequence[str]) -> "Demonstrations":
+        """These demonstrations collected for `tasks` only: the noise on those of its noise
+        tasks among them, none if there are none."""
+        if self.noise_tasks is None:
+            return self
+        noisy = tuple(t for t in tasks if t in self.noise_tasks)
+        if not noisy:
+            return replace(self, action_noise=0.0, noise_tasks=None)
+        return replace(self, noise_tasks=None if set(noisy) == set(tasks) else noisy)
+
     @property
     def folder(self) -> str:
-        """The dataset's folder name under ROOT/data, e.g. `50_h264-lossless_early0.5`."""
+        """The dataset's folder name under ROOT/data, e.g. `50_h264-lossless_early0.5` or
+        `50_h264-lossless_dart0.05_battery_sorting+valve_operation`."""
         name = f"{self.episodes_per_task}_{self.codec}"
         if self.action_noise:
             name += f"_dart{self.action_noise:g}"
+        if self.noise_tasks is not None:
+            name += "_" + "+".join(self.noise_tasks)
         if self.early_close:
             name += f"_early{self.early_close:g}"
         if self.grasp_settle:
@@ -132,6 +150,8 @@ class Arm:
         early_close: recovery demonstrations (`CollectPlan.early_close`); None = the recipe's.
         action_noise: DART σ of the demonstrations (`CollectPlan.action_noise`); None = the
             recipe's.
+        noise_tasks: the tasks whose demonstrations get that noise (`CollectPlan.noise_tasks`);
+            None = the recipe's.
         grasp_settle: the demonstrations' settle at each grasp pose (`CollectPlan.grasp_settle`);
             None = the recipe's.
         curve_every: evaluate the run's exported policies every this many steps, the
@@ -154,6 +174,7 @@ class Arm:
     episodes_per_task: int | None = None
     codec: str | None = None
     action_noise: float | None = None
+    noise_tasks: tuple[str, ...] | None = None
     early_close: float | None = None
     grasp_settle: int | None = None
     curve_every: int = 0
@@ -169,6 +190,7 @@ class Arm:
             self.episodes_per_task or recipe.episodes_per_task,
             self.codec or recipe.codec,
             recipe.action_noise if self.action_noise is None else self.action_noise,
+            recipe.noise_tasks if self.noise_tasks is None else self.noise_tasks,
             recipe.early_close if self.early_close is None else self.early_close,
             recipe.grasp_settle if self.grasp_settle is None else self.grasp_settle,
         )
@@ -317,6 +339,13 @@ ARMS = {
         "the tool) on the executed joint targets, labelled with the expert's clean actions",
         action_noise=0.05,
     ),
+    "dart_0.05_battery_valve": Arm(
+        "dart_0.05's noise on the battery and valve demonstrations only, the wire's clean (on "
+        "the ceiling dart_0.05 gained 7 points on battery and 18 on valve and lost 20 on wire)",
+        action_noise=0.05,
+        noise_tasks=("battery_sorting", "valve_operation"),
+        control="dart_0.05",
+    ),
     "recovery_0.5": Arm(
         "recovery demonstrations: before half of the objects' first grasps the gripper closes "
         "6-10 cm above the object and the arm stands still 1 s (`selvla.sim.EarlyClose`), the "
@@ -425,7 +454,7 @@ def arm_setups(
     setups = []
     for name in names:
         arm = ARMS[check_name("arm", name, ARMS)]
-        data = arm.data(recipe)
+        data = arm.data(recipe).of_tasks(tasks)
         dagger_policy = (
             None
             if arm.dagger_from is None
@@ -452,6 +481,7 @@ def arm_setups(
             eval_seed_start=EVAL_SEED_START if test else VALIDATION_SEED_START,
             codec=data.codec,
             action_noise=data.action_noise,
+            noise_tasks=data.noise_tasks,
             early_close=data.early_close,
             grasp_settle=data.grasp_settle,
             data_dir=root / "data" / data.folder,
@@ -708,6 +738,7 @@ def _describe_arm(arm: Arm, setup: ArmSetup) -> dict[str, Any]:
         "episodes_per_task": arm.episodes_per_task,
         "codec": arm.codec,
         "action_noise": arm.action_noise,
+        **({} if arm.noise_tasks is None else {"noise_tasks": list(arm.noise_tasks)}),
         "early_close": arm.early_close,
         "grasp_settle": arm.grasp_settle,
         "dagger_from": arm.dagger_from,

@@ -89,6 +89,8 @@ class PipelineConfig:
             from them by 3.4-4.5 grey levels on average (p99 18-41) on the RGB views.
         action_noise: DART σ of the training demonstrations (`CollectPlan.action_noise`); the
             held-out demonstrations are always clean.
+        noise_tasks: the tasks whose training demonstrations get that noise
+            (`CollectPlan.noise_tasks`); None = every task.
         early_close: recovery demonstrations (`CollectPlan.early_close`): the chance of an
             early close before each object's first grasp; the held-out ones are always clean.
         grasp_settle: control steps the expert stands still at each grasp pose before closing
@@ -130,6 +132,7 @@ class PipelineConfig:
     eval_seed_start: int = EVAL_SEED_START
     codec: str = "h264-lossless"
     action_noise: float = 0.0
+    noise_tasks: tuple[str, ...] | None = None
     early_close: float = 0.0
     grasp_settle: int = 0
     data_dir: Path | None = None
@@ -166,6 +169,7 @@ class PipelineConfig:
             self.tasks,
             self.episodes_per_task,
             action_noise=self.action_noise,
+            noise_tasks=self.noise_tasks,
             early_close=self.early_close,
             grasp_settle=self.grasp_settle,
         )
@@ -235,6 +239,8 @@ class Pipeline:
             described["gripper_newest"] = True
         if c.action_noise:
             described["action_noise"] = c.action_noise
+        if c.noise_tasks is not None:
+            described["noise_tasks"] = list(c.noise_tasks)
         if c.early_close:
             described["early_close"] = c.early_close
         if c.grasp_settle:
@@ -322,6 +328,7 @@ class Pipeline:
                 c.episodes_per_task,
                 first_seed=0,
                 action_noise=c.action_noise,
+                noise_tasks=c.noise_tasks,
                 early_close=c.early_close,
             ),
         )
@@ -342,6 +349,7 @@ class Pipeline:
         episodes_per_task: int,
         first_seed: int,
         action_noise: float = 0.0,
+        noise_tasks: tuple[str, ...] | None = None,
         early_close: float = 0.0,
     ) -> dict[str, Any]:
         size = self.config.image_size
@@ -359,6 +367,7 @@ class Pipeline:
                         episodes_per_task,
                         first_seed,
                         action_noise=action_noise,
+                        noise_tasks=noise_tasks,
                         early_close=early_close,
                         grasp_settle=self.config.grasp_settle,
                     ),
