@@ -10,7 +10,7 @@ import pytest
 from selvla.core.constants import GRIPPER
 from selvla.core.errors import DatasetError, InvalidValueError
 from selvla.data import layout
-from selvla.data.collect import CollectPlan, collect
+from selvla.data.collect import CollectPlan, collect, noise_among
 from selvla.data.reader import DatasetReader
 from selvla.data.sim_expert import SimExpert
 from selvla.data.writer import WriterConfig
@@ -115,6 +115,22 @@ def test_noise_tasks_get_the_noise_and_the_other_tasks_are_collected_clean(tmp_p
 def test_noise_tasks_outside_the_plan_or_without_noise_are_refused(kwargs, match):
     with pytest.raises(InvalidValueError, match=match):
         CollectPlan(("battery_sorting",), 1, **{"action_noise": 0.05, **kwargs})
+
+
+@pytest.mark.parametrize(
+    ("tasks", "noise_tasks", "expected"),
+    [
+        (("battery_sorting", "wire_selection"), None, (0.05, None)),  # every task
+        (("battery_sorting", "wire_selection"), ("battery_sorting",), (0.05, ("battery_sorting",))),
+        (("battery_sorting",), ("battery_sorting", "valve_operation"), (0.05, None)),  # all run
+        (("wire_selection",), ("battery_sorting", "valve_operation"), (0.0, None)),  # none run
+    ],
+)
+def test_noise_among_keeps_the_noise_on_the_noise_tasks_collected(tasks, noise_tasks, expected):
+    assert noise_among(tasks, 0.05, noise_tasks) == expected
+    assert noise_among(tasks, 0.0, noise_tasks) == (0.0, None)
+    action_noise, kept = expected
+    CollectPlan(tasks, 1, action_noise=action_noise, noise_tasks=kept)  # a valid plan
 
 
 def test_recovery_episodes_are_seeded_and_hold_a_closed_gripper_labelled_open():

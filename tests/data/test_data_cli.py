@@ -147,3 +147,42 @@ def test_data_merge_joins_datasets_in_order(dataset_root, tmp_path, capsys):
     merged = DatasetReader(out, cache_dir=None)
     assert [e.length for e in merged.episodes] == [20, 7, 13] * 2
     assert merged.views == DatasetReader(dataset_root, cache_dir=None).views
+
+
+@pytest.mark.parametrize(
+    ("options", "noise", "noise_tasks"),
+    [
+        ([], 0.05, ["battery_sorting", "valve_operation"]),  # the default: per-task DART
+        (["--noise-tasks", "all"], 0.05, None),
+        (["--noise-tasks", "wire_selection"], 0.05, ["wire_selection"]),
+        (["--action-noise", "0"], 0.0, None),
+        (["--early-close", "0.5"], 0.0, None),  # one perturbation per collection
+    ],
+)  # fmt: skip
+def test_collect_puts_dart_noise_on_the_default_tasks(
+    tmp_path, fake_sim, options, noise, noise_tasks
+):
+    out = tmp_path / "ds"
+    argv = ["collect", "--task", "all", "--episodes", "1", "--out", str(out), "--image-size",
+            "16", "--no-progress", *options]  # fmt: skip
+    assert main(argv) == 0
+    plan = DatasetReader(out).collection["plan"]
+    assert (plan["action_noise"], plan.get("noise_tasks")) == (noise, noise_tasks)
+    assert DatasetReader(out).collection["config"]["codec"] == "h264-lossless"
+
+
+def test_collect_of_one_task_gets_the_noise_only_if_it_is_a_noise_task(tmp_path, fake_sim, capsys):
+    for task, noise in (("wire_selection", 0.0), ("valve_operation", 0.05)):
+        out = tmp_path / task
+        argv = ["collect", "--task", task, "--episodes", "1", "--out", str(out), "--image-size",
+                "16", "--no-progress"]  # fmt: skip
+        assert main(argv) == 0
+        plan = DatasetReader(out).collection["plan"]
+        assert (plan["action_noise"], plan.get("noise_tasks")) == (noise, None)
+        assert ("DART σ 0.05 on valve_operation" in capsys.readouterr().out) == bool(noise)
+
+
+def test_collect_refuses_an_unknown_noise_task(tmp_path, fake_sim, capsys):
+    argv = ["collect", "--task", "all", "--out", str(tmp_path / "x"), "--noise-tasks", "valve"]
+    assert main(argv) == 2
+    assert "unknown noise task 'valve'" in capsys.readouterr().err

@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from selvla.core.errors import InvalidValueError
+from selvla.data.collect import DART_TASKS
 from selvla.eval.rollout import EVAL_SEED_START, VALIDATION_SEED_START
 from selvla.sim.tasks import label_rule_id
 from selvla.study import competence
@@ -303,6 +304,7 @@ def test_the_recovery_arm_collects_its_own_data_with_early_closes(tmp_path):
     setups = {s.name: s for s in competence.arm_setups(tmp_path, names, TINY, 2, TASKS)}
     recovery = setups["recovery_0.5"].pipeline.config
     assert recovery.early_close == 0.5 and setups["recipe"].pipeline.config.early_close == 0
+    assert recovery.action_noise == 0  # one perturbation per collection
     assert recovery.data_dir.name == "1_h264-lossless_early0.5"
     assert recovery.data_dir != setups["recipe"].pipeline.config.data_dir
     assert setups["recovery_0.5"].trains
@@ -314,32 +316,32 @@ def test_the_settle_arms_collect_their_own_settled_data():
         s.name: s.pipeline.config for s in competence.arm_setups(Path("r"), names, TINY, 2, TASKS)
     }
     assert setups["settle_5"].grasp_settle == 5 and setups["recipe"].grasp_settle == 0
-    assert setups["settle_5"].data_dir.name == "1_h264-lossless_settle5"
-    assert setups["demos_200_settle_5"].data_dir.name == "200_h264-lossless_settle5"
+    assert setups["settle_5"].data_dir.name == "1_h264-lossless_dart0.05_settle5"
+    assert setups["demos_200_settle_5"].data_dir.name == "200_h264-lossless_dart0.05_settle5"
 
 
-def test_the_per_task_dart_arm_collects_noise_on_its_tasks_only():
-    names = ["recipe", "dart_0.05", "dart_0.05_battery_valve"]
+def test_the_recipe_collects_dart_noise_on_the_battery_and_valve_only():
+    names = ["recipe", "dart_0.05", "no_dart"]
     tasks = ("battery_sorting", "wire_selection", "valve_operation")
     setups = {
-        s.pipeline.config.root.name: s.pipeline.config
-        for s in competence.arm_setups(Path("r"), names, TINY, 2, tasks)
+        s.name: s.pipeline.config
+        for s in competence.arm_setups(Path("r"), names, competence.Recipe(), 2, tasks)
     }
-    per_task = setups["dart_0.05_battery_valve"]
-    assert (per_task.action_noise, per_task.noise_tasks) == (
-        0.05,
-        ("battery_sorting", "valve_operation"),
-    )
-    assert per_task.data_dir.name == "1_h264-lossless_dart0.05_battery_sorting+valve_operation"
-    assert setups["dart_0.05"].noise_tasks is None
-    assert per_task.runs_dir != setups["dart_0.05"].runs_dir
+    recipe = setups["recipe"]
+    assert (recipe.action_noise, recipe.noise_tasks) == (0.05, DART_TASKS)
+    assert recipe.data_dir.name == "50_h264-lossless_dart0.05_battery_sorting+valve_operation"
+    assert (setups["dart_0.05"].action_noise, setups["dart_0.05"].noise_tasks) == (0.05, None)
+    assert setups["dart_0.05"].data_dir.name == "50_h264-lossless_dart0.05"
+    assert (setups["no_dart"].action_noise, setups["no_dart"].noise_tasks) == (0.0, None)
+    assert setups["no_dart"].data_dir.name == "50_h264-lossless"
+    assert len({config.runs_dir for config in setups.values()}) == 3
 
 
 @pytest.mark.parametrize(
     ("tasks", "folder", "noise_tasks"),
     [
         (("battery_sorting",), "1_h264-lossless_dart0.05", None),  # noise on every task run
-        (("wire_selection",), "1_h264-lossless", None),  # on none: the recipe's clean data
+        (("wire_selection",), "1_h264-lossless", None),  # on none: clean data
         (
             ("battery_sorting", "wire_selection"),
             "1_h264-lossless_dart0.05_battery_sorting",
@@ -347,10 +349,8 @@ def test_the_per_task_dart_arm_collects_noise_on_its_tasks_only():
         ),
     ],
 )
-def test_a_per_task_dart_arm_on_fewer_tasks_collects_what_those_tasks_get(
-    tasks, folder, noise_tasks
-):
-    (setup,) = competence.arm_setups(Path("r"), ["dart_0.05_battery_valve"], TINY, 2, tasks)
+def test_the_recipe_on_fewer_tasks_collects_what_those_tasks_get(tasks, folder, noise_tasks):
+    (setup,) = competence.arm_setups(Path("r"), ["recipe"], TINY, 2, tasks)
     assert setup.pipeline.config.data_dir.name == folder
     assert setup.pipeline.config.noise_tasks == noise_tasks
 

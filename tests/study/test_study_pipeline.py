@@ -10,6 +10,7 @@ import pytest
 
 from selvla.core import strict_json
 from selvla.core.errors import InvalidValueError
+from selvla.data.collect import DART_TASKS
 from selvla.data.reader import DatasetReader
 from selvla.eval.dagger import DAGGER_FIRST_SEED, DaggerExpert
 from selvla.eval.offline import HELDOUT_SEED_START
@@ -30,6 +31,27 @@ def test_a_folder_made_with_other_settings_is_refused(tmp_path):
         Pipeline(PipelineConfig(**config, **common)).claim()
     with pytest.raises(InvalidValueError, match="h264-lossles"):
         PipelineConfig(episodes_per_task=1, codec="h264-losless", **common)
+
+
+@pytest.mark.parametrize(
+    ("tasks", "noise", "noise_tasks"),
+    [
+        (("battery_sorting", "wire_selection", "valve_operation"), 0.05, DART_TASKS),
+        (("wire_selection", "valve_operation"), 0.05, ("valve_operation",)),
+        (("battery_sorting",), 0.05, None),  # every task it runs
+        (("wire_selection",), 0.0, None),  # none of them: clean
+    ],
+)
+def test_the_default_dart_noise_lands_on_the_battery_and_valve_the_pipeline_runs(
+    tmp_path, tasks, noise, noise_tasks
+):
+    config = PipelineConfig(tmp_path, tasks, 1, 32, ("rgb_only",), {"size": "tiny"})
+    assert (config.action_noise, config.noise_tasks) == (noise, noise_tasks)
+
+
+def test_an_unknown_noise_task_is_refused(tmp_path):
+    with pytest.raises(InvalidValueError, match="unknown noise task 'valve'"):
+        PipelineConfig(tmp_path, ("battery_sorting",), 1, 32, (), noise_tasks=("valve",))
 
 
 def test_pipelines_share_a_dataset_and_evaluate_on_validation_seeds(tmp_path):

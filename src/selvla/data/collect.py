@@ -25,6 +25,26 @@ from selvla.data.expert_pool import Expert, ExpertPool
 from selvla.data.reader import DatasetReader
 from selvla.data.writer import DatasetWriter, WriterConfig
 
+DART_NOISE = 0.05
+"""The default DART σ of the training demonstrations (normalised action units, ~13-19 mm RMS
+at the tool), on `DART_TASKS` only: issue 11's per-task DART, which gained 14.2 points on the
+skill ceiling and 13.9 on the router over clean demonstrations (validation seeds, README)."""
+DART_TASKS = ("battery_sorting", "valve_operation")
+"""The tasks whose demonstrations get `DART_NOISE` by default. The wire's stay clean: DART on
+every task cost the ceiling 20 points there."""
+
+
+def noise_among(
+    tasks: tuple[str, ...], action_noise: float, noise_tasks: tuple[str, ...] | None
+) -> tuple[float, tuple[str, ...] | None]:
+    """`(action_noise, noise_tasks)` for a collection of `tasks` only: the noise on those of
+    `noise_tasks` (None = every task) among them, named as None when that is all of `tasks`;
+    `(0.0, None)` when the noise is 0 or lands on none of them."""
+    noisy = tasks if noise_tasks is None else tuple(t for t in tasks if t in noise_tasks)
+    if not action_noise or not noisy:
+        return 0.0, None
+    return action_noise, None if set(noisy) == set(tasks) else noisy
+
 
 @dataclass(frozen=True)
 class CollectPlan:

@@ -4,7 +4,7 @@ import argparse
 
 from selvla.core.constants import VIEWS
 from selvla.core.errors import check_name
-from selvla.data.collect import CollectPlan, collect
+from selvla.data.collect import DART_NOISE, DART_TASKS, CollectPlan, collect, noise_among
 from selvla.data.layout import CODECS
 from selvla.data.sim_expert import SimExpert
 from selvla.data.writer import WriterConfig
@@ -17,21 +17,26 @@ def _parser(task_names: tuple[str, ...]) -> argparse.ArgumentParser:
     parser.add_argument("--out", required=True, help="dataset folder")
     parser.add_argument("--image-size", type=int, default=64, help="square image side in pixels")
     parser.add_argument("--views", nargs="+", default=list(VIEWS), help="camera views to record")
-    parser.add_argument("--codec", default="h264", help=f"one of {', '.join(CODECS)}")
+    parser.add_argument(
+        "--codec",
+        default="h264-lossless",
+        help=f"one of {', '.join(CODECS)} (default: lossless, the frames evaluation renders)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="first expert seed of every task")
     parser.add_argument(
         "--action-noise",
         type=float,
-        default=0.0,
+        default=None,
         help="DART: sigma (normalised action units) of noise on the executed joint targets; "
-        "the recorded actions stay the expert's clean ones (0 = clean demonstrations)",
+        f"the recorded actions stay the expert's clean ones (default: {DART_NOISE}, 0 with "
+        "--early-close; 0 = clean demonstrations)",
     )
     parser.add_argument(
         "--noise-tasks",
         nargs="+",
-        default=None,
-        help="the tasks whose demonstrations get --action-noise, the others collected clean "
-        "(default: every task)",
+        default=list(DART_TASKS),
+        help="the tasks whose demonstrations get --action-noise, the others collected clean, "
+        f"or all (default: {' '.join(DART_TASKS)})",
     )
     parser.add_argument(
         "--early-close",
@@ -66,12 +71,19 @@ def main(argv: list[str]) -> int:
 
     tasks = TASK_NAMES if args.task == "all" else (check_name("task", args.task, TASK_NAMES),)
     views = tuple(check_name("view", v, VIEWS) for v in args.views)
+    noise_tasks = None
+    if args.noise_tasks != ["all"]:
+        noise_tasks = tuple(check_name("noise task", t, TASK_NAMES) for t in args.noise_tasks)
+    noise = args.action_noise
+    if noise is None:
+        noise = 0.0 if args.early_close else DART_NOISE
+    action_noise, noise_tasks = noise_among(tuple(tasks), noise, noise_tasks)
     plan = CollectPlan(
         tasks=tuple(tasks),
         episodes_per_task=args.episodes,
         first_seed=args.seed,
-        action_noise=args.action_noise,
-        noise_tasks=args.noise_tasks,
+        action_noise=action_noise,
+        noise_tasks=noise_tasks,
         early_close=args.early_close,
         grasp_settle=args.grasp_settle,
     )
@@ -96,8 +108,11 @@ def main(argv: list[str]) -> int:
         return 0
     failed = sum(len(s) for s in report.failed_seeds.values())
     resumed = f", resumed after {report.resumed_from}" if report.resumed_from else ""
+    dart = ""
+    if plan.action_noise:
+        dart = f"; DART σ {plan.action_noise:g} on {', '.join(plan.noise_tasks or plan.tasks)}"
     print(
         f"{report.root}: {report.episodes} episodes, {report.frames} frames{resumed}; "
-        f"{failed} failed expert seeds skipped; {report.seconds:.1f} s"
+        f"{failed} failed expert seeds skipped{dart}; {report.seconds:.1f} s"
     )
     return 0

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from selvla.core.errors import InvalidValueError, check_name
+from selvla.data.collect import DART_NOISE, DART_TASKS, noise_among
 from selvla.eval.paired import paired_difference
 from selvla.eval.report import format_counts, format_rate
 from selvla.eval.rollout import (
@@ -50,9 +51,9 @@ class Recipe:
             default temporally ensembled, a query every step).
         codec: video codec of the dataset (`selvla.data.layout.CODECS`).
         image_size: rendered image side.
-        action_noise: DART σ of the demonstrations (0 = clean).
-        noise_tasks: the tasks whose demonstrations get that noise (`CollectPlan.noise_tasks`);
-            None = every task.
+        action_noise: DART σ of the demonstrations (0 = clean; by default `DART_NOISE`).
+        noise_tasks: the tasks whose demonstrations get that noise (`CollectPlan.noise_tasks`;
+            by default `DART_TASKS`); None = every task.
         early_close: chance of an early close before each object's first grasp in the
             demonstrations (`CollectPlan.early_close`; 0 = none).
         grasp_settle: control steps the demonstrations' expert stands still at each grasp pose
@@ -76,8 +77,8 @@ class Recipe:
     temporal_ensemble: float | None = TEMPORAL_ENSEMBLE
     codec: str = "h264-lossless"
     image_size: int = 64
-    action_noise: float = 0.0
-    noise_tasks: tuple[str, ...] | None = None
+    action_noise: float = DART_NOISE
+    noise_tasks: tuple[str, ...] | None = DART_TASKS
     early_close: float = 0.0
     grasp_settle: int = 0
     max_steps: int | None = None
@@ -111,14 +112,10 @@ class Demonstrations:
     grasp_settle: int
 
     def of_tasks(self, tasks: Sequence[str]) -> "Demonstrations":
-        """These demonstrations collected for `tasks` only: the noise on those of its noise
-        tasks among them, none if there are none."""
-        if self.noise_tasks is None:
-            return self
-        noisy = tuple(t for t in tasks if t in self.noise_tasks)
-        if not noisy:
-            return replace(self, action_noise=0.0, noise_tasks=None)
-        return replace(self, noise_tasks=None if set(noisy) == set(tasks) else noisy)
+        """These demonstrations collected for `tasks` only (`noise_among`): the noise on those
+        of its noise tasks among them, none if there are none."""
+        action_noise, noise_tasks = noise_among(tuple(tasks), self.action_noise, self.noise_tasks)
+        return replace(self, action_noise=action_noise, noise_tasks=noise_tasks)
 
     @property
     def folder(self) -> str:
@@ -185,7 +182,7 @@ class Arm:
     control: str | None = None
 
     def data(self, recipe: "Recipe") -> Demonstrations:
-        """This arm's demonstrations: the recipe's with what the arm changes."""
+        """This arm's demonstrations: the recipe's with what the arm changes, over every task."""
         return Demonstrations(
             self.episodes_per_task or recipe.episodes_per_task,
             self.codec or recipe.codec,
@@ -193,7 +190,7 @@ class Arm:
             recipe.noise_tasks if self.noise_tasks is None else self.noise_tasks,
             recipe.early_close if self.early_close is None else self.early_close,
             recipe.grasp_settle if self.grasp_settle is None else self.grasp_settle,
-        )
+        ).of_tasks(TASK_NAMES)
 
     def trained_on(self, recipe: "Recipe") -> tuple[Any, ...]:
         """What this arm's policy is trained on and from: its demonstrations, DAgger round and
@@ -334,26 +331,28 @@ ARMS = {
         "32-step action chunks instead of 16 (each ensembled prediction looks twice as far)",
         train={"horizon": 32},
     ),
-    "dart_0.05": Arm(
-        "DART: demonstrations collected with N(0, 0.05^2) (normalised units, ~13-19 mm RMS at "
-        "the tool) on the executed joint targets, labelled with the expert's clean actions",
-        action_noise=0.05,
+    "no_dart": Arm(
+        "clean demonstrations on every task, the recipe's before per-task DART became the "
+        "default (dart_0.05_battery_valve of results/competence_privileged_v17 and "
+        "competence_router_v18)",
+        action_noise=0.0,
     ),
-    "dart_0.05_battery_valve": Arm(
-        "dart_0.05's noise on the battery and valve demonstrations only, the wire's clean (on "
-        "the ceiling dart_0.05 gained 7 points on battery and 18 on valve and lost 20 on wire)",
-        action_noise=0.05,
-        noise_tasks=("battery_sorting", "valve_operation"),
-        control="dart_0.05",
+    "dart_0.05": Arm(
+        "the recipe's DART noise, N(0, 0.05^2) on the executed joint targets, on the wire's "
+        "demonstrations too (on the ceiling it lost 20 points there)",
+        noise_tasks=TASK_NAMES,
     ),
     "recovery_0.5": Arm(
-        "recovery demonstrations: before half of the objects' first grasps the gripper closes "
-        "6-10 cm above the object and the arm stands still 1 s (`selvla.sim.EarlyClose`), the "
-        "recovering expert labelling every step: open, go down, grasp",
+        "recovery demonstrations, clean otherwise (one perturbation per collection): before "
+        "half of the objects' first grasps the gripper closes 6-10 cm above the object and the "
+        "arm stands still 1 s (`selvla.sim.EarlyClose`), the recovering expert labelling every "
+        "step: open, go down, grasp",
+        action_noise=0.0,
         early_close=0.5,
     ),
     "recovery_1.0": Arm(
         "recovery_0.5 with an early close before every object's first grasp",
+        action_noise=0.0,
         early_close=1.0,
     ),
     "dagger_100": Arm(

@@ -31,7 +31,7 @@ from typing import Any
 from selvla.core import atomic
 from selvla.core.bench import provenance
 from selvla.core.errors import InvalidValueError, check_name
-from selvla.data.collect import CollectPlan, collect
+from selvla.data.collect import DART_NOISE, DART_TASKS, CollectPlan, collect, noise_among
 from selvla.data.dataset import Dataset
 from selvla.data.layout import check_codec
 from selvla.data.merge import merge
@@ -87,10 +87,11 @@ class PipelineConfig:
         codec: video codec of the collected datasets (`selvla.data.layout.CODECS`). Lossless by
             default: evaluation feeds the policy raw renders, and h264 training frames differed
             from them by 3.4-4.5 grey levels on average (p99 18-41) on the RGB views.
-        action_noise: DART σ of the training demonstrations (`CollectPlan.action_noise`); the
-            held-out demonstrations are always clean.
-        noise_tasks: the tasks whose training demonstrations get that noise
-            (`CollectPlan.noise_tasks`); None = every task.
+        action_noise: DART σ of the training demonstrations (`CollectPlan.action_noise`; by
+            default `DART_NOISE`); the held-out demonstrations are always clean.
+        noise_tasks: the tasks whose training demonstrations get that noise (by default
+            `DART_TASKS`); None = every task. Both are kept as `noise_among` reads them for
+            `tasks`: the noise only on those of these tasks the pipeline runs.
         early_close: recovery demonstrations (`CollectPlan.early_close`): the chance of an
             early close before each object's first grasp; the held-out ones are always clean.
         grasp_settle: control steps the expert stands still at each grasp pose before closing
@@ -131,8 +132,8 @@ class PipelineConfig:
     max_steps: int | None = None
     eval_seed_start: int = EVAL_SEED_START
     codec: str = "h264-lossless"
-    action_noise: float = 0.0
-    noise_tasks: tuple[str, ...] | None = None
+    action_noise: float = DART_NOISE
+    noise_tasks: tuple[str, ...] | None = DART_TASKS
     early_close: float = 0.0
     grasp_settle: int = 0
     data_dir: Path | None = None
@@ -164,6 +165,11 @@ class PipelineConfig:
         if bad := {name: n for name, n in counts.items() if n < 1}:
             raise InvalidValueError(f"{bad}: each must be ≥ 1")
         check_codec(self.codec)
+        for task in self.noise_tasks or ():
+            check_name("noise task", task, TASK_NAMES)
+        noise = noise_among(self.tasks, self.action_noise, self.noise_tasks)
+        object.__setattr__(self, "action_noise", noise[0])
+        object.__setattr__(self, "noise_tasks", noise[1])
         # Refuse a bad perturbation or coefficient now, not after collecting or training.
         CollectPlan(
             self.tasks,
