@@ -8,6 +8,7 @@ from selvla.core.constants import (
     INFO_GRASP_OFFSET,
     INFO_GRIPPER_CLOSED,
     INFO_GRIPPING,
+    INFO_PLACES,
     INFO_WORLD_ORACLE_CAMERAS,
     INFO_WORLD_PHASE_INDEX,
     PHASES,
@@ -239,3 +240,45 @@ def test_the_closed_loop_logs_the_grasp_offset_the_env_reports(tmp_path):
         [{"held": False, "offset": {"along_mm": 3.0, "across_mm": 0.0, "up_mm": 0.0,
                                     "yaw_deg": 0.0}}]
     ] * 2  # fmt: skip
+
+
+class PlacingEnv(FakeEnv):
+    """FakeEnv whose second sub-task's object is held until the last step, where it lies in
+    the other object's destination."""
+
+    def _info(self):
+        last = self.t >= self.length
+        second = "other_target" if last else "held"
+        return {**super()._info(), INFO_PLACES: {"first": "target", "second": second}}
+
+
+def test_the_closed_loop_keeps_where_each_object_ended(tmp_path):
+    evaluator = Evaluator(
+        ("fake",), RolloutConfig(trials=2, image_size=16, views=("wrist", "thermal"),
+                                 record_trials=0, timeline_trials=0),
+        tmp_path, progress=False, make_env=PlacingEnv, task_spec=lambda t: SPEC,
+    )  # fmt: skip
+    results = evaluator.run(FakePolicy())
+    task = results["tasks"]["fake"]
+    assert [e["places"] for e in task["episodes"]] == [
+        {"first": "target", "second": "other_target"}
+    ] * 2
+    # "second" never succeeds in the fake; "first" only where the policy moved the arm up.
+    assert task["missed_places"]["second"] == {
+        "target": 0, "other_target": 2, "held": 0, "elsewhere": 0
+    }  # fmt: skip
+    assert "| fake | second | other_target 2 |" in to_markdown(results)
+
+
+def test_missed_places_count_only_the_episodes_that_missed_the_sub_task():
+    empty = np.zeros((0, 3), np.float32)
+
+    def ep(success, places):
+        return TrialResult(0, {"a": success}, 1, empty, empty, np.zeros(0, np.int64), places=places)
+
+    episodes = [ep(True, {"a": "target"}), ep(False, {"a": "held"}), ep(False, {"a": "held"})]
+    summary = summarize_task("t", ("a",), [*episodes, ep(False, {"a": "elsewhere"})])
+    assert summary["missed_places"] == {
+        "a": {"target": 0, "other_target": 0, "held": 2, "elsewhere": 1}
+    }
+    assert summarize_task("t", ("a",), [ep(False, {})])["missed_places"] == {}

@@ -1,6 +1,7 @@
 """Sub-tasks are scored as an evaluator on the real cell would: an event is latched when it
 happens (the button held for 1.3 s), an outcome is read at the end (a battery on the belt)."""
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -105,3 +106,42 @@ def test_the_valve_progress_measures_what_its_sub_tasks_check():
     assert peak["button_depth_mm"] >= 1000 * PRESSED_DEPTH
     assert peak["button_pressed_s"] >= HOLD_STEPS / FPS
     assert make_env("battery_sorting", views=()).unwrapped.reset(seed=0)[1][INFO_PROGRESS] == {}
+
+
+def test_places_tell_the_other_bin_from_held_and_elsewhere():
+    from selvla.core.constants import INFO_PLACES
+    from selvla.sim.tasks.wire_selection import BIN_WALL, FRONT_BIN, REAR_BIN
+
+    env = WorkCellEnv("wire_selection", views=())
+    _, info = env.reset(seed=0, options={"hidden_value": 0})
+    assert info[INFO_PLACES] == {
+        "left_wire_in_its_bin": "elsewhere",
+        "right_wire_in_its_bin": "elsewhere",
+    }  # on the rack
+    task = env.task
+    thick, thin = task.thick, next(w for w in ("wire_left", "wire_right") if w != task.thick)
+    set_free_pose(env.model, env.data, thick, np.array([*REAR_BIN, BIN_WALL / 2]), 0.0)
+    set_free_pose(env.model, env.data, thin, np.array([*REAR_BIN, BIN_WALL / 2]), 0.0)
+    mujoco.mj_forward(env.model, env.data)
+    places = task.places(env.model, env.data)
+    by_wire = dict(zip(("wire_left", "wire_right"), places.values(), strict=True))
+    assert by_wire == {thick: "other_target", thin: "target"}  # the thin wire's bin is the rear
+    set_free_pose(env.model, env.data, thick, np.array([*FRONT_BIN, BIN_WALL / 2]), 0.0)
+    mujoco.mj_forward(env.model, env.data)
+    assert "other_target" not in task.places(env.model, env.data).values()
+
+
+def test_the_expert_leaves_every_battery_in_its_place_and_holds_while_carrying():
+    from selvla.core.constants import INFO_PLACES
+
+    env = WorkCellEnv("battery_sorting", views=())
+    _, info = env.reset(seed=3)
+    seen: set[str] = set()
+    for _ in range(env.max_steps):
+        _, _, terminated, truncated, info = env.step(env.expert_action())
+        seen |= set(info[INFO_PLACES].values())
+        if terminated or truncated:
+            break
+    assert all(info["subtask_success"].values())
+    assert set(info[INFO_PLACES].values()) == {"target"}
+    assert "held" in seen

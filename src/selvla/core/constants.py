@@ -140,6 +140,16 @@ INFO_PROGRESS = "progress"
 without any): how far the world got towards what a sub-task checks (the valve's angle, the
 button's depth), so that an evaluation can say how close a failed episode came."""
 
+INFO_PLACES = "places"
+"""Info key of where the object of each pick-and-place sub-task is now ({sub-task: one of
+`PLACES`}, `Task.places`; empty for a task without any): at an episode's end it tells a failed
+sub-task whose object went to the other object's destination (the decision) from one dropped or
+still held (the skill)."""
+
+PLACES = ("target", "other_target", "held", "elsewhere")
+"""The values of `INFO_PLACES`: inside the sub-task's destination, inside the other object's
+destination, touched by a finger, anywhere else."""
+
 ENV_IDS = {
     "battery_sorting": "selvla/BatterySorting-v0",
     "wire_selection": "selvla/WireSelection-v0",

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from selvla.core.constants import GRASP_OFFSET, PHASES
+from selvla.core.constants import GRASP_OFFSET, PHASES, PLACES
 from selvla.core.errors import InvalidValueError
 from selvla.eval.rollout import TrialResult
 from selvla.eval.wilson import rate_with_interval
@@ -187,6 +187,7 @@ def summarize_task(
         "router": router_agreement(episodes),
         "failed_in": failed_in(subtasks, episodes),
         "grasps": grasp_summary(subtasks, episodes),
+        "missed_places": missed_places(subtasks, episodes),
         "episodes": [
             {
                 "seed": e.seed,
@@ -195,10 +196,25 @@ def summarize_task(
                 "final_phase": final_phase(e),
                 **({"grasps": [asdict(g) for g in grasps(e)]} if len(e.gripping) else {}),
                 **({"progress": e.progress} if e.progress else {}),
+                **({"places": e.places} if e.places else {}),
             }
             for e in episodes
         ],
     }
+
+
+def missed_places(subtasks: tuple[str, ...], episodes: list[TrialResult]) -> dict[str, Any]:
+    """Sub-task → {place (`PLACES`): episodes} where its object ended in the episodes that
+    missed it (`TrialResult.places`): "other_target" is the other object's destination, the
+    wrong decision; "held" and "elsewhere" are the skill's. Sub-tasks without places, or never
+    missed, are left out."""
+    counts: dict[str, dict[str, int]] = {}
+    for e in episodes:
+        for name in subtasks:
+            if name in e.places and not e.subtask_success[name]:
+                where = counts.setdefault(name, dict.fromkeys(PLACES, 0))
+                where[e.places[name]] += 1
+    return counts
 
 
 def summarize(per_task: dict[str, dict[str, Any]]) -> dict[str, Any]:
@@ -265,6 +281,13 @@ def to_markdown(results: dict[str, Any], title: str = "Closed-loop evaluation") 
                 f"{g['failed_with_a_miss']} / {g['failed_episodes']} |"
             )
     lines += _grasp_offset_table(grasped)
+    missed = {t: s["missed_places"] for t, s in results["tasks"].items() if s.get("missed_places")}
+    if missed:
+        lines += ["", "| task | sub-task missed | where its object ended |", "|---|---|---|"]
+        for task, per_subtask in missed.items():
+            for name, where in per_subtask.items():
+                ended = format_counts({place: n for place, n in where.items() if n})
+                lines.append(f"| {task} | {name} | {ended} |")
     for task, summary in results["tasks"].items():
         lines += _progress_table(task, summary.get("episodes", []))
     return "\n".join(lines) + "\n"

@@ -33,6 +33,7 @@ from selvla.core.constants import (
     INFO_GRIPPING,
     INFO_ORACLE_CAMERAS,
     INFO_PHASE_INDEX,
+    INFO_PLACES,
     INFO_PRIVILEGED_SIGNAL,
     INFO_PROGRESS,
     INFO_SUBTASK_SUCCESS,
@@ -267,6 +268,9 @@ class TrialResult:
     grasp_offset: np.ndarray = field(default_factory=lambda: np.zeros((0, len(GRASP_OFFSET))))
     """float64[T, 4]: after the step, the tool against the nearest grasp of the task's plan
     (`INFO_GRASP_OFFSET`, entries `GRASP_OFFSET`); empty from an env that does not say."""
+    places: dict[str, str] = field(default_factory=dict)
+    """Where each pick-and-place sub-task's object ended (`INFO_PLACES` at the last step);
+    empty for a task without any or an env that does not say."""
 
 
 @dataclass
@@ -341,6 +345,7 @@ class _Trial:
     def finish(self, info: dict[str, Any], row: int) -> TrialResult:
         """The result of the trial, whose last step `info` (row `row`) reports."""
         success = _row(info, INFO_SUBTASK_SUCCESS, row)
+        places = _row(info, INFO_PLACES, row) if INFO_PLACES in info else {}
         return TrialResult(
             seed=self.seed,
             subtask_success={name: bool(ok) for name, ok in success.items()},
@@ -356,6 +361,7 @@ class _Trial:
             grasp_offset=np.array(self.logged_grasp_offset, np.float64).reshape(
                 -1, len(GRASP_OFFSET)
             ),
+            places={name: str(where) for name, where in places.items()},
         )
 
 

@@ -42,6 +42,7 @@ from selvla.core.constants import (
     INFO_PHASE,
     INFO_PHASE_INDEX,
     INFO_PHYSICS_DIVERGED,
+    INFO_PLACES,
     INFO_PRIVILEGED_SIGNAL,
     INFO_PROGRESS,
     INFO_STAGE_INDEX,
@@ -336,6 +337,7 @@ class WorkCellEnv(gym.Env):
             INFO_GRIPPING: self.task.gripping(self.model, self.data),
             INFO_GRASP_OFFSET: self._grasp_goals.offset(self.model, self.data),
             INFO_PROGRESS: self.task.progress(self.model, self.data),
+            INFO_PLACES: self.task.places(self.model, self.data),
             # Privileged: the episode's bit, and what the skill ceiling reads (`OBS_PRIVILEGED`).
             INFO_HIDDEN_VALUE: int(self.task.hidden_value),
             INFO_PRIVILEGED_SIGNAL: self.privileged_signal,

@@ -205,6 +205,11 @@ class Task:
         whose sub-tasks are plain outcomes (an object in its bin) has none."""
         return {}
 
+    def places(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, str]:
+        """Where the object of each pick-and-place sub-task is now, sub-task → one of `PLACES`
+        (`place`; `INFO_PLACES`). A task without such sub-tasks has none."""
+        return {}
+
     def privileged_signal(self, model: mujoco.MjModel, data: mujoco.MjData) -> int:
         """The hidden variable as a perfect sensor of `spec.deciding_view` reports it now, 0 or
         1: what the skill ceiling reads (`INFO_PRIVILEGED_SIGNAL`). The episode's
@@ -351,6 +356,21 @@ def finger_pair(model: mujoco.MjModel) -> tuple[set[int], set[int]]:
 def gripped(data: mujoco.MjData, geoms: set[int], fingers: tuple[set[int], set[int]]) -> bool:
     """Whether both fingers of `fingers` (`finger_pair`) touch one of `geoms`."""
     return all(touching(data, finger, geoms) for finger in fingers)
+
+
+Box = tuple[ArrayLike, ArrayLike]
+"""An axis-aligned box: its centre and half-extents (`in_box`)."""
+
+
+def place(held: bool, position: ArrayLike, target: Box, other: Box) -> str:
+    """Where an object at `position` is (`PLACES`): "held" if a finger touches it, else inside
+    its destination `target`, inside the other object's destination `other`, or elsewhere. An
+    object in its destination may still fail its sub-task, which also asks it to be at rest."""
+    if held:
+        return "held"
+    if in_box(position, *target):
+        return "target"
+    return "other_target" if in_box(position, *other) else "elsewhere"
 
 
 def in_box(point: ArrayLike, center: ArrayLike, half: ArrayLike) -> bool:

@@ -12,6 +12,7 @@ import numpy as np
 from selvla.sim.robot import TCP_SITE
 from selvla.sim.tasks.base import (
     PICK_AND_PLACE_PHASES,
+    Box,
     Stage,
     Task,
     TaskSpec,
@@ -24,6 +25,7 @@ from selvla.sim.tasks.base import (
     gripped,
     in_box,
     open_box_xml,
+    place,
     resume_pick_and_place,
     set_free_pose,
     touching,
@@ -43,6 +45,10 @@ CONVEYOR_TOP = 0.04
 BIN = np.array([0.36, 0.33])
 BIN_HALF = 0.075
 BIN_WALL = 0.05
+ON_CONVEYOR: Box = ([*CONVEYOR, CONVEYOR_TOP + HALF[2] + 0.01], [*CONVEYOR_HALF, 0.012])
+"""Where a battery's centre lies when it rests on the belt (the normal battery's sub-task)."""
+IN_BIN: Box = ([*BIN, BIN_WALL / 2], [BIN_HALF, BIN_HALF, BIN_WALL / 2])
+"""Where a battery's centre lies inside the bin (the hot battery's sub-task)."""
 
 SPEC = TaskSpec(
     name="battery_sorting",
@@ -157,17 +163,22 @@ class BatterySorting(Task):
         return int(nearest == self.hot)
 
     def subtask_success(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, bool]:
-        normal = data.body(self.normal).xpos
-        hot = data.body(self.hot).xpos
-        on_belt = in_box(
-            normal,
-            [*CONVEYOR, CONVEYOR_TOP + HALF[2] + 0.01],
-            [*CONVEYOR_HALF, 0.012],
-        )
-        in_bin = in_box(hot, [*BIN, BIN_WALL / 2], [BIN_HALF, BIN_HALF, BIN_WALL / 2])
+        on_belt = in_box(data.body(self.normal).xpos, *ON_CONVEYOR)
+        in_bin = in_box(data.body(self.hot).xpos, *IN_BIN)
         return {
             "normal_battery_on_conveyor": on_belt and self._resting(data, self.normal),
             "hot_battery_in_bin": in_bin and self._resting(data, self.hot),
+        }
+
+    def places(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, str]:
+        """The normal battery's sub-task → the conveyor, the bin, held or elsewhere; the hot
+        one's → the bin, the conveyor, held or elsewhere."""
+        return {
+            subtask: place(not self._resting(data, name), data.body(name).xpos, target, other)
+            for subtask, name, target, other in (
+                ("normal_battery_on_conveyor", self.normal, ON_CONVEYOR, IN_BIN),
+                ("hot_battery_in_bin", self.hot, IN_BIN, ON_CONVEYOR),
+            )
         }
 
     def resume(self, model: mujoco.MjModel, data: mujoco.MjData, index: int, strayed: bool) -> int:

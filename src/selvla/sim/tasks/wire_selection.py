@@ -14,6 +14,7 @@ import numpy as np
 
 from selvla.sim.tasks.base import (
     PICK_AND_PLACE_PHASES,
+    Box,
     Stage,
     Task,
     TaskSpec,
@@ -26,6 +27,7 @@ from selvla.sim.tasks.base import (
     gripped,
     in_box,
     open_box_xml,
+    place,
     resume_pick_and_place,
     set_free_pose,
     touching,
@@ -151,6 +153,10 @@ class WireSelection(Task):
     def _bin_of(self, name: str) -> np.ndarray:
         return FRONT_BIN if name == self.thick else REAR_BIN
 
+    def _bin_box(self, name: str) -> Box:
+        """The inside of the bin wire `name` belongs in."""
+        return [*self._bin_of(name), BIN_WALL / 2], [BIN_HALF, BIN_HALF, BIN_WALL / 2]
+
     def gripping(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
         """Whether both fingers touch a wire."""
         return any(gripped(data, geoms, self._finger_pair) for geoms in self._wire_geoms.values())
@@ -158,13 +164,21 @@ class WireSelection(Task):
     def subtask_success(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, bool]:
         done = {}
         for name, subtask in zip(WIRES, self.spec.subtasks, strict=True):
-            inside = in_box(
-                data.body(name).xpos,
-                [*self._bin_of(name), BIN_WALL / 2],
-                [BIN_HALF, BIN_HALF, BIN_WALL / 2],
-            )
+            inside = in_box(data.body(name).xpos, *self._bin_box(name))
             done[subtask] = inside and not touching(data, self._wire_geoms[name], self._fingers)
         return done
+
+    def places(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, str]:
+        """Each wire's sub-task → its bin, the other wire's bin, held or elsewhere."""
+        return {
+            subtask: place(
+                touching(data, self._wire_geoms[name], self._fingers),
+                data.body(name).xpos,
+                self._bin_box(name),
+                self._bin_box(other),
+            )
+            for name, other, subtask in zip(WIRES, WIRES[::-1], self.spec.subtasks, strict=True)
+        }
 
     def resume(self, model: mujoco.MjModel, data: mujoco.MjData, index: int, strayed: bool) -> int:
         success = self.subtask_success(model, data)
