@@ -44,7 +44,8 @@ ten test seeds per task (results/demo.json), within the 25-minute aim and below 
 At 6,000 steps (798cd55, one thread, under load): 42 min 16 s, 33.3 %. With `--workers`
 (default: every core; that many expert processes collect and that many envs evaluate), from a
 fresh clone at d6932e5 alone on the machine: 20 min 49 s, 30.0 % (collection 189 s instead of
-269 s; training 734 s, this machine's spread)."""
+269 s; training 734 s, this machine's spread). With per-task DART in the demonstrations (the
+collection default since), at 4e461a3 alone: 22 min 55 s, 32.8 %."""
 
 
 def parser() -> argparse.ArgumentParser:

@@ -245,7 +245,7 @@ per observation (`PolicyConfig.flow_samples`) and temporally ensembled execution
 chosen on validation seeds: 63.3 % average sub-task success against 40.8 % for the recipe
 before it, +22.5 points [+11.1, +33.6]; measured once on the test seeds afterwards, 53.3 %
 against 33.3 % (results/competence_combined_ensemble.json, competence_v4_test*.json). The
-privileged ceiling and static fusion with it: results/competence.json."""
+privileged ceiling and static fusion with it: results/competence_final_v1.json."""
 
 
 def _preset(policy: str, labels: str = "oracle_labels", **policy_overrides: Any) -> TrainConfig:
