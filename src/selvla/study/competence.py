@@ -332,9 +332,9 @@ ARMS = {
         train={"horizon": 32},
     ),
     "no_dart": Arm(
-        "clean demonstrations on every task, the recipe's before per-task DART became the "
-        "default (dart_0.05_battery_valve of results/competence_privileged_v17 and "
-        "competence_router_v18)",
+        "clean demonstrations on every task, the recipe's until per-task DART (the arm "
+        "dart_0.05_battery_valve of results/competence_privileged_v17 and competence_router_v18) "
+        "became the default",
         action_noise=0.0,
     ),
     "dart_0.05": Arm(
