@@ -227,13 +227,18 @@ class GraspingEnv(FakeEnv):
         }
 
 
+def _two_quiet_trials(tmp_path, make_env):
+    """An evaluator of two trials of `make_env`'s fake task, without videos or timelines."""
+    config = RolloutConfig(
+        trials=2, image_size=16, views=("wrist", "thermal"), record_trials=0, timeline_trials=0
+    )
+    return Evaluator(
+        ("fake",), config, tmp_path, progress=False, make_env=make_env, task_spec=lambda t: SPEC
+    )
+
+
 def test_the_closed_loop_logs_the_grasp_offset_the_env_reports(tmp_path):
-    evaluator = Evaluator(
-        ("fake",), RolloutConfig(trials=2, image_size=16, views=("wrist", "thermal"),
-                                 record_trials=0, timeline_trials=0),
-        tmp_path, progress=False, make_env=GraspingEnv, task_spec=lambda t: SPEC,
-    )  # fmt: skip
-    task = evaluator.run(FakePolicy())["tasks"]["fake"]
+    task = _two_quiet_trials(tmp_path, GraspingEnv).run(FakePolicy())["tasks"]["fake"]
     assert task["grasps"]["attempts"] == task["grasps"]["missed"] == 2
     assert task["grasps"]["median_offset"]["missed"]["along_mm"] == 3.0  # logged after step 3
     assert [e["grasps"] for e in task["episodes"]] == [
@@ -253,12 +258,7 @@ class PlacingEnv(FakeEnv):
 
 
 def test_the_closed_loop_keeps_where_each_object_ended(tmp_path):
-    evaluator = Evaluator(
-        ("fake",), RolloutConfig(trials=2, image_size=16, views=("wrist", "thermal"),
-                                 record_trials=0, timeline_trials=0),
-        tmp_path, progress=False, make_env=PlacingEnv, task_spec=lambda t: SPEC,
-    )  # fmt: skip
-    results = evaluator.run(FakePolicy())
+    results = _two_quiet_trials(tmp_path, PlacingEnv).run(FakePolicy())
     task = results["tasks"]["fake"]
     assert [e["places"] for e in task["episodes"]] == [
         {"first": "target", "second": "other_target"}
