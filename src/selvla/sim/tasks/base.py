@@ -364,13 +364,18 @@ Box = tuple[ArrayLike, ArrayLike]
 
 def place(held: bool, position: ArrayLike, target: Box, other: Box) -> str:
     """Where an object at `position` is (`PLACES`): "held" if a finger touches it, else inside
-    its destination `target`, inside the other object's destination `other`, or elsewhere. An
-    object in its destination may still fail its sub-task, which also asks it to be at rest."""
+    its destination `target`, inside the other object's destination `other`, or elsewhere."""
     if held:
         return "held"
     if in_box(position, *target):
         return "target"
     return "other_target" if in_box(position, *other) else "elsewhere"
+
+
+def placed(places: dict[str, str]) -> dict[str, bool]:
+    """Pick-and-place sub-task success from `Task.places`: the object lies in its destination
+    with no finger on it."""
+    return {subtask: where == "target" for subtask, where in places.items()}
 
 
 def in_box(point: ArrayLike, center: ArrayLike, half: ArrayLike) -> bool:

@@ -23,9 +23,9 @@ from selvla.sim.tasks.base import (
     finger_geoms,
     finger_pair,
     gripped,
-    in_box,
     open_box_xml,
     place,
+    placed,
     resume_pick_and_place,
     set_free_pose,
     touching,
@@ -163,12 +163,7 @@ class BatterySorting(Task):
         return int(nearest == self.hot)
 
     def subtask_success(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, bool]:
-        on_belt = in_box(data.body(self.normal).xpos, *ON_CONVEYOR)
-        in_bin = in_box(data.body(self.hot).xpos, *IN_BIN)
-        return {
-            "normal_battery_on_conveyor": on_belt and self._resting(data, self.normal),
-            "hot_battery_in_bin": in_bin and self._resting(data, self.hot),
-        }
+        return placed(self.places(model, data))
 
     def places(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, str]:
         """The normal battery's sub-task → the conveyor, the bin, held or elsewhere; the hot

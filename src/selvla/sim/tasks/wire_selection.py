@@ -25,9 +25,9 @@ from selvla.sim.tasks.base import (
     finger_geoms,
     finger_pair,
     gripped,
-    in_box,
     open_box_xml,
     place,
+    placed,
     resume_pick_and_place,
     set_free_pose,
     touching,
@@ -162,11 +162,7 @@ class WireSelection(Task):
         return any(gripped(data, geoms, self._finger_pair) for geoms in self._wire_geoms.values())
 
     def subtask_success(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, bool]:
-        done = {}
-        for name, subtask in zip(WIRES, self.spec.subtasks, strict=True):
-            inside = in_box(data.body(name).xpos, *self._bin_box(name))
-            done[subtask] = inside and not touching(data, self._wire_geoms[name], self._fingers)
-        return done
+        return placed(self.places(model, data))
 
     def places(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, str]:
         """Each wire's sub-task → its bin, the other wire's bin, held or elsewhere."""
