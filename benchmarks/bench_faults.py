@@ -12,10 +12,13 @@ with Wilson 95 % intervals per sub-task, the success retained against the clean 
 often the watchdog masked the failed view (share of policy queries). Targets (issue 13): no fault
 crashes a rollout; with the watchdog, a failed non-deciding sensor keeps ≥ 90 % of clean
 success for the routed policy; whether routing degrades more gracefully than static fusion is
-measured, not claimed. Every number is labelled with its run, trials and seeds.
+measured, not claimed. Every number is labelled with its run, trials and seeds. `--resume`
+keeps the cells that results/NAME.json already holds for the same runs and settings and
+measures only the rest.
 """
 
 import argparse
+import json
 import math
 import sys
 import time
@@ -128,6 +131,12 @@ def parser() -> argparse.ArgumentParser:
         "'non-deciding:frozen +watchdog', ...); default every cell",
     )
     p.add_argument("--name", default="faults", help="results/NAME.{json,md}")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep the cells results/NAME.json holds for the same runs, policies, trials, seeds "
+        "and onset; measure only the others",
+    )
     return p
 
 
@@ -167,6 +176,7 @@ def main(argv: list[str]) -> int:
     args = parser().parse_args(argv)
     torch.set_num_threads(1)
     runs = parse_runs(args.run or [DEFAULT_RUN])
+    measured = earlier_cells(args) if args.resume else {}
     results: dict[str, Any] = {}
     for label, run in runs.items():
         policy, record = load(run, args.policy_step, args.checkpoint_step)
@@ -182,6 +192,10 @@ def main(argv: list[str]) -> int:
             for cell in cells(task, args.kinds, args.onset):
                 if args.cells and cell_key(cell) not in args.cells:
                     continue
+                earlier = measured.get(cell_id(label, results[label], task, cell["name"]))
+                if earlier is not None:
+                    per_task[task].append(earlier)
+                    continue
                 started = time.perf_counter()
                 per_task[task].append(run_cell(policy, task, cell, args))
                 took = time.perf_counter() - started
@@ -193,12 +207,45 @@ def main(argv: list[str]) -> int:
     return 0
 
 
-def write_payload(args: argparse.Namespace, results: dict[str, Any], complete: bool) -> None:
-    payload = {
-        "what": f"{args.trials} trials per task per cell, seeds {args.seed_start}.."
+def settings(args: argparse.Namespace) -> str:
+    """The trials, seeds, onset and execution every cell of one results file shares."""
+    return (
+        f"{args.trials} trials per task per cell, seeds {args.seed_start}.."
         f"{args.seed_start + args.trials - 1} (validation seeds unless changed), fault onset "
         f"{args.onset:g} s, chunks temporally ensembled (m {TEMPORAL_ENSEMBLE}, a query every "
-        "step)",
+        "step)"
+    )
+
+
+def cell_id(label: str, run: dict[str, Any], task: str, name: str) -> tuple[str, ...]:
+    """What makes two measured cells the same: the run (label, folder, policy), task, cell."""
+    return label, run["run"], run["policy"], task, name
+
+
+def earlier_cells(args: argparse.Namespace) -> dict[tuple[str, ...], dict[str, Any]]:
+    """The cells results/NAME.json already holds, by `cell_id`; {} when there is no such file.
+    A file measured with other trials, seeds, onset or execution is refused."""
+    path = project_root() / "results" / f"{args.name}.json"
+    if not path.exists():
+        return {}
+    payload = json.loads(path.read_text())
+    if payload["what"] != settings(args):
+        raise SystemExit(
+            f"--resume: {path} holds cells of another setting ({payload['what']!r}); this "
+            f"invocation's is {settings(args)!r}: pass the same --trials, --seed-start and "
+            "--onset, or another --name"
+        )
+    return {
+        cell_id(label, run, task, cell["name"]): cell
+        for label, run in payload["runs"].items()
+        for task, task_cells in run["tasks"].items()
+        for cell in task_cells
+    }
+
+
+def write_payload(args: argparse.Namespace, results: dict[str, Any], complete: bool) -> None:
+    payload = {
+        "what": settings(args),
         "complete": complete,
         "runs": results,
         "summary": summarize(results),
