@@ -13,8 +13,8 @@ often the watchdog masked the failed view (share of policy queries). Targets (is
 crashes a rollout; with the watchdog, a failed non-deciding sensor keeps ≥ 90 % of clean
 success for the routed policy; whether routing degrades more gracefully than static fusion is
 measured, not claimed. Every number is labelled with its run, trials and seeds. `--resume`
-keeps the cells that results/NAME.json already holds for the same runs and settings and
-measures only the rest.
+keeps the cells that results/NAME.json (or the results files it names, e.g. those of runs split
+over several processes) already holds for the same runs and settings, and measures only the rest.
 """
 
 import argparse
@@ -133,9 +133,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--name", default="faults", help="results/NAME.{json,md}")
     p.add_argument(
         "--resume",
-        action="store_true",
-        help="keep the cells results/NAME.json holds for the same runs, policies, trials, seeds "
-        "and onset; measure only the others",
+        nargs="*",
+        metavar="FILE",
+        help="keep the cells that results/FILE.json (default: NAME) holds for the same runs, "
+        "policies, trials, seeds and onset; measure only the others",
     )
     return p
 
@@ -176,7 +177,7 @@ def main(argv: list[str]) -> int:
     args = parser().parse_args(argv)
     torch.set_num_threads(1)
     runs = parse_runs(args.run or [DEFAULT_RUN])
-    measured = earlier_cells(args) if args.resume else {}
+    measured = {} if args.resume is None else earlier_cells(args.resume or [args.name], args)
     results: dict[str, Any] = {}
     for label, run in runs.items():
         policy, record = load(run, args.policy_step, args.checkpoint_step)
@@ -222,25 +223,26 @@ def cell_id(label: str, run: dict[str, Any], task: str, name: str) -> tuple[str,
     return label, run["run"], run["policy"], task, name
 
 
-def earlier_cells(args: argparse.Namespace) -> dict[tuple[str, ...], dict[str, Any]]:
-    """The cells results/NAME.json already holds, by `cell_id`; {} when there is no such file.
-    A file measured with other trials, seeds, onset or execution is refused."""
-    path = project_root() / "results" / f"{args.name}.json"
-    if not path.exists():
-        return {}
-    payload = json.loads(path.read_text())
-    if payload["what"] != settings(args):
-        raise SystemExit(
-            f"--resume: {path} holds cells of another setting ({payload['what']!r}); this "
-            f"invocation's is {settings(args)!r}: pass the same --trials, --seed-start and "
-            "--onset, or another --name"
-        )
-    return {
-        cell_id(label, run, task, cell["name"]): cell
-        for label, run in payload["runs"].items()
-        for task, task_cells in run["tasks"].items()
-        for cell in task_cells
-    }
+def earlier_cells(names: list[str], args: argparse.Namespace) -> dict[tuple[str, ...], dict]:
+    """The cells that results/<name>.json of each of `names` holds, by `cell_id`; a file that
+    does not exist holds none. A file measured with other trials, seeds, onset or execution
+    is refused."""
+    found: dict[tuple[str, ...], dict[str, Any]] = {}
+    for name in names:
+        path = project_root() / "results" / f"{name}.json"
+        if not path.exists():
+            continue
+        payload = json.loads(path.read_text())
+        if payload["what"] != settings(args):
+            raise SystemExit(
+                f"--resume: {path} holds cells of another setting ({payload['what']!r}); this "
+                f"invocation's is {settings(args)!r}: pass the same --trials, --seed-start and "
+                "--onset, or other files"
+            )
+        for label, run in payload["runs"].items():
+            for task, task_cells in run["tasks"].items():
+                found |= {cell_id(label, run, task, cell["name"]): cell for cell in task_cells}
+    return found
 
 
 def write_payload(args: argparse.Namespace, results: dict[str, Any], complete: bool) -> None:

@@ -1,4 +1,4 @@
-"""`selvla bench faults --resume`: the cells a results file holds are kept, not measured again."""
+"""`selvla bench faults --resume`: the cells results files hold are kept, not measured again."""
 
 import json
 
@@ -20,14 +20,17 @@ def results_root(tmp_path, monkeypatch):
 
 def test_resume_keeps_measured_cells_and_refuses_other_settings(results_root, tiny_routed_run):
     args = ["bench", "faults", "--run", f"tiny={tiny_routed_run}", "--tasks", "valve_operation",
-            "--trials", "1", "--image-size", "32", "--name", "f"]  # fmt: skip
-    assert main([*args, "--cells", "clean"]) == 0
-    first = json.loads((results_root / "f.json").read_text())["runs"]["tiny"]["tasks"]
-    assert main([*args, "--resume", "--cells", "clean", "deciding:dropped +watchdog"]) == 0
+            "--trials", "1", "--image-size", "32"]  # fmt: skip
+    assert main([*args, "--cells", "clean", "--name", "f"]) == 0
+    assert main([*args, "--cells", "deciding:dropped +watchdog", "--name", "g"]) == 0
+    first, second = (json.loads((results_root / f"{n}.json").read_text()) for n in "fg")
+    both = ["--cells", "clean", "deciding:dropped +watchdog", "--name", "f"]
+    assert main([*args, *both, "--resume", "f", "g"]) == 0
     written = json.loads((results_root / "f.json").read_text())
     cells = written["runs"]["tiny"]["tasks"]["valve_operation"]
     assert [c["name"] for c in cells] == ["clean", "deciding thermal:dropped +watchdog"]
-    # A cell measured again would have taken its own time: the kept one is the first run's.
-    assert cells[0] == first["valve_operation"][0] and written["complete"]
+    # A cell measured again would have taken its own time: the kept ones are the first runs'.
+    kept = [run["runs"]["tiny"]["tasks"]["valve_operation"][0] for run in (first, second)]
+    assert cells == kept and written["complete"]
     with pytest.raises(SystemExit, match="another setting"):
-        main([*args, "--resume", "--trials", "2"])
+        main([*args, "--name", "f", "--resume", "--trials", "2"])
