@@ -177,7 +177,7 @@ def main(argv: list[str]) -> int:
     args = parser().parse_args(argv)
     torch.set_num_threads(1)
     runs = parse_runs(args.run or [DEFAULT_RUN])
-    measured = {} if args.resume is None else earlier_cells(args.resume or [args.name], args)
+    measured = {} if args.resume is None else earlier_cells(args)
     results: dict[str, Any] = {}
     for label, run in runs.items():
         policy, record = load(run, args.policy_step, args.checkpoint_step)
@@ -223,14 +223,16 @@ def cell_id(label: str, run: dict[str, Any], task: str, name: str) -> tuple[str,
     return label, run["run"], run["policy"], task, name
 
 
-def earlier_cells(names: list[str], args: argparse.Namespace) -> dict[tuple[str, ...], dict]:
-    """The cells that results/<name>.json of each of `names` holds, by `cell_id`; a file that
-    does not exist holds none. A file measured with other trials, seeds, onset or execution
-    is refused."""
+def earlier_cells(args: argparse.Namespace) -> dict[tuple[str, ...], dict[str, Any]]:
+    """The cells that the `--resume` files hold, by `cell_id`. Without names, results/NAME.json
+    (none yet: a fresh start); a named file that does not exist, or one measured with other
+    trials, seeds, onset or execution, is refused."""
     found: dict[tuple[str, ...], dict[str, Any]] = {}
-    for name in names:
+    for name in args.resume or [args.name]:
         path = project_root() / "results" / f"{name}.json"
         if not path.exists():
+            if args.resume:
+                raise SystemExit(f"--resume {name}: no results file {path}")
             continue
         payload = json.loads(path.read_text())
         if payload["what"] != settings(args):

@@ -34,3 +34,5 @@ def test_resume_keeps_measured_cells_and_refuses_other_settings(results_root, ti
     assert cells == kept and written["complete"]
     with pytest.raises(SystemExit, match="another setting"):
         main([*args, "--name", "f", "--resume", "--trials", "2"])
+    with pytest.raises(SystemExit, match="--resume h: no results file"):
+        main([*args, "--name", "f", "--resume", "h"])
