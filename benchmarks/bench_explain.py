@@ -38,17 +38,19 @@ from selvla.sim import TASK_NAMES, get_task_spec
 
 RUNS = {
     "router_wrist_prompt (oracle labels)": "runs/competence/arms/recipe/runs/router_wrist_prompt",
-    "router_wrist_prompt_no_labels": "runs/explain/router_wrist_prompt_no_labels",
+    "router_wrist_prompt_no_labels": (
+        "runs/competence/arms/recipe/runs/router_wrist_prompt_no_labels"
+    ),
 }
 """Default runs: the competence recipe (oracle labels, λ = 0.1) and the same preset and recipe
-with λ = 0 (no routing labels)."""
+with λ = 0 (no routing labels), both as `selvla bench competence` leaves them."""
 
 MAKE = {
-    "router_wrist_prompt_no_labels": "selvla train --preset router_wrist_prompt_no_labels "
-    "--data runs/competence/data/50_h264-lossless --out runs/explain/router_wrist_prompt_no_labels "
-    "--size cpu --steps 10000 --batch-size 32 --warmup-steps 200 --seed 0",
+    "router_wrist_prompt (oracle labels)": "selvla bench competence --arms recipe --no-curves",
+    "router_wrist_prompt_no_labels": "selvla bench competence --preset "
+    "router_wrist_prompt_no_labels --arms recipe --no-curves",
 }
-"""How to make a default run that is missing (the recipe's: `selvla bench competence`)."""
+"""How to make a default run that is missing: the recipe's arm, on the same data."""
 
 
 def parser() -> argparse.ArgumentParser:
@@ -203,6 +205,11 @@ def main(argv: list[str]) -> int:
         if task not in TASK_NAMES:
             raise InvalidValueError(f"unknown task {task!r}; valid: {list(TASK_NAMES)}")
     runs, missing = explain_runs(args)
+    if not runs:  # keep the results file of an earlier run rather than overwrite it with nothing
+        raise SystemExit(
+            f"selvla bench explain: no run to explain, results/{args.out}.json not written; "
+            + "; ".join(f"{label}: make it with {how}" for label, how in missing.items())
+        )
     header = ["run", "task", "phase", "frames", "mass on relevant", "area", "lift", "control lift"]
     print(format_table(header, table_rows(runs)))
     for label, run in runs.items():

@@ -82,3 +82,16 @@ def test_a_policy_reading_the_previous_action_is_handed_it(tiny_routed_run):
     assert episode.length == 6 and episode.steps == [0, 3]
     # the phases are read from the world (the approach comes first)
     assert episode.phases[0] == "approaching"
+
+
+def test_bench_explain_without_a_run_keeps_the_results_file(tmp_path, monkeypatch):
+    from selvla.core import bench
+
+    (tmp_path / "benchmarks").symlink_to(bench.project_root() / "benchmarks")
+    (tmp_path / "results").mkdir()
+    earlier = tmp_path / "results" / "router_attention.json"
+    earlier.write_text('{"runs": {"measured": {}}}')
+    monkeypatch.setattr(bench, "project_root", lambda: tmp_path)
+    with pytest.raises(SystemExit, match="no run to explain"):
+        main(["bench", "explain", "--runs", f"gone={tmp_path / 'gone'}"])
+    assert earlier.read_text() == '{"runs": {"measured": {}}}'
