@@ -1,20 +1,19 @@
 """`selvla bench table1`: the paper's Table I and long-horizon figure, in simulation.
 
-Collects demonstrations of every task, trains every Table I preset (and, with
-`--labeling-study`, the paper's router without labels and on noisy labels), evaluates each on
-unseen seeds, and writes `results/table1.json`, `results/table1.md` and
-`results/long_horizon.png`. One resumable command: every stage leaves a marker under
-`--root`, so rerunning it continues where it stopped. `--reduced` runs a small version for
-planning (clearly labelled as such in every output); its per-stage times are in the results.
-Thin: the work lives in `selvla.study.table1`.
+Collects demonstrations of every task, trains every study preset (the five Table I columns,
+the `privileged` skill ceiling, the sigmoid router, and the paper's router without labels and
+on noisy labels) with the competence recipe, evaluates each on unseen seeds, and writes
+`results/table1.json`, `results/table1.md` and `results/long_horizon.png`. One resumable
+command: every stage leaves a marker under `--root`, so rerunning it continues where it
+stopped. `--reduced` runs a small version for planning (clearly labelled as such in every
+output); its per-stage times are in the results. Thin: the work lives in `selvla.study.table1`.
 """
 
 import argparse
 import time
 from pathlib import Path
 
-from selvla.study.table1 import FULL, LABELING_STUDY, REDUCED, run_table1
-from selvla.train.config import TABLE1_POLICIES
+from selvla.study.table1 import FULL, REDUCED, STUDY_PRESETS, run_table1
 
 
 def parser() -> argparse.ArgumentParser:
@@ -27,9 +26,13 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--batch-size", type=int, default=FULL["batch_size"])
     p.add_argument("--size", default=FULL["size"])
     p.add_argument("--image-size", type=int, default=FULL["image_size"])
-    p.add_argument("--presets", nargs="+", default=list(TABLE1_POLICIES))
+    p.add_argument(
+        "--presets",
+        nargs="+",
+        default=list(STUDY_PRESETS),
+        help="default: every study preset; invocations with disjoint presets share a --root",
+    )
     p.add_argument("--tasks", nargs="+", default=None, help="default: every task")
-    p.add_argument("--labeling-study", action="store_true", help=f"also {LABELING_STUDY}")
     p.add_argument("--num-envs", type=int, default=1)
     p.add_argument("--no-progress", action="store_true")
     return p

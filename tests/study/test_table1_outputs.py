@@ -6,7 +6,9 @@ import json
 import pytest
 
 from selvla.eval.wilson import rate_with_interval
-from selvla.study import report
+from selvla.study import report, table1
+from selvla.study.competence import Recipe
+from selvla.train.config import TABLE1_POLICIES
 
 
 def _task(k_first, k_second, n=50):
@@ -89,3 +91,25 @@ def test_table1_pairs_every_preset_with_static_fusion_by_seed(tmp_path):
     assert list(paired) == ["router_wrist_prompt"]
     assert paired["router_wrist_prompt"]["mean"] == pytest.approx(0.25)  # 2 trials x 1/2 of 4
     assert report.paired_vs_static(Folders(), ["router_wrist_prompt"], ("t",)) == {}
+
+
+def test_the_ceiling_below_the_bar_on_one_task_marks_the_study_not_yet_valid():
+    presets = {
+        "rgb_only": report.preset_summary({"a": _task(9, 8), "b": _task(7, 7)}),
+        "privileged": report.preset_summary({"a": _task(50, 45), "b": _task(40, 39)}),
+    }
+    found = table1.ceiling(presets)
+    assert found["tasks"] == {"a": 0.95, "b": 0.79} and not found["valid"]
+    assert "**the study is not yet valid**" in "\n".join(report.ceiling_markdown(found))
+    presets["privileged"] = report.preset_summary({"a": _task(50, 45), "b": _task(40, 40)})
+    assert table1.ceiling(presets)["valid"]  # 80 % on every task is enough
+    assert table1.ceiling({"rgb_only": presets["rgb_only"]}) == {}  # not evaluated yet
+
+
+def test_the_full_protocol_trains_with_the_competence_recipe_and_every_study_preset():
+    full = table1.train_overrides(table1.FULL["steps"], table1.FULL["batch_size"], "cpu")
+    assert full == Recipe().train  # so the recipe's finished runs resume here as they are
+    assert {"privileged", "router_wrist_prompt_sigmoid", *table1.LABELING_STUDY} <= set(
+        table1.STUDY_PRESETS
+    )
+    assert set(TABLE1_POLICIES) <= set(table1.STUDY_PRESETS)

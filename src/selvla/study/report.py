@@ -33,6 +33,8 @@ HEADERS = {
     "router_wrist_prompt": "Router: Wrist + Prompt",
     "router_wrist_prompt_no_labels": "Wrist + Prompt, no labels",
     "router_wrist_prompt_noisy_labels": "Wrist + Prompt, noisy labels",
+    "router_wrist_prompt_sigmoid": "Wrist + Prompt, sigmoid",
+    "privileged": "Ceiling (RGB + hidden variable)",
 }
 
 
@@ -100,6 +102,7 @@ def to_markdown(payload: dict[str, Any]) -> str:
         lines += ["> Partial: the study is still running; presets missing below are pending.", ""]
     lines += success_markdown(payload["presets"], payload["protocol"])
     lines += paired_markdown(payload.get("paired_vs_static") or {}, list(payload["presets"]))
+    lines += ceiling_markdown(payload.get("ceiling") or {})
     lines += router_markdown(payload["presets"], payload.get("offline") or {})
     if payload.get("offline"):
         lines += offline_markdown(payload["offline"], payload["protocol"])
@@ -159,6 +162,26 @@ def paired_markdown(paired: dict[str, Any], names: list[str]) -> list[str]:
     ]
 
 
+def ceiling_markdown(ceiling: dict[str, Any]) -> list[str]:
+    """Whether the skill ceiling makes the study valid, task by task."""
+    if not ceiling:
+        return []
+    per_task = ", ".join(f"{t} {100 * a:.1f} %" for t, a in ceiling["tasks"].items())
+    verdict = (
+        "the study is valid: at this skill, perception can decide success"
+        if ceiling["valid"]
+        else "**the study is not yet valid**: on a task below it, manipulation, not "
+        "perception, limits success, and differences between presets there say little "
+        "about sensor selection"
+    )
+    return [
+        "",
+        f"Skill ceiling ({HEADERS[ceiling['preset']]}): {per_task}, "
+        f"{100 * ceiling['average']:.1f} % on average. Against the bar of "
+        f"{100 * ceiling['threshold']:.0f} % on every task, {verdict}.",
+    ]
+
+
 def _top1(router: dict[str, Any] | None) -> str:
     if not router or router["top1_in_oracle"] is None:  # no router, or no active oracle view
         return "—"
@@ -174,9 +197,9 @@ def router_markdown(presets: dict[str, Any], offline: dict[str, Any]) -> list[st
     lines = [
         "",
         "Router agreement with the oracle labels: share of steps whose top-weighted view is "
-        "one the oracle marks active. Closed loop, the oracle follows the env's phase "
-        "estimate (the expert's stage machine, which moves on by timeout when a policy "
-        "stalls); on the held-out demonstrations it follows the true phase.",
+        "one the oracle marks active. Closed loop, the oracle follows the phase read from the "
+        "world state (`selvla.sim.world_phase`: what the gripper holds, object and valve "
+        "poses); on the held-out demonstrations it follows the expert's own phase.",
         "",
         "| preset | " + " | ".join(f"{t} (closed loop / held-out)" for t in tasks) + " |",
         "|---|" + "---|" * len(tasks),

@@ -1,9 +1,10 @@
 """Running the paper's Table I study in simulation: the budgets, the presets, and the order of
 the stages.
 
-Collects demonstrations of every task, trains every Table I preset (and, with the labeling
-study, the paper's router without labels and on noisy labels), evaluates each on unseen seeds,
-probes it open-loop on held-out demonstrations, and rewrites the report after every preset
+Collects demonstrations of every task, trains every study preset (the five Table I columns, the
+`privileged` skill ceiling, the sigmoid router, and the paper's router without labels and on
+noisy labels) with the competence recipe, evaluates each on unseen seeds, probes it open-loop
+on held-out demonstrations, and rewrites the report after every preset
 (`selvla.study.report`). One resumable call: every stage leaves a marker under the root, so
 calling again continues where it stopped. Anything below the full protocol is a planning run,
 labelled REDUCED in every output.
@@ -29,14 +30,22 @@ FULL: dict[str, Any] = {
     "size": "cpu",
     "image_size": 64,
 }
-"""Budget (measured on this 2-core machine when idle): collection ~2.5 s per episode (6 min),
-a `cpu`-size training step at batch 32 ~0.1-0.15 s (10000 steps: 17-25 min per preset), a
-300-step evaluation trial ~3 s (750 trials: ~40 min): about 2.5 h in all, inside 4 h. The demo
-needed ~64k training samples on 24 demonstrations before sub-tasks succeeded; 10000 x 32 is
-~320k samples on 150."""
+"""Budget (measured on this 2-core machine, one thread per process): collection ~4 s per
+episode (10 min), a `cpu`-size training step at batch 32 ~0.2-0.3 s (10000 steps: 35-55 min
+per preset), an evaluation trial with a policy query every step 6-14 s (150 trials: 15-35 min
+per preset): about 8 h of one core for the nine presets, ~4 h on two invocations side by
+side."""
 REDUCED = {"episodes": 8, "trials": 5, "steps": 300}
 LABELING_STUDY = ("router_wrist_prompt_no_labels", "router_wrist_prompt_noisy_labels")
 """The paper's router without routing labels and on noisy labels."""
+CEILING = "privileged"
+"""The skill ceiling (`rgb_only`'s views plus the task's hidden variable): what perfect
+perception would give at this skill."""
+STUDY_PRESETS = (*TABLE1_POLICIES, CEILING, "router_wrist_prompt_sigmoid", *LABELING_STUDY)
+"""Every preset of the study, in the order they are trained."""
+VALID_CEILING = 0.8
+"""The study answers the paper's question only where the ceiling reaches this average
+sub-task success on every task: below it, manipulation, not perception, limits success."""
 
 
 def is_planning_run(
@@ -67,9 +76,8 @@ def run_table1(
     batch_size: int = FULL["batch_size"],
     size: str = FULL["size"],
     image_size: int = FULL["image_size"],
-    presets: Sequence[str] = TABLE1_POLICIES,
+    presets: Sequence[str] = STUDY_PRESETS,
     tasks: Sequence[str] | None = None,
-    labeling_study: bool = False,
     num_envs: int = 1,
     progress: bool = True,
 ) -> dict[str, Any]:
@@ -79,7 +87,6 @@ def run_table1(
     episodes = episodes or scale["episodes"]
     trials = trials or scale["trials"]
     steps = steps or scale["steps"]
-    all_presets = tuple(presets) + (LABELING_STUDY if labeling_study else ())
     all_tasks = tuple(tasks or TASK_NAMES)
     model = {"size": size, "batch_size": batch_size, "image_size": image_size}
     planning = is_planning_run(episodes, trials, steps, all_tasks, model)
@@ -88,20 +95,43 @@ def run_table1(
         tasks=all_tasks,
         episodes_per_task=episodes,
         image_size=image_size,
-        presets=all_presets,
-        train_overrides={
-            "size": size,
-            "steps": steps,
-            "batch_size": batch_size,
-            "warmup_steps": min(200, steps // 10),
-            "checkpoint_every": max(1, min(500, steps // 4)),
-        },
+        presets=tuple(presets),
+        train_overrides=train_overrides(steps, batch_size, size),
         trials=trials,
         num_envs=num_envs,
         record_trials=1,
         progress=progress,
     )
     return run_stages(Pipeline(config), planning)
+
+
+def train_overrides(steps: int, batch_size: int, size: str) -> dict[str, Any]:
+    """What every preset trains with: at the full protocol the competence recipe's schedule
+    (`selvla.study.competence.Recipe.train`, so the recipe's runs resume here as finished),
+    scaled to a shorter run otherwise. Policies are exported at each quarter of the run."""
+    return {
+        "size": size,
+        "steps": steps,
+        "batch_size": batch_size,
+        "warmup_steps": min(200, steps // 10),
+        "checkpoint_every": max(1, min(500, steps // 4)),
+        "export_every": max(1, steps // 4),
+    }
+
+
+def ceiling(presets: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The skill ceiling's average sub-task success per task and whether the study is valid
+    (`VALID_CEILING` on every task); {} until the ceiling is evaluated."""
+    if CEILING not in presets:
+        return {}
+    tasks = {t: s["average"] for t, s in presets[CEILING]["tasks"].items()}
+    return {
+        "preset": CEILING,
+        "tasks": tasks,
+        "average": presets[CEILING]["average"],
+        "threshold": VALID_CEILING,
+        "valid": all(a >= VALID_CEILING for a in tasks.values()),
+    }
 
 
 def run_stages(pipeline: Pipeline, planning: bool) -> dict[str, Any]:
@@ -120,7 +150,7 @@ def run_stages(pipeline: Pipeline, planning: bool) -> dict[str, Any]:
         table[preset] = {t: pipeline.evaluate(preset, t)["result"] for t in tasks}
         offline[preset] = pipeline.offline(preset)["result"]
         write_outputs(study_payload(pipeline, table, offline, planning, complete=False))
-    complete = set(TABLE1_POLICIES) <= set(table)
+    complete = set(STUDY_PRESETS) <= set(table)
     payload = study_payload(pipeline, table, offline, planning, complete=complete)
     write_outputs(payload)
     return payload
@@ -136,6 +166,7 @@ def study_payload(
     """What `results/table1.json` holds: the protocol, every preset's summary, the open-loop
     probe, the paired differences and the stage times."""
     config = pipeline.config
+    presets = {p: preset_summary(t) for p, t in table.items()}
     return {
         "reduced": planning,
         "complete": complete,
@@ -150,6 +181,9 @@ def study_payload(
             "trials_per_task": config.trials,
             "train": config.train_overrides,
             "image_size": config.image_size,
+            "codec": config.codec,
+            "action_noise": config.action_noise,
+            "noise_tasks": None if config.noise_tasks is None else list(config.noise_tasks),
             "execute_steps": config.execute_steps,
             "temporal_ensemble": config.temporal_ensemble,
             "training_seeds": "0.. per task (collection, failed expert seeds skipped)",
@@ -161,7 +195,8 @@ def study_payload(
                 "rule": label_rule(config.tasks),
             },
         },
-        "presets": {p: preset_summary(t) for p, t in table.items()},
+        "presets": presets,
+        "ceiling": ceiling(presets),
         "offline": offline,
         "paired_vs_static": paired_vs_static(pipeline, list(table), config.tasks),
         "stage_seconds": pipeline.times(),
