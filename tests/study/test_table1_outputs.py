@@ -1,5 +1,5 @@
-"""The study's report (`selvla.study.report`) on a synthetic result: the table and the
-long-horizon figure, without running the study."""
+"""The study's report (`selvla.study.report`) on a synthetic result: the table, the ceiling and
+the long-horizon figure, without running the study."""
 
 import json
 
@@ -8,6 +8,7 @@ import pytest
 from selvla.eval.wilson import rate_with_interval
 from selvla.study import report, table1
 from selvla.study.competence import Recipe
+from selvla.study.pipeline import Pipeline, PipelineConfig
 from selvla.train.config import TABLE1_POLICIES
 
 
@@ -113,3 +114,19 @@ def test_the_full_protocol_trains_with_the_competence_recipe_and_every_study_pre
         table1.STUDY_PRESETS
     )
     assert set(TABLE1_POLICIES) <= set(table1.STUDY_PRESETS)
+
+
+def test_invocations_sharing_a_root_each_report_every_preset_finished_there(tmp_path):
+    common = dict(root=tmp_path, tasks=("battery_sorting",), episodes_per_task=1, image_size=32)
+    common |= dict(train_overrides={"size": "tiny"})
+    mine = Pipeline(PipelineConfig(presets=("rgb_only",), **common))
+    other = Pipeline(PipelineConfig(presets=("router_wrist_prompt", "privileged"), **common))
+    mine.stage("eval_rgb_only_battery_sorting", lambda: _task(9, 8))
+    mine.stage("offline_rgb_only", lambda: _offline(0.9))
+    other.stage("eval_router_wrist_prompt_battery_sorting", lambda: _task(20, 10))  # no probe yet
+    other.stage("eval_privileged_battery_sorting", lambda: _task(45, 40))
+    other.stage("offline_privileged", lambda: _offline(0.5))
+    payload = table1.root_payload(mine, planning=True)
+    assert list(payload["presets"]) == ["rgb_only", "privileged"]  # in the study's order
+    assert payload["ceiling"]["tasks"] == {"battery_sorting": 0.85} and payload["ceiling"]["valid"]
+    assert not payload["complete"]

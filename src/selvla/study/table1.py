@@ -143,17 +143,32 @@ def run_stages(pipeline: Pipeline, planning: bool) -> dict[str, Any]:
     pipeline.collect_heldout()
     if any(train_config(p).label_source == "noisy" for p in presets):
         pipeline.perturb_labels()
-    table: dict[str, dict[str, Any]] = {}
-    offline: dict[str, dict[str, Any]] = {}
     for preset in presets:
         pipeline.train(preset)
-        table[preset] = {t: pipeline.evaluate(preset, t)["result"] for t in tasks}
-        offline[preset] = pipeline.offline(preset)["result"]
-        write_outputs(study_payload(pipeline, table, offline, planning, complete=False))
-    complete = set(STUDY_PRESETS) <= set(table)
-    payload = study_payload(pipeline, table, offline, planning, complete=complete)
+        for task in tasks:
+            pipeline.evaluate(preset, task)
+        pipeline.offline(preset)
+        write_outputs(root_payload(pipeline, planning))
+    payload = root_payload(pipeline, planning)
     write_outputs(payload)
     return payload
+
+
+def root_payload(pipeline: Pipeline, planning: bool) -> dict[str, Any]:
+    """The report of every preset the root has finished (evaluated on every task and probed),
+    whichever invocation ran it: invocations sharing a root each write the whole table so far.
+    Study presets come first, in `STUDY_PRESETS` order."""
+    tasks = pipeline.config.tasks
+    names = dict.fromkeys((*STUDY_PRESETS, *pipeline.config.presets))
+    table: dict[str, dict[str, Any]] = {}
+    offline: dict[str, dict[str, Any]] = {}
+    for preset in names:
+        evaluated = {t: pipeline.stage_result(f"eval_{preset}_{t}") for t in tasks}
+        probed = pipeline.stage_result(f"offline_{preset}")
+        if probed and all(evaluated.values()):
+            table[preset], offline[preset] = evaluated, probed
+    complete = set(STUDY_PRESETS) <= set(table)
+    return study_payload(pipeline, table, offline, planning, complete=complete)
 
 
 def study_payload(
