@@ -34,7 +34,7 @@ HEADERS = {
     "router_wrist_prompt_no_labels": "Wrist + Prompt, no labels",
     "router_wrist_prompt_noisy_labels": "Wrist + Prompt, noisy labels",
     "router_wrist_prompt_sigmoid": "Wrist + Prompt, sigmoid",
-    "privileged": "Ceiling (RGB + hidden variable)",
+    "privileged": "Ceiling: RGB + hidden variable",
 }
 
 
@@ -176,7 +176,7 @@ def ceiling_markdown(ceiling: dict[str, Any]) -> list[str]:
     )
     return [
         "",
-        f"Skill ceiling ({HEADERS[ceiling['preset']]}): {per_task}, "
+        f"Skill ceiling (`{ceiling['preset']}`, RGB plus the task's hidden variable): {per_task}, "
         f"{100 * ceiling['average']:.1f} % on average. Against the bar of "
         f"{100 * ceiling['threshold']:.0f} % on every task, {verdict}.",
     ]
