@@ -24,6 +24,13 @@ Writes
   "median_steps", "closes" (closes of a grasping stage counted), "height_mm_before_close": [the
   tool's median height above the grasp point DESCENT_STEPS, ..., 1, 0 control steps before
   each of them]}}}.
+- `results/sim_imprint.json` (`--parts imprint`, not in the default parts): what the tactile view
+  can show of a wire's thickness. The expert carries both wires of `--imprint-seeds` layouts from
+  seed 50000 at `--probe-size` px; on every transporting step the gel's indentation
+  (`WorkCellEnv.tactile_indentation`) is measured, grouped by the carried wire (the step's
+  privileged signal): {"pixel_mm", "thin" / "thick": {"frames", "band_rows" (rows the wire
+  indents: median, mean, p10, p90), "band_mm" (mean), "peak_mm" (median deepest indentation)},
+  "band_rows_difference" (thick minus thin, means)}.
 """
 
 import argparse
@@ -44,13 +51,14 @@ from selvla.core.constants import (
     INFO_GRASP_OFFSET,
     INFO_GRIPPER_CLOSED,
     INFO_PHASE,
+    INFO_PRIVILEGED_SIGNAL,
     INFO_SUBTASK_SUCCESS,
     PHASES,
     VIEWS,
 )
 from selvla.data.normalizer import JOINT_FLOOR_RAD
 from selvla.eval.wilson import rate_with_interval
-from selvla.sim import TASK_NAMES, get_task_spec, run_expert
+from selvla.sim import TASK_NAMES, get_task_spec, robot, run_expert
 from selvla.sim.env import EXPERTS, RGB_VIEWS, WorkCellEnv
 from selvla.sim.tolerance import (
     PERTURBATIONS,
@@ -155,6 +163,52 @@ def descent_before_closes(task: str, seeds: int, settle: int) -> dict:
         "closes": len(heights),
         "height_mm_before_close": np.median(heights, axis=0).round(1).tolist() if heights else [],
     }
+
+
+def bench_imprint(seeds: int, size: int) -> dict:
+    """The wire's imprint on the tactile gel while the expert carries it, thin against thick."""
+    env = WorkCellEnv("wire_selection", image_size=size, views=())
+    bands: dict[int, list[int]] = {0: [], 1: []}
+    peaks: dict[int, list[float]] = {0: [], 1: []}
+    for seed in tqdm(range(50_000, 50_000 + seeds), desc="imprint", leave=False):
+        env.reset(seed=seed)
+        for _ in range(env.max_steps):
+            _, _, terminated, truncated, info = env.step(env.expert_action())
+            if info[INFO_PHASE] == "transporting":
+                press = env.tactile_indentation()
+                thick = int(info[INFO_PRIVILEGED_SIGNAL])
+                bands[thick].append(int((press.max(axis=1) > 0).sum()))
+                peaks[thick].append(float(press.max()) * robot.TACTILE_GEL * 1e3)
+            if terminated or truncated:
+                break
+    env.close()
+    pixel_mm = robot.TACTILE_FIELD * 1e3 / size
+    result: dict = {"pixel_mm": pixel_mm}
+    for thick, name in ((0, "thin"), (1, "thick")):
+        counts = np.array(bands[thick])
+        result[name] = {
+            "frames": len(counts),
+            "band_rows": {
+                "median": float(np.median(counts)),
+                "mean": float(counts.mean()),
+                "p10": float(np.percentile(counts, 10)),
+                "p90": float(np.percentile(counts, 90)),
+            },
+            "band_mm": float(counts.mean() * pixel_mm),
+            "peak_mm": float(np.median(peaks[thick])),
+        }
+    difference = result["thick"]["band_rows"]["mean"] - result["thin"]["band_rows"]["mean"]
+    result["band_rows_difference"] = difference
+    rows = []
+    for name in ("thin", "thick"):
+        entry = result[name]
+        band = entry["band_rows"]
+        spread = f"{band['median']:.0f} [{band['p10']:.0f}, {band['p90']:.0f}]"
+        rows.append([name, entry["frames"], spread, entry["band_mm"], entry["peak_mm"]])
+    headers = ["wire", "frames", "band rows (median [p10, p90])", "band mm", "peak mm"]
+    print(format_table(headers, rows))
+    print(f"thick minus thin: {difference:+.2f} rows at {pixel_mm:.3f} mm per pixel")
+    return result
 
 
 def bench_descent(seeds: int, settle: int) -> dict:
@@ -345,6 +399,7 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--expert-seeds", type=int, default=100)
     parser.add_argument("--tolerance-seeds", type=int, default=20, help="seeds per sweep cell")
     parser.add_argument("--descent-seeds", type=int, default=10, help="layouts per task")
+    parser.add_argument("--imprint-seeds", type=int, default=10, help="wire layouts")
     parser.add_argument(
         "--grasp-settle", type=int, default=5, help="the settled expert of --parts descent"
     )
@@ -373,6 +428,8 @@ def main(argv: list[str]) -> int:
         write(name, bench_tolerance(args.tolerance_seeds, args.tasks, args.expert))
     if "descent" in parts:
         write("sim_descent", bench_descent(args.descent_seeds, args.grasp_settle))
+    if "imprint" in parts:
+        write("sim_imprint", bench_imprint(args.imprint_seeds, args.probe_size))
     if "probe" in parts:
         write(
             "modality_probe",

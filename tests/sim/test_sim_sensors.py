@@ -53,10 +53,16 @@ def test_tactile_lights_up_only_when_grasping():
     env = make_env("wire_selection", image_size=32, views=("tactile",))
     observation, _ = env.reset(seed=0)
     resting = observation["pixels"]["tactile"].astype(int)
+    assert not env.unwrapped.tactile_indentation().any()
     while env.expert.phase != "lifting":
         observation, *_ = env.step(env.expert_action())
     held = observation["pixels"]["tactile"].astype(int)
     assert np.abs(held - resting).max() > 40
+    # The indentation is the field that image shades: the wire's band, across the whole gel.
+    pressed_rows = env.unwrapped.tactile_indentation().max(axis=1) > 0
+    assert 0 < pressed_rows.sum() < 32
+    changed_rows = np.abs(held - resting).max(axis=(1, 2)) > 40
+    assert changed_rows[pressed_rows].mean() > changed_rows[~pressed_rows].mean()
     env.close()
 
 

@@ -349,9 +349,15 @@ class WorkCellEnv(gym.Env):
         pad = self._pad_geom
         return bool(np.any((contact.geom1 == pad) | (contact.geom2 == pad)))
 
-    def _render_views(self, views: tuple[str, ...]) -> dict[str, np.ndarray]:
-        if not views:
-            return {}
+    def tactile_indentation(self) -> np.ndarray:
+        """float32[H, W] indentation of the tactile gel now, in [0, 1] of its thickness
+        (`TactileSensor.indentation`; zeros when nothing is within the gel): the field the
+        tactile image shades, for measuring what that view can show."""
+        if not self._gel_in_contact():
+            return np.zeros((self.image_size, self.image_size), dtype=np.float32)
+        return self.tactile.indentation(self._tactile_depth())
+
+    def _ensure_renderer(self) -> mujoco.Renderer:
         if self._renderer is None:
             # Created lazily, in the process that renders (AsyncVectorEnv workers fork first).
             self._renderer = mujoco.Renderer(self.model, self.image_size, self.image_size)
@@ -359,7 +365,21 @@ class WorkCellEnv(gym.Env):
             self._rgb_option.geomgroup[robot.TACTILE_PAD_GROUP] = 1
             self._pad_option = mujoco.MjvOption()
             self._pad_option.geomgroup[robot.TACTILE_PAD_GROUP] = 0
-        renderer, data = self._renderer, self.data
+        return self._renderer
+
+    def _tactile_depth(self) -> np.ndarray:
+        """float32[H, W] depth render (m) of the pad camera, the pad's own geoms hidden."""
+        renderer = self._ensure_renderer()
+        renderer.enable_depth_rendering()
+        renderer.update_scene(self.data, camera=robot.TACTILE_CAMERA, scene_option=self._pad_option)
+        depth = renderer.render()
+        renderer.disable_depth_rendering()
+        return depth
+
+    def _render_views(self, views: tuple[str, ...]) -> dict[str, np.ndarray]:
+        if not views:
+            return {}
+        renderer, data = self._ensure_renderer(), self.data
         out: dict[str, np.ndarray] = {}
         for view in views:
             if view in RGB_VIEWS:
@@ -382,13 +402,7 @@ class WorkCellEnv(gym.Env):
                     self.image_size, self.image_size, self._noise_rng
                 )
             else:
-                renderer.enable_depth_rendering()
-                renderer.update_scene(
-                    data, camera=robot.TACTILE_CAMERA, scene_option=self._pad_option
-                )
-                depth = renderer.render()
-                renderer.disable_depth_rendering()
-                out[view] = self.tactile.image(depth, self._noise_rng)
+                out[view] = self.tactile.image(self._tactile_depth(), self._noise_rng)
         return out
 
 

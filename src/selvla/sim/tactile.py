@@ -3,8 +3,10 @@
 An orthographic depth camera sits inside the left finger, behind its rigid pad (whose geoms the
 render hides), and looks across the jaw. Whatever lies within `gel_mm` of the pad surface presses
 into a virtual elastomer; the indentation field is shaded by three coloured lights over a static
-background, like a GelSight/DIGIT image. A grasped wire leaves a band as wide as its diameter,
-so 0.4 mm of diameter changes the imprint by several pixels at 64×64.
+background, like a GelSight/DIGIT image. A wire pressed through the whole gel would leave a band
+as wide as its diameter (the thick wire's 2 pixels wider at 64×64); a wire held in the grasp
+indents the gel only ~0.35 mm, so its band is a chord of it, ~1.5-1.7 mm wide: the thick wire's
+is under one pixel wider (`selvla bench sim --parts imprint`, `results/sim_imprint.json`).
 
 Knows nothing of tasks; it only needs the depth image and the camera geometry from `robot`.
 """
