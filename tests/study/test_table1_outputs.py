@@ -101,7 +101,12 @@ def test_the_ceiling_below_the_bar_on_one_task_marks_the_study_not_yet_valid():
     }
     found = table1.ceiling(presets)
     assert found["tasks"] == {"a": 0.95, "b": 0.79} and not found["valid"]
+    assert found["exceeded_by"] == {}
     assert "**the study is not yet valid**" in "\n".join(report.ceiling_markdown(found))
+    presets["router_wrist_prompt"] = report.preset_summary({"a": _task(9, 8), "b": _task(45, 40)})
+    found = table1.ceiling(presets)
+    assert found["exceeded_by"] == {"b": ["router_wrist_prompt"]}  # one policy bounds nothing
+    assert "exceeded on b by Router: Wrist + Prompt" in "\n".join(report.ceiling_markdown(found))
     presets["privileged"] = report.preset_summary({"a": _task(50, 45), "b": _task(40, 40)})
     assert table1.ceiling(presets)["valid"]  # 80 % on every task is enough
     assert table1.ceiling({"rgb_only": presets["rgb_only"]}) == {}  # not evaluated yet

@@ -174,11 +174,21 @@ def ceiling_markdown(ceiling: dict[str, Any]) -> list[str]:
         "perception, limits success, and differences between presets there say little "
         "about sensor selection"
     )
+    exceeded = "; ".join(
+        f"on {task} by {', '.join(HEADERS.get(n, n) for n in names)}"
+        for task, names in ceiling.get("exceeded_by", {}).items()
+    )
     return [
         "",
         f"Skill ceiling (`{ceiling['preset']}`, RGB plus the task's hidden variable): {per_task}, "
         f"{100 * ceiling['average']:.1f} % on average. Against the bar of "
-        f"{100 * ceiling['threshold']:.0f} % on every task, {verdict}.",
+        f"{100 * ceiling['threshold']:.0f} % on every task, {verdict}."
+        + (
+            f" The ceiling is one trained policy, and it was exceeded {exceeded}: there it "
+            "bounds nothing."
+            if exceeded
+            else ""
+        ),
     ]
 
 

@@ -120,17 +120,24 @@ def train_overrides(steps: int, batch_size: int, size: str) -> dict[str, Any]:
 
 
 def ceiling(presets: dict[str, dict[str, Any]]) -> dict[str, Any]:
-    """The skill ceiling's average sub-task success per task and whether the study is valid
-    (`VALID_CEILING` on every task); {} until the ceiling is evaluated."""
+    """The skill ceiling's average sub-task success per task, whether the study is valid
+    (`VALID_CEILING` on every task), and per task the presets that did better than it (the
+    ceiling is one trained policy: where another beats it, it bounds nothing); {} until the
+    ceiling is evaluated."""
     if CEILING not in presets:
         return {}
     tasks = {t: s["average"] for t, s in presets[CEILING]["tasks"].items()}
+    above = {
+        task: [p for p, s in presets.items() if s["tasks"][task]["average"] > bar]
+        for task, bar in tasks.items()
+    }
     return {
         "preset": CEILING,
         "tasks": tasks,
         "average": presets[CEILING]["average"],
         "threshold": VALID_CEILING,
         "valid": all(a >= VALID_CEILING for a in tasks.values()),
+        "exceeded_by": {task: names for task, names in above.items() if names},
     }
 
 
