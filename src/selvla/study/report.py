@@ -184,8 +184,8 @@ def ceiling_markdown(ceiling: dict[str, Any]) -> list[str]:
         f"{100 * ceiling['average']:.1f} % on average. Against the bar of "
         f"{100 * ceiling['threshold']:.0f} % on every task, {verdict}."
         + (
-            f" The ceiling is one trained policy, and it was exceeded {exceeded}: there it "
-            "bounds nothing."
+            f" The ceiling is one trained policy, and it was exceeded {exceeded}: it is no "
+            "upper bound there."
             if exceeded
             else ""
         ),
