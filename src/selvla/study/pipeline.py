@@ -312,7 +312,11 @@ class Pipeline:
 
     def stage_result(self, name: str) -> dict[str, Any]:
         """The result recorded by stage `name`, {} if it has not finished."""
-        return self._markers().get(name, {}).get("result", {})
+        return self.stage_results().get(name, {})
+
+    def stage_results(self) -> dict[str, dict[str, Any]]:
+        """The result of every finished stage, by name (one read of the markers)."""
+        return {name: record["result"] for name, record in self._markers().items()}
 
     def _markers(self) -> dict[str, dict[str, Any]]:
         records = {}

@@ -142,21 +142,21 @@ def ceiling(presets: dict[str, dict[str, Any]]) -> dict[str, Any]:
 
 def run_stages(pipeline: Pipeline, planning: bool) -> dict[str, Any]:
     """Collect, label if a preset trains on noisy labels, then train, evaluate and probe each
-    preset, rewriting the (partial) report after each one."""
+    preset, rewriting the (partial) report after each one; returns the last report."""
     presets, tasks = pipeline.config.presets, pipeline.config.tasks
     pipeline.claim()
     pipeline.collect()
     pipeline.collect_heldout()
     if any(train_config(p).label_source == "noisy" for p in presets):
         pipeline.perturb_labels()
+    payload: dict[str, Any] = {}
     for preset in presets:
         pipeline.train(preset)
         for task in tasks:
             pipeline.evaluate(preset, task)
         pipeline.offline(preset)
-        write_outputs(root_payload(pipeline, planning))
-    payload = root_payload(pipeline, planning)
-    write_outputs(payload)
+        payload = root_payload(pipeline, planning)
+        write_outputs(payload)
     return payload
 
 
@@ -166,11 +166,12 @@ def root_payload(pipeline: Pipeline, planning: bool) -> dict[str, Any]:
     Study presets come first, in `STUDY_PRESETS` order."""
     tasks = pipeline.config.tasks
     names = dict.fromkeys((*STUDY_PRESETS, *pipeline.config.presets))
+    finished = pipeline.stage_results()
     table: dict[str, dict[str, Any]] = {}
     offline: dict[str, dict[str, Any]] = {}
     for preset in names:
-        evaluated = {t: pipeline.stage_result(f"eval_{preset}_{t}") for t in tasks}
-        probed = pipeline.stage_result(f"offline_{preset}")
+        evaluated = {t: finished.get(f"eval_{preset}_{t}", {}) for t in tasks}
+        probed = finished.get(f"offline_{preset}", {})
         if probed and all(evaluated.values()):
             table[preset], offline[preset] = evaluated, probed
     complete = set(STUDY_PRESETS) <= set(table)
