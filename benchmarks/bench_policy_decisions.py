@@ -5,7 +5,8 @@ Open loop on paired expert episodes (`selvla.eval.decision_probe`): the same val
 a sensor can tell the two apart, the policy's chunk is scored correct when it follows its own
 expert rather than the twin's. 50 % is a policy that ignores the deciding sensor. This is the
 perception half of closed-loop success, measured without the manipulation half. Writes
-results/policy_decisions.{json,md}; runs that do not exist are listed as missing.
+results/NAME.{json,md} (`--results`, default policy_decisions); runs that do not exist are listed
+as missing.
 """
 
 import argparse
@@ -13,7 +14,13 @@ from pathlib import Path
 from typing import Any
 
 from selvla.core import atomic
-from selvla.core.bench import format_table, markdown_table, project_root, write_results
+from selvla.core.bench import (
+    format_table,
+    markdown_table,
+    project_root,
+    results_stem_error,
+    write_results,
+)
 from selvla.core.errors import CheckpointError, InvalidValueError
 from selvla.eval.decision_probe import decision_queries, paired_rollouts, probe_policy
 from selvla.eval.report import format_rate
@@ -46,6 +53,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=int, default=10, help="paired layouts per task")
     p.add_argument("--seed-start", type=int, default=VALIDATION_SEED_START)
     p.add_argument("--image-size", type=int, default=64)
+    p.add_argument("--results", default="policy_decisions", help="results/NAME.{json,md}")
     return p
 
 
@@ -60,7 +68,10 @@ def run_table(runs: list[str] | None) -> dict[str, tuple[Path, int | None]]:
 
 
 def main(argv: list[str]) -> int:
-    args = parser().parse_args(argv)
+    p = parser()
+    args = p.parse_args(argv)
+    if error := results_stem_error(args.results):
+        p.error(error)
     policies, missing = {}, {}
     for label, (run, step) in run_table(args.runs).items():
         try:
@@ -84,7 +95,7 @@ def main(argv: list[str]) -> int:
         "missing": missing,
         "results": results,
     }
-    write_results("policy_decisions", payload)
+    write_results(args.results, payload)
     header = ["run", *args.tasks]
     rows = [
         [label, *(format_rate(r[t]["decisions"]) for t in args.tasks)]
@@ -98,7 +109,7 @@ def main(argv: list[str]) -> int:
         "that decides; correct: the chunk follows its own expert, not the twin's. 50 % = the "
         "deciding sensor ignored.\n\n" + table + "\n" + _missing(missing)
     )
-    atomic.write_text(project_root() / "results" / "policy_decisions.md", text)
+    atomic.write_text(project_root() / "results" / f"{args.results}.md", text)
     return 0
 
 

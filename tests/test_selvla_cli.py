@@ -29,6 +29,12 @@ def test_bench_competence_refuses_a_results_name_that_is_not_a_file_stem(capsys)
     assert "--results '../table1': expected a file stem" in capsys.readouterr().err
 
 
+def test_bench_policy_decisions_refuses_a_results_name_that_is_not_a_file_stem(capsys):
+    with pytest.raises(SystemExit):
+        main(["bench", "policy_decisions", "--results", "a/b"])
+    assert "--results 'a/b': expected a file stem" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize(
     ("item", "message"),
     [

@@ -57,6 +57,19 @@ def test_a_non_constant_image_moves_and_samples_move_differently(generator):
     assert len({tuple(o.flatten().tolist()) for o in out}) > 1
 
 
+def test_a_row_shift_moves_rows_only(generator):
+    x = images(generator, batch=16)
+    out = RandomShift(3, col_pad=0)(x, generator=generator)
+    index = torch.arange(x.shape[1])
+    moved = 0
+    for original, shifted in zip(x, out, strict=True):
+        rows = [original[(index + dy).clamp(0, len(index) - 1)] for dy in range(-3, 4)]
+        match = [dy for dy, r in zip(range(-3, 4), rows, strict=True) if torch.equal(r, shifted)]
+        assert match, "not a crop of the image padded above and below"
+        moved += match != [0]
+    assert moved >= 10  # 1/7 of shifts are 0
+
+
 def test_a_constant_image_and_pad_zero_are_left_as_they_are(generator):
     flat = torch.full((4, 16, 16, 3), 77, dtype=torch.uint8)
     assert torch.equal(RandomShift(4)(flat, generator=generator), flat)
@@ -98,6 +111,26 @@ def test_training_shifts_every_view_independently(name, normalizer, generator):
     assert not torch.equal(seen["wrist"], seen["external"])
 
 
+def test_the_tactile_shift_moves_the_tactile_view_alone_along_its_rows(normalizer, generator):
+    torch.manual_seed(0)
+    config = policy_config("static_multimodal", size="tiny", horizon=4, tactile_shift=8)
+    policy = Policy(config, normalizer)
+    batch = synthetic_batch(policy.config, 8, generator=generator)
+    seen, handle = encoder_inputs(policy)
+    policy.train().compute_loss(batch)
+    handle.remove()
+    for view in policy.config.views:
+        if view != "tactile":
+            assert torch.equal(seen[view], batch[image_key(view)]), view
+    tactile, shifted = batch[image_key("tactile")], seen["tactile"]
+    assert not torch.equal(shifted, tactile)
+    index = torch.arange(tactile.shape[1])
+    for original, out in zip(tactile, shifted, strict=True):  # rows move, columns stay
+        assert any(
+            torch.equal(original[(index + dy).clamp(0, len(index) - 1)], out) for dy in range(-8, 9)
+        )
+
+
 def test_eval_mode_and_prediction_see_the_images_as_they_are(normalizer, generator):
     torch.manual_seed(0)
     config = policy_config("router_wrist_prompt", size="tiny", horizon=4, random_shift=4)
@@ -135,6 +168,12 @@ def test_a_bad_shift_is_rejected(value):
         policy_config("rgb_only", size="tiny", random_shift=value)  # tiny: 32 px, at most 8
 
 
+@pytest.mark.parametrize("value", [-1, 17, 2.0])
+def test_a_bad_tactile_shift_is_rejected(value):
+    with pytest.raises(InvalidValueError, match=r"tactile_shift=.* must be an int in \[0, 16\]"):
+        policy_config("static_multimodal", size="tiny", tactile_shift=value)  # 32 px: at most 16
+
+
 def test_the_option_survives_the_dict_and_a_checkpoint(normalizer, tmp_path):
     config = policy_config("router_wrist_prompt", size="tiny", random_shift=4, token_grid=4)
     assert PolicyConfig.from_dict(config.to_dict()) == config
@@ -142,3 +181,4 @@ def test_the_option_survives_the_dict_and_a_checkpoint(normalizer, tmp_path):
     loaded = Policy.from_pretrained(tmp_path)
     assert loaded.config == config and loaded.augmentation.pad == 4
     assert PolicyConfig().random_shift == 0 and PolicyConfig().token_grid == 0  # off by default
+    assert PolicyConfig().tactile_shift == 0

@@ -26,6 +26,9 @@ ANCHOR_VIEW = "wrist"
 ROUTED_VIEWS = ("external", "thermal", "tactile")
 """The K-1 views the router weights, in the order of `annotation.cameras.<source>`."""
 
+TACTILE_VIEW = "tactile"
+"""The fingertip sensor's view: its image rows run along the finger (`selvla.sim.tactile`)."""
+
 PHASES = (
     "approaching",
     "adjusting",

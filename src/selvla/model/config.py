@@ -191,6 +191,13 @@ class PolicyConfig:
             applied to every view in `compute_loss` while the module is in training mode, never
             at inference; 0 disables it. At most image_size / 4. About image_size / 16 (4 at
             64 px, ±6 % of the frame, DrQ's ±4 px at 84 px) is the usual strength.
+        tactile_shift: rows of a further random shift of the tactile view along the finger
+            (its image rows; columns stay), training only, after `random_shift`. Where a held
+            object presses the gel depends on how high it was grasped: scripted demonstrations
+            grasp at one height, so a wire's imprint lies on the same rows in all of them, and
+            anywhere within about ±28 rows under a policy's own grasps (README, "the tactile
+            imprint under a policy"). 0 disables it; at most image_size / 2; a policy without a
+            tactile view ignores it.
         privileged: also read `observation.privileged` (float32[B, 1], the task's hidden
             variable, 0 or 1), mapped to ±1 and embedded into the state token. The skill
             ceiling only: a simulator's ground truth, never a real sensor.
@@ -225,6 +232,7 @@ class PolicyConfig:
     token_grid: int = 0
     keypoints: int = 0
     random_shift: int = 0
+    tactile_shift: int = 0
     privileged: bool = False
     previous_action: bool = False
     delta_actions: bool = False
@@ -273,6 +281,12 @@ class PolicyConfig:
             raise InvalidValueError(
                 f"random_shift={self.random_shift!r} must be an int in [0, {image_size // 4}] "
                 f"(pixels of padding at {image_size} px; 0 disables it)"
+            )
+        shift = self.tactile_shift
+        if not isinstance(shift, int) or not 0 <= shift <= image_size // 2:
+            raise InvalidValueError(
+                f"tactile_shift={self.tactile_shift!r} must be an int in [0, {image_size // 2}] "
+                f"(rows at {image_size} px; 0 disables it)"
             )
 
     def _check_token_grid(self) -> None:

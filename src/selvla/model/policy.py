@@ -17,7 +17,7 @@ from safetensors.torch import load_file, save_file
 from torch import nn
 
 from selvla.core import atomic
-from selvla.core.constants import ACTION, OBS_STATE
+from selvla.core.constants import ACTION, OBS_STATE, TACTILE_VIEW
 from selvla.core.delta_actions import DELTA_ACTION, from_delta, to_delta
 from selvla.core.errors import CheckpointError, InvalidValueError
 from selvla.core.versioned import VERSION_KEY, read_json, read_versioned_json
@@ -87,6 +87,8 @@ class Policy(nn.Module):
         self.tokenizer = HashedWordTokenizer(dims.vocab_size, dims.prompt_tokens)
         self.augmentation = RandomShift(config.random_shift)
         """Training-mode only; no parameters, so checkpoints do not depend on it."""
+        self.tactile_augmentation = RandomShift(config.tactile_shift, col_pad=0)
+        """The tactile view's further shift along the finger; training-mode only too."""
         self.image_encoder = ImageEncoder(dims, config.views)
         self.prompt_embedding = PromptEmbedding(dims.vocab_size, dims.prompt_tokens, dims.width)
         self.state_proj = nn.Linear(config.state_dim, dims.width)
@@ -245,13 +247,14 @@ class Policy(nn.Module):
         action_is_pad [B, H], task list[str], camera labels [B, K-1] when the router is
         supervised (routing_loss_weight > 0), and observation.privileged [B, 1] for a
         privileged policy. Returns (L_action + λ·L_routing, float metrics).
-        In training mode every view is randomly shifted first when `random_shift` > 0; in eval
-        mode (a validation loss) the images are used as they are.
+        In training mode every view is randomly shifted first when `random_shift` > 0, and the
+        tactile view along its rows when `tactile_shift` > 0; in eval mode (a validation loss)
+        the images are used as they are.
         """
         cfg = self.config
         obs = parse_observation(batch, cfg, self.device, training=True)
-        if self.training and cfg.random_shift > 0:
-            obs.images = {view: self.augmentation(x) for view, x in obs.images.items()}
+        if self.training:
+            obs.images = {view: self._augmented(view, x) for view, x in obs.images.items()}
         if cfg.has_router and cfg.routing_loss_weight > 0 and obs.camera_labels is None:
             raise InvalidValueError(
                 f"routing_loss_weight={cfg.routing_loss_weight} needs camera labels in the batch "
@@ -291,6 +294,12 @@ class Policy(nn.Module):
             )
         metrics["loss"] = float(loss.detach())
         return loss, metrics
+
+    def _augmented(self, view: str, images: torch.Tensor) -> torch.Tensor:
+        """One view's training images [B, S, S, 3], randomly shifted (each RandomShift leaves
+        them as they are at 0 pixels)."""
+        images = self.augmentation(images)
+        return self.tactile_augmentation(images) if view == TACTILE_VIEW else images
 
     @torch.no_grad()
     def predict_action_chunk(

@@ -235,6 +235,12 @@ ARMS = {
         "random-shift augmentation on every view (pad 4 px, random 64 px crop), training only",
         train={"policy_overrides": {"random_shift": 4}},
     ),
+    "tactile_shift_24": Arm(
+        "the tactile view shifted at random by up to 24 rows along the finger in training: the "
+        "demonstrations grasp every wire at one height, so its imprint sits on the same rows, "
+        "which a policy's own grasps move by up to ±28",
+        train={"policy_overrides": {"tactile_shift": 24}},
+    ),
     "receding_8": Arm(
         "receding-horizon execution, 8 of each 16-step chunk, instead of temporal ensembling",
         rollout=RECEDING_8,
