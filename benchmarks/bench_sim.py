@@ -25,18 +25,22 @@ Writes
   tool's median height above the grasp point DESCENT_STEPS, ..., 1, 0 control steps before
   each of them]}}}.
 - `results/sim_imprint.json` (`--parts imprint`, not in the default parts): what the tactile view
-  can show of a wire's thickness. The expert carries both wires of `--imprint-seeds` layouts from
-  seed 50000 at `--probe-size` px; on every transporting step the gel's indentation
-  (`WorkCellEnv.tactile_indentation`) is measured, grouped by the carried wire (the step's
-  privileged signal): {"pixel_mm", "thin" / "thick": {"frames", "band_rows" (rows the wire
-  indents: median, mean, p10, p90), "band_mm" (mean), "peak_mm" (median deepest indentation)},
-  "band_rows_difference" (thick minus thin, means)}.
+  shows of a wire's thickness, and where. The expert carries both wires of `--imprint-seeds`
+  layouts from `--imprint-seed-start` at `--probe-size` px; on every transporting step the band
+  the carried wire presses into the gel (`selvla.eval.imprint`) is measured by that wire's
+  thickness. With `--imprint-policy RUN`, the run's final policy carries them too (closed loop,
+  as `selvla eval` runs it), once as it sees the gel and once with the band moved to the rows
+  the expert shows it on: {"pixel_mm", "seeds", "expert": summary, "policy": {"run", "as_seen":
+  summary, "moved": {"to_row", **summary}}}, each summary {"thin" / "thick": {"frames", "rows"
+  (mean, median), "centre" (median, p5, p95 row)}, "rows_difference", "places", "wrong_bin"}.
+  Choose the seeds of a policy's measurement among validation layouts (300000..).
 """
 
 import argparse
 import os
 import statistics
 import time
+from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -51,14 +55,16 @@ from selvla.core.constants import (
     INFO_GRASP_OFFSET,
     INFO_GRIPPER_CLOSED,
     INFO_PHASE,
-    INFO_PRIVILEGED_SIGNAL,
     INFO_SUBTASK_SUCCESS,
     PHASES,
     VIEWS,
 )
 from selvla.data.normalizer import JOINT_FLOOR_RAD
+from selvla.eval import imprint
+from selvla.eval.report import format_rate
 from selvla.eval.wilson import rate_with_interval
-from selvla.sim import TASK_NAMES, get_task_spec, robot, run_expert
+from selvla.model import Policy
+from selvla.sim import TASK_NAMES, get_task_spec, run_expert
 from selvla.sim.env import EXPERTS, RGB_VIEWS, WorkCellEnv
 from selvla.sim.tolerance import (
     PERTURBATIONS,
@@ -67,6 +73,7 @@ from selvla.sim.tolerance import (
     run_cell,
     sweep_seeds,
 )
+from selvla.train.run_folder import policy_dir
 
 DESCENT_STEPS = 6
 """`--parts descent` reports the tool's height at each of this many control steps before a close."""
@@ -165,49 +172,55 @@ def descent_before_closes(task: str, seeds: int, settle: int) -> dict:
     }
 
 
-def bench_imprint(seeds: int, size: int) -> dict:
-    """The wire's imprint on the tactile gel while the expert carries it, thin against thick."""
-    env = WorkCellEnv("wire_selection", image_size=size, views=())
-    bands: dict[int, list[int]] = {0: [], 1: []}
-    peaks: dict[int, list[float]] = {0: [], 1: []}
-    for seed in tqdm(range(50_000, 50_000 + seeds), desc="imprint", leave=False):
-        env.reset(seed=seed)
-        for _ in range(env.max_steps):
-            _, _, terminated, truncated, info = env.step(env.expert_action())
-            if info[INFO_PHASE] == "transporting":
-                press = env.tactile_indentation()
-                thick = int(info[INFO_PRIVILEGED_SIGNAL])
-                bands[thick].append(int((press.max(axis=1) > 0).sum()))
-                peaks[thick].append(float(press.max()) * robot.TACTILE_GEL * 1e3)
-            if terminated or truncated:
-                break
-    env.close()
-    pixel_mm = robot.TACTILE_FIELD * 1e3 / size
-    result: dict = {"pixel_mm": pixel_mm}
-    for thick, name in ((0, "thin"), (1, "thick")):
-        counts = np.array(bands[thick])
-        result[name] = {
-            "frames": len(counts),
-            "band_rows": {
-                "median": float(np.median(counts)),
-                "mean": float(counts.mean()),
-                "p10": float(np.percentile(counts, 10)),
-                "p90": float(np.percentile(counts, 90)),
-            },
-            "band_mm": float(counts.mean() * pixel_mm),
-            "peak_mm": float(np.median(peaks[thick])),
+def bench_imprint(seeds: range, size: int, run: Path | None) -> dict:
+    """The wire's imprint on the tactile gel while it is carried, thin against thick: by the
+    expert, and by the policy of `run` (if any) as it sees the gel and with the band moved to
+    the expert's rows (`selvla.eval.imprint`)."""
+    result: dict = {"pixel_mm": imprint.pixel_mm(size), "seeds": f"{seeds[0]}..{seeds[-1]}"}
+    expert = imprint.expert_imprints(seeds, size)
+    result["expert"] = expert.summary()
+    sections = {"expert": result["expert"]}
+    if run is not None:
+        policy = Policy.from_pretrained(policy_dir(run)).eval()
+        to_row = expert.centre_row()
+        result["policy"] = {
+            "run": str(run),
+            "as_seen": imprint.policy_imprints(policy, seeds).summary(),
+            "moved": {"to_row": to_row, **imprint.policy_imprints(policy, seeds, to_row).summary()},
         }
-    difference = result["thick"]["band_rows"]["mean"] - result["thin"]["band_rows"]["mean"]
-    result["band_rows_difference"] = difference
+        sections |= {
+            "policy": result["policy"]["as_seen"],
+            "policy, moved": result["policy"]["moved"],
+        }
     rows = []
-    for name in ("thin", "thick"):
-        entry = result[name]
-        band = entry["band_rows"]
-        spread = f"{band['median']:.0f} [{band['p10']:.0f}, {band['p90']:.0f}]"
-        rows.append([name, entry["frames"], spread, entry["band_mm"], entry["peak_mm"]])
-    headers = ["wire", "frames", "band rows (median [p10, p90])", "band mm", "peak mm"]
+    for name, entry in sections.items():
+        for kind in ("thin", "thick"):
+            band, centre = entry[kind]["rows"], entry[kind]["centre"]
+            rows.append(
+                [
+                    name,
+                    kind,
+                    entry[kind]["frames"],
+                    band["mean"],
+                    centre["median"],
+                    f"[{centre['p5']}, {centre['p95']}]",
+                    format_rate(entry["wrong_bin"]),
+                ]
+            )
+    headers = [
+        "carried by",
+        "wire",
+        "frames",
+        "band rows",
+        "centre row",
+        "centre p5-p95",
+        "wrong bin",
+    ]
     print(format_table(headers, rows))
-    print(f"thick minus thin: {difference:+.2f} rows at {pixel_mm:.3f} mm per pixel")
+    print(
+        f"expert, thick minus thin: {result['expert']['rows_difference']:+.2f} rows at "
+        f"{result['pixel_mm']:.3f} mm per pixel"
+    )
     return result
 
 
@@ -400,6 +413,10 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--tolerance-seeds", type=int, default=20, help="seeds per sweep cell")
     parser.add_argument("--descent-seeds", type=int, default=10, help="layouts per task")
     parser.add_argument("--imprint-seeds", type=int, default=10, help="wire layouts")
+    parser.add_argument("--imprint-seed-start", type=int, default=50_000)
+    parser.add_argument(
+        "--imprint-policy", type=Path, help="a run folder whose final policy also carries wires"
+    )
     parser.add_argument(
         "--grasp-settle", type=int, default=5, help="the settled expert of --parts descent"
     )
@@ -429,7 +446,8 @@ def main(argv: list[str]) -> int:
     if "descent" in parts:
         write("sim_descent", bench_descent(args.descent_seeds, args.grasp_settle))
     if "imprint" in parts:
-        write("sim_imprint", bench_imprint(args.imprint_seeds, args.probe_size))
+        seeds = range(args.imprint_seed_start, args.imprint_seed_start + args.imprint_seeds)
+        write("sim_imprint", bench_imprint(seeds, args.probe_size, args.imprint_policy))
     if "probe" in parts:
         write(
             "modality_probe",

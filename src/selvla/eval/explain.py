@@ -14,10 +14,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 import torch
-from tqdm.auto import tqdm
 
 from selvla.core import atomic
 from selvla.core.constants import (
@@ -32,14 +30,13 @@ from selvla.core.constants import (
 )
 from selvla.core.errors import InvalidValueError, check_name
 from selvla.eval.attention import PhaseOverlap, region_masks
+from selvla.eval.closed_loop import ClosedLoop
 from selvla.eval.explain_figure import pick_key_frames, plot_key_frames, write_overlay_video
 from selvla.eval.rollout import (
     EXECUTE_STEPS,
     TEMPORAL_ENSEMBLE,
     VALIDATION_SEED_START,
     check_coefficient,
-    chunk_executor,
-    obs_to_batch,
 )
 from selvla.model.policy import Policy, load_policy
 from selvla.model.saliency import METHODS, deletion_check, router_weight_fn, saliency
@@ -123,14 +120,6 @@ class ExplainedEpisode:
         return overlap
 
 
-def _single(obs: dict[str, Any]) -> dict[str, Any]:
-    """One env's observation as a vector env of one would stack it."""
-    return {
-        ENV_OBS_PIXELS: {v: image[None] for v, image in obs[ENV_OBS_PIXELS].items()},
-        ENV_OBS_AGENT_POS: np.asarray(obs[ENV_OBS_AGENT_POS])[None],
-    }
-
-
 class _Explainer:
     """Explains single observations of one policy (router function, map, check)."""
 
@@ -182,39 +171,29 @@ def explain_episode(
         raise InvalidValueError(
             f"preset {policy.config.name!r} has no router: there is nothing to explain"
         )
-    views = tuple(policy.config.views)
-    env = make_env(task, image_size=image_size or policy.config.dims.image_size, views=views)
+    env = make_env(
+        task, image_size=image_size or policy.config.dims.image_size, views=policy.config.views
+    )
     segmentation = WristSegmentation(env)
     explainer = _Explainer(policy, config, seed, control)
     episode = ExplainedEpisode(
         task, seed, tuple(policy.config.routed_views), explainer.read_view, config.method
     )
-    space = env.action_space
-    assert isinstance(space, gym.spaces.Box)
-    low, high = space.low, space.high
-    torch.manual_seed(seed)  # the flow-matching noise: a rerun repeats the episode
-    policy.reset()
+    loop = ClosedLoop(
+        policy,
+        env,
+        seed,
+        execute_steps=config.execute_steps,
+        temporal_ensemble=config.temporal_ensemble,
+        max_steps=config.max_steps,
+    )
     try:
-        obs, info = env.reset(seed=seed)
-        prompt = str(info[INFO_TASK])
-        executor = chunk_executor(config.execute_steps, config.temporal_ensemble)
-        limit = min(config.max_steps or env.max_steps, env.max_steps)
-        # The action executed last, as `selvla eval` hands it (the state after the reset).
-        previous = np.asarray(obs[ENV_OBS_AGENT_POS], dtype=np.float32)[None]
-        for step in tqdm(range(limit), desc=f"explain {task}", disable=not progress, leave=False):
-            if executor.due(step):
-                batch = obs_to_batch(_single(obs), [0], [prompt], views, previous=previous)
-                chunk, _ = policy.predict_action_chunk(batch)
-                executor.add(step, chunk[0].cpu().numpy())
+        for step in loop.steps(progress=f"explain {task}" if progress else None):
             if step % config.every == 0:
-                _record(episode, explainer, segmentation, obs, info, step, prompt)
-            action = np.clip(executor.action(step), low, high)
-            previous = action.astype(np.float32)[None]
-            obs, _, terminated, truncated, info = env.step(action)
-            episode.length = step + 1
-            if terminated or truncated:
-                break
-        episode.subtask_success = {k: bool(v) for k, v in info[INFO_SUBTASK_SUCCESS].items()}
+                _record(episode, explainer, segmentation, loop.obs, loop.info, step)
+        episode.length = loop.length
+        success = loop.info[INFO_SUBTASK_SUCCESS]
+        episode.subtask_success = {k: bool(v) for k, v in success.items()}
         return episode, region_geoms(env.model, task)
     finally:
         segmentation.close()
@@ -228,10 +207,9 @@ def _record(
     obs: dict[str, Any],
     info: dict[str, Any],
     step: int,
-    prompt: str,
 ) -> None:
     """Explain the observation the next action is chosen on, and log what the scene holds."""
-    explainer.frame(episode, obs, prompt)
+    explainer.frame(episode, obs, str(info[INFO_TASK]))
     episode.steps.append(step)
     # The phase read from the world: the expert's stage machine moves on by timeout under a policy.
     episode.phases.append(str(info[INFO_WORLD_PHASE]))

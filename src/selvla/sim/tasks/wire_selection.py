@@ -159,7 +159,12 @@ class WireSelection(Task):
 
     def gripping(self, model: mujoco.MjModel, data: mujoco.MjData) -> bool:
         """Whether both fingers touch a wire."""
-        return any(gripped(data, geoms, self._finger_pair) for geoms in self._wire_geoms.values())
+        return self.held_wire(data) is not None
+
+    def held_wire(self, data: mujoco.MjData) -> str | None:
+        """The wire both fingers touch (of `WIRES`), or None."""
+        pair = self._finger_pair
+        return next((n for n, g in self._wire_geoms.items() if gripped(data, g, pair)), None)
 
     def subtask_success(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, bool]:
         return placed(self.places(model, data))
