@@ -5,8 +5,8 @@ render hides), and looks across the jaw. Whatever lies within `gel_mm` of the pa
 into a virtual elastomer; the indentation field is shaded by three coloured lights over a static
 background, like a GelSight/DIGIT image. A wire pressed through the whole gel would leave a band
 as wide as its diameter (the thick wire's 2 pixels wider at 64×64); a wire held in the grasp
-indents the gel only 0.35 mm, so its band is a chord of it, 8-9 rows wide: the thick wire's is
-0.2 rows wider on average (`selvla bench sim --parts imprint`, `results/sim_imprint.json`).
+indents the gel only 0.35 mm, so its band is a chord of it: 8 rows for the thin wire, 9 for the
+thick one (`selvla bench sim --parts imprint`, `results/sim_imprint.json`).
 
 Knows nothing of tasks; it only needs the depth image and the camera geometry from `robot`.
 """

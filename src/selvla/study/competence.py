@@ -238,7 +238,7 @@ ARMS = {
     "tactile_shift_24": Arm(
         "the tactile view shifted at random by up to 24 rows along the finger in training: the "
         "demonstrations grasp every wire at one height, so its imprint sits on the same rows, "
-        "which a policy's own grasps move by up to ±28",
+        "which a policy's own grasps move by up to 28",
         train={"policy_overrides": {"tactile_shift": 24}},
     ),
     "receding_8": Arm(
