@@ -64,7 +64,7 @@ from selvla.eval import imprint
 from selvla.eval.report import format_rate
 from selvla.eval.wilson import rate_with_interval
 from selvla.model import Policy
-from selvla.sim import TASK_NAMES, get_task_spec, run_expert
+from selvla.sim import TASK_NAMES, get_task_spec, run_expert, tactile
 from selvla.sim.env import EXPERTS, RGB_VIEWS, WorkCellEnv
 from selvla.sim.tolerance import (
     PERTURBATIONS,
@@ -176,7 +176,7 @@ def bench_imprint(seeds: range, size: int, run: Path | None) -> dict:
     """The wire's imprint on the tactile gel while it is carried, thin against thick: by the
     expert, and by the policy of `run` (if any) as it sees the gel and with the band moved to
     the expert's rows (`selvla.eval.imprint`)."""
-    result: dict = {"pixel_mm": imprint.pixel_mm(size), "seeds": f"{seeds[0]}..{seeds[-1]}"}
+    result: dict = {"pixel_mm": tactile.pixel_mm(size), "seeds": f"{seeds[0]}..{seeds[-1]}"}
     expert = imprint.expert_imprints(seeds, size)
     result["expert"] = expert.summary()
     sections = {"expert": result["expert"]}

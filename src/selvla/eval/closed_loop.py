@@ -16,17 +16,20 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from selvla.core.constants import ENV_OBS_AGENT_POS, ENV_OBS_PIXELS, INFO_TASK
+from selvla.core.constants import ENV_OBS_AGENT_POS, INFO_TASK
 from selvla.eval.rollout import EXECUTE_STEPS, TEMPORAL_ENSEMBLE, chunk_executor, obs_to_batch
 from selvla.model.policy import Policy
 from selvla.sim import WorkCellEnv
 
 
 def single(obs: dict[str, Any]) -> dict[str, Any]:
-    """One env's observation as a vector env of one would stack it."""
+    """One env's observation as a vector env of one would stack it (every entry, and every
+    entry of a nested dict such as the pixels, gets a leading batch axis of 1)."""
     return {
-        ENV_OBS_PIXELS: {v: image[None] for v, image in obs[ENV_OBS_PIXELS].items()},
-        ENV_OBS_AGENT_POS: np.asarray(obs[ENV_OBS_AGENT_POS])[None],
+        key: {k: np.asarray(x)[None] for k, x in value.items()}
+        if isinstance(value, dict)
+        else np.asarray(value)[None]
+        for key, value in obs.items()
     }
 
 

@@ -26,6 +26,7 @@ from selvla.core.constants import ENV_OBS_AGENT_POS, GRIPPER, VIEWS
 from selvla.core.episode import Episode
 from selvla.core.errors import InvalidValueError, check_name
 from selvla.core.inference import InferencePolicy
+from selvla.eval.closed_loop import single
 from selvla.eval.rollout import (
     EXECUTE_STEPS,
     TEMPORAL_ENSEMBLE,
@@ -132,14 +133,8 @@ class DaggerExpert:
                 previous.append(np.asarray(observation[ENV_OBS_AGENT_POS], dtype=np.float32))
             step = len(executed)
             if executor.due(step):
-                batched = {
-                    key: {v: np.asarray(x)[None] for v, x in value.items()}
-                    if isinstance(value, dict)
-                    else np.asarray(value)[None]
-                    for key, value in observation.items()
-                }
                 batch = obs_to_batch(
-                    batched,
+                    single(observation),
                     [0],
                     [env.task_spec.prompt],
                     views,

@@ -20,10 +20,11 @@ from typing import Any
 import numpy as np
 
 from selvla.core.constants import ENV_OBS_PIXELS, INFO_WORLD_PHASE, PLACES, TACTILE_VIEW
+from selvla.core.errors import InvalidValueError
 from selvla.eval.closed_loop import ClosedLoop
 from selvla.eval.wilson import rate_with_interval
 from selvla.model.policy import Policy
-from selvla.sim import WorkCellEnv, make_env, robot
+from selvla.sim import WorkCellEnv, make_env
 from selvla.sim.tasks.wire_selection import WireSelection
 
 TASK = "wire_selection"
@@ -119,7 +120,8 @@ def policy_imprints(
     with `move_to`, every tactile image that shows a band is first rolled so that the band's
     centre lies on that row (`moved_rows`)."""
     if TACTILE_VIEW not in policy.config.views:
-        raise ValueError(f"preset {policy.config.name!r} has no {TACTILE_VIEW} view to measure")
+        name = policy.config.name
+        raise InvalidValueError(f"preset {name!r} has no {TACTILE_VIEW} view to measure")
     env = make_env(TASK, image_size=policy.config.dims.image_size, views=policy.config.views)
     found = Imprints()
     try:
@@ -134,11 +136,6 @@ def policy_imprints(
     finally:
         env.close()
     return found
-
-
-def pixel_mm(image_size: int) -> float:
-    """Millimetres of gel per tactile pixel at `image_size`."""
-    return robot.TACTILE_FIELD * 1e3 / image_size
 
 
 def _stats(values: np.ndarray, *names: str) -> dict[str, float | None]:

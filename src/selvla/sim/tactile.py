@@ -61,6 +61,11 @@ def background(height: int, width: int) -> np.ndarray:
     return image.astype(np.float32)
 
 
+def pixel_mm(size: int) -> float:
+    """Millimetres of pad per pixel of a `size`-pixel tactile image."""
+    return robot.TACTILE_FIELD * 1e3 / size
+
+
 class TactileSensor:
     """Turns a depth render of the pad camera into a shaded tactile image."""
 
@@ -89,9 +94,9 @@ class TactileSensor:
             self._background[height, width] = background(height, width)
         # Slopes in mm of indentation per mm of pad, so the shading does not depend on the
         # resolution.
-        pixel_mm = robot.TACTILE_FIELD * 1e3 / height
+        pixel = pixel_mm(height)
         height_mm = press * self.config.gel_mm
-        gy, gx = np.gradient(height_mm, pixel_mm)
+        gy, gx = np.gradient(height_mm, pixel)
         normal = np.stack([-gx, -gy, np.ones_like(gx)], axis=-1) * [
             self.config.relief,
             self.config.relief,
