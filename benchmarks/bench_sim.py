@@ -32,8 +32,12 @@ Writes
   as `selvla eval` runs it), once as it sees the gel and once with the band moved to the rows
   the expert shows it on: {"pixel_mm", "seeds", "expert": summary, "policy": {"run", "as_seen":
   summary, "moved": {"to_row", **summary}}}, each summary {"thin" / "thick": {"frames", "rows"
-  (mean, median), "centre" (median, p5, p95 row)}, "rows_difference", "places", "wrong_bin"}.
-  Choose the seeds of a policy's measurement among validation layouts (300000..).
+  (mean, median), "centre" (median, p5, p95 row)}, "rows_difference", "places", "wrong_bin",
+  "by_place"}: `by_place` splits the carried wires by the bin they ended in and says whether
+  their bands touched the gel's edge or were as wide as the other thickness's
+  (`Imprints.summary`). `--imprint-results NAME` writes `results/NAME.json` instead, e.g. one
+  file per policy. Choose the seeds of a policy's measurement among validation layouts
+  (300000..).
 """
 
 import argparse
@@ -221,7 +225,33 @@ def bench_imprint(seeds: range, size: int, run: Path | None) -> dict:
         f"expert, thick minus thin: {result['expert']['rows_difference']:+.2f} rows at "
         f"{result['pixel_mm']:.3f} mm per pixel"
     )
+    rows = [
+        [name, place, kind, *(_maybe(carries[k]) for k in CARRY_COLUMNS)]
+        for name, entry in sections.items()
+        for place, kinds in entry["by_place"].items()
+        for kind, carries in kinds.items()
+    ]
+    headers = [
+        "carried by",
+        "ended in",
+        "wire",
+        "carries",
+        "band rows",
+        "clipped",
+        "rows say other",
+    ]
+    print(format_table(headers, rows))
     return result
+
+
+CARRY_COLUMNS = ("carries", "rows", "clipped", "rows_say_other")
+
+
+def _maybe(value: float | None) -> str:
+    """A table cell: a count as is, a share or a mean to two decimals, '-' for none."""
+    if value is None:
+        return "-"
+    return str(value) if isinstance(value, int) else f"{value:.2f}"
 
 
 def bench_descent(seeds: int, settle: int) -> dict:
@@ -418,6 +448,11 @@ def main(argv: list[str]) -> int:
         "--imprint-policy", type=Path, help="a run folder whose final policy also carries wires"
     )
     parser.add_argument(
+        "--imprint-results",
+        default="sim_imprint",
+        help="results file name under results/ of --parts imprint (e.g. one per policy)",
+    )
+    parser.add_argument(
         "--grasp-settle", type=int, default=5, help="the settled expert of --parts descent"
     )
     parser.add_argument(
@@ -447,7 +482,7 @@ def main(argv: list[str]) -> int:
         write("sim_descent", bench_descent(args.descent_seeds, args.grasp_settle))
     if "imprint" in parts:
         seeds = range(args.imprint_seed_start, args.imprint_seed_start + args.imprint_seeds)
-        write("sim_imprint", bench_imprint(seeds, args.probe_size, args.imprint_policy))
+        write(args.imprint_results, bench_imprint(seeds, args.probe_size, args.imprint_policy))
     if "probe" in parts:
         write(
             "modality_probe",

@@ -10,7 +10,7 @@ def test_a_band_is_the_pressed_rows_and_their_mean_row():
     press = np.zeros((64, 64), np.float32)
     assert imprint.band(press) is None
     press[10:18, 5:40] = 0.2
-    assert imprint.band(press) == (8, 13.5)
+    assert imprint.band(press) == (8, 13.5, False)
 
 
 def test_moving_a_band_puts_its_centre_on_the_target_row():
@@ -28,6 +28,8 @@ def test_the_expert_carries_a_thin_and_a_thick_wire_to_their_bins():
     assert summary["thin"]["frames"] > 0 and summary["thick"]["frames"] > 0
     assert summary["thick"]["rows"]["mean"] > summary["thin"]["rows"]["mean"]
     assert summary["places"]["target"] == 2 and summary["wrong_bin"]["successes"] == 0
+    assert [c.kind for c in found.carries] in (["thin", "thick"], ["thick", "thin"])
+    assert all(k["carries"] == 1 for k in summary["by_place"]["target"].values())
     assert 0 < found.centre_row() < 64
 
 
@@ -39,3 +41,39 @@ def test_a_policy_carries_in_closed_loop_and_every_episode_is_scored(tiny_run):
     found = imprint.policy_imprints(policy, [300_000, 300_001], move_to=30.5, max_steps=3)
     assert len(found.places) == 4  # two wires per episode, wherever they are
     assert found.summary()["thin"]["frames"] == 0  # three steps carry nothing
+
+
+def test_a_band_on_the_first_or_last_row_is_clipped():
+    press = np.zeros((64, 64), np.float32)
+    press[0:6] = 0.3
+    assert imprint.band(press).clipped
+    press[:] = 0
+    press[58:64] = 0.3
+    assert imprint.band(press).clipped
+    press[:] = 0
+    press[1:63] = 0.3
+    assert not imprint.band(press).clipped
+
+
+def test_carries_are_split_by_where_they_ended_and_read_against_the_midpoint():
+    def carry(kind, rows, place, clipped=False):
+        bands = [imprint.Band(rows, 30.0, clipped)] * 3
+        return imprint.Carry(kind, bands, place)
+
+    found = imprint.Imprints(
+        carries=[
+            carry("thin", 8, "target"),
+            carry("thin", 8, "target"),
+            carry("thick", 10, "target"),
+            carry("thick", 8, "other_target", clipped=True),  # as narrow as a thin one
+        ],
+        places=["target", "target", "target", "other_target"],
+    )
+    summary = found.summary()
+    assert summary["thick"]["rows"]["mean"] == 9.0 and summary["thin"]["rows"]["mean"] == 8.0
+    right, wrong = summary["by_place"]["target"], summary["by_place"]["other_target"]
+    assert right["thin"] == {"carries": 2, "rows": 8.0, "clipped": 0.0, "rows_say_other": 0.0}
+    assert right["thick"]["rows_say_other"] == 0.0  # 10 rows > the 8.5 midpoint
+    assert wrong["thick"] == {"carries": 1, "rows": 8.0, "clipped": 1.0, "rows_say_other": 1.0}
+    assert wrong["thin"]["carries"] == 0 and wrong["thin"]["rows"] is None
+    assert summary["wrong_bin"]["successes"] == 1

@@ -5,7 +5,9 @@ thick one's. The scripted expert grasps every wire at one height, so in its demo
 band lies on the same rows every time; a policy's own grasps land higher or lower on the finger
 and move it. This module measures the band on every transporting step of wire-selection
 episodes (`WorkCellEnv.tactile_indentation`): how many rows it covers and where its centre lies,
-grouped by the carried wire's thickness. For a policy it can also *move* the band, before the
+grouped by the carried wire's thickness, and, wire by wire, whether the bands of a wire that
+ended in the wrong bin were unlike those of one that ended in its own (on the gel's edge, or as
+wide as the other thickness's). For a policy it can also *move* the band, before the
 policy sees the tactile image, to the rows the demonstrations show it on: a diagnostic with the
 simulator's knowledge of the gel (no sensor gives it), which says whether the position alone
 costs the policy its decision.
@@ -15,7 +17,7 @@ Knows the wire task (`WireSelection.held_wire`, its `thick` wire) and the env; n
 
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -25,7 +27,7 @@ from selvla.eval.closed_loop import ClosedLoop
 from selvla.eval.wilson import rate_with_interval
 from selvla.model.policy import Policy
 from selvla.sim import WorkCellEnv, make_env
-from selvla.sim.tasks.wire_selection import WireSelection
+from selvla.sim.tasks.wire_selection import WIRES, WireSelection
 
 TASK = "wire_selection"
 CARRYING = "transporting"
@@ -33,11 +35,23 @@ CARRYING = "transporting"
 PERCENTILES = {"median": 50, "p5": 5, "p95": 95}
 
 
-def band(press: np.ndarray) -> tuple[int, float] | None:
-    """(rows, centre row) of the imprint in a gel indentation float32[H, W] (`rows`: the rows
-    anything presses, `centre`: their mean index), or None when nothing presses."""
+class Band(NamedTuple):
+    """A carried wire's imprint in one tactile frame."""
+
+    rows: int
+    """How many rows anything presses."""
+    centre: float
+    """Their mean row index."""
+    clipped: bool
+    """Whether it touches the gel's first or last row (part of it may lie off the gel)."""
+
+
+def band(press: np.ndarray) -> Band | None:
+    """The imprint in a gel indentation float32[H, W], or None when nothing presses."""
     rows = np.flatnonzero(press.max(axis=1) > 0)
-    return (len(rows), float(rows.mean())) if len(rows) else None
+    if not len(rows):
+        return None
+    return Band(len(rows), float(rows.mean()), bool(rows[0] == 0 or rows[-1] == len(press) - 1))
 
 
 def moved_rows(image: np.ndarray, centre: float, target: float) -> np.ndarray:
@@ -47,52 +61,107 @@ def moved_rows(image: np.ndarray, centre: float, target: float) -> np.ndarray:
 
 
 @dataclass
+class Carry:
+    """One wire carried in one episode: its thickness ("thin" or "thick"), its band on every
+    transporting step, and where it ended (`PLACES`)."""
+
+    kind: str
+    bands: list[Band] = field(default_factory=list)
+    place: str = ""
+
+    def mean_rows(self) -> float:
+        """The mean of its bands' rows."""
+        return float(np.mean([b.rows for b in self.bands]))
+
+
+@dataclass
 class Imprints:
-    """Imprint bands of carried wires: rows and centre rows by thickness, and where the wires
-    ended (`PLACES`)."""
+    """The carried wires (`carries`, in the order their episodes finished) and where every wire
+    ended (`places`, carried or not)."""
 
-    rows: dict[str, list[int]] = field(default_factory=lambda: {"thin": [], "thick": []})
-    centres: dict[str, list[float]] = field(default_factory=lambda: {"thin": [], "thick": []})
+    carries: list[Carry] = field(default_factory=list)
     places: list[str] = field(default_factory=list)
+    _carrying: dict[str, Carry] = field(default_factory=dict, repr=False)
 
-    def add(self, env: WorkCellEnv, phase: str) -> tuple[int, float] | None:
-        """Measure the band of the wire the gripper holds now, if it is being carried."""
+    def add(self, env: WorkCellEnv, phase: str) -> Band | None:
+        """Measure the band of the wire the gripper holds now, kept if it is being carried."""
         task = env.task
         assert isinstance(task, WireSelection)
         wire = task.held_wire(env.data)
         found = band(env.tactile_indentation()) if wire is not None else None
-        if found is None or phase != CARRYING:
-            return found
-        kind = "thick" if wire == task.thick else "thin"
-        self.rows[kind].append(found[0])
-        self.centres[kind].append(found[1])
+        if found is not None and phase == CARRYING:
+            kind = "thick" if wire == task.thick else "thin"
+            self._carrying.setdefault(str(wire), Carry(kind)).bands.append(found)
         return found
+
+    def bands(self, kind: str) -> list[Band]:
+        """Every band of `kind`'s carried wires."""
+        return [b for carry in self.carries if carry.kind == kind for b in carry.bands]
 
     def centre_row(self) -> float:
         """The median centre row of every band measured, thin and thick."""
-        return float(np.median(self.centres["thin"] + self.centres["thick"]))
+        return float(np.median([b.centre for b in self.bands("thin") + self.bands("thick")]))
 
     def finish(self, env: WorkCellEnv) -> None:
-        """Record where each wire of the episode ended."""
-        self.places.extend(env.task.places(env.model, env.data).values())
+        """Record where each wire of the episode ended, and close its carries."""
+        places = env.task.places(env.model, env.data)
+        for subtask, wire in zip(env.task.spec.subtasks, WIRES, strict=True):
+            self.places.append(places[subtask])
+            if wire in self._carrying:
+                carry = self._carrying[wire]
+                carry.place = places[subtask]
+                self.carries.append(carry)
+        self._carrying = {}
 
     def summary(self) -> dict[str, Any]:
         """{"thin" / "thick": {"frames", "rows": {mean, median}, "centre": {median, p5, p95}},
         "rows_difference" (thick minus thin, means), "places": {place: count},
-        "wrong_bin": rate of the wires brought to a bin that went to the other one}."""
+        "wrong_bin": rate of the wires brought to a bin that went to the other one,
+        "by_place": {"target" / "other_target": {"thin" / "thick": carries that ended there:
+        "carries", "rows" (mean of their mean rows), "clipped" (share with a band on the gel's
+        edge), "rows_say_other" (share whose mean rows lie on the other thickness's side of
+        the midpoint of the two means)}}}."""
         out: dict[str, Any] = {}
         for kind in ("thin", "thick"):
-            rows, centres = np.array(self.rows[kind]), np.array(self.centres[kind])
+            bands = self.bands(kind)
             out[kind] = {
-                "frames": len(rows),
-                "rows": _stats(rows, "mean", "median"),
-                "centre": _stats(centres, "median", "p5", "p95"),
+                "frames": len(bands),
+                "rows": _stats(np.array([b.rows for b in bands]), "mean", "median"),
+                "centre": _stats(np.array([b.centre for b in bands]), "median", "p5", "p95"),
             }
         out["rows_difference"] = _difference(out)
         out["places"] = {p: self.places.count(p) for p in PLACES}
         binned = out["places"]["target"] + out["places"]["other_target"]
         out["wrong_bin"] = rate_with_interval(out["places"]["other_target"], binned)
+        means = [out[kind]["rows"]["mean"] for kind in ("thin", "thick")]
+        midpoint = None if None in means else float(np.mean(means))
+        out["by_place"] = {
+            place: {
+                kind: _carries(
+                    [c for c in self.carries if c.place == place and c.kind == kind], midpoint
+                )
+                for kind in ("thin", "thick")
+            }
+            for place in ("target", "other_target")
+        }
         return out
+
+
+def _carries(carries: list[Carry], midpoint: float | None) -> dict[str, Any]:
+    """What the bands of `carries` (all of one thickness) show: see `Imprints.summary`."""
+    if not carries:
+        return {"carries": 0, "rows": None, "clipped": None, "rows_say_other": None}
+    rows = np.array([c.mean_rows() for c in carries])
+    thick = carries[0].kind == "thick"
+    other = (
+        None if midpoint is None else float(np.mean(rows < midpoint if thick else rows > midpoint))
+    )
+    return {
+        "carries": len(carries),
+        "rows": float(rows.mean()),
+        "clipped": float(np.mean([any(b.clipped for b in c.bands) for c in carries])),
+        "rows_say_other": other,
+    }
 
 
 def expert_imprints(seeds: Iterable[int], image_size: int) -> Imprints:
@@ -131,7 +200,7 @@ def policy_imprints(
                 imprint = found.add(env, str(episode.info[INFO_WORLD_PHASE]))
                 if move_to is not None and imprint is not None:
                     pixels = episode.obs[ENV_OBS_PIXELS]
-                    pixels[TACTILE_VIEW] = moved_rows(pixels[TACTILE_VIEW], imprint[1], move_to)
+                    pixels[TACTILE_VIEW] = moved_rows(pixels[TACTILE_VIEW], imprint.centre, move_to)
             found.finish(env)
     finally:
         env.close()
