@@ -4,7 +4,10 @@ Trains and evaluates every arm of `selvla.study.competence.ARMS` closed-loop on 
 seeds and writes `results/competence_ablation.{json,md}`; `--test-arm ARM` measures the arm
 chosen from that table once on the test seeds instead (`..._test.{json,md}`). `--preset
 privileged` measures the skill ceiling (`results/competence_ablation_privileged*.{json,md}`).
-Resumable by stage under `--root`; invocations with disjoint `--arms` may share a root.
+Resumable by stage under `--root`; invocations with disjoint `--arms` may share a root. Each
+arm evaluated here also gets its trials written to `results/<name>_trials/<arm>.json`, one
+`selvla eval --task all` file, which a later `--earlier ARM=FILE` pairs a new arm with after
+the run folders are gone.
 
 `--final PRESET=STEM:ARM` (and `--final-test`, the same on test seeds) runs nothing: it joins
 the final recipe's results per preset from the ablations that measured it,
@@ -27,6 +30,7 @@ from selvla.core.bench import (
 )
 from selvla.core.errors import InvalidValueError
 from selvla.study import competence
+from selvla.study.earlier import trials_file
 
 TRIALS = 20
 """Validation trials per task: an arm 10 points better than the recipe on 60 paired trials is
@@ -135,7 +139,12 @@ def main(argv: list[str]) -> int:
     name = "competence_ablation"
     name += "" if args.preset == competence.Recipe.preset else f"_{args.preset}"
     name = args.results or name + ("_test" if test else "")
-    return write_table(name, payload, competence.competence_markdown(payload))
+    write_table(name, payload, competence.competence_markdown(payload))
+    for setup in setups:
+        if setup.earlier is None:
+            path = project_root() / "results" / f"{name}_trials" / f"{setup.name}.json"
+            print(f"wrote {trials_file(setup.pipeline, path)}", file=sys.stderr)
+    return 0
 
 
 def _arm_files(items: list[str], flag: str) -> dict[str, Path]:

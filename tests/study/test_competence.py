@@ -2,6 +2,7 @@
 on validation seeds, and the test seeds are only touched by `test=True`."""
 
 import json
+import shutil
 from dataclasses import replace
 from pathlib import Path
 
@@ -423,3 +424,19 @@ def test_an_arm_is_paired_with_its_own_earlier_evaluation(tmp_path):
     assert delta["mean"] == pytest.approx(results["recipe"][TASKS[0]]["average"] - then)
     assert delta["by_task"][TASKS[0]]["mean"] == pytest.approx(delta["mean"])  # its one task
     assert "- recipe minus its earlier evaluation" in competence.competence_markdown(payload)
+
+
+def test_an_arms_trials_file_stands_in_for_it_once_its_run_is_gone(tmp_path):
+    from selvla.study.earlier import trials_file
+    from selvla.study.report import eval_scores, trial_scores
+
+    (first,) = competence.arm_setups(tmp_path / "a", ["recipe"], TINY, 2, TASKS)
+    competence.run_arms([first])
+    scores = trial_scores(first.pipeline, "rgb_only", TASKS)
+    saved = trials_file(first.pipeline, tmp_path / "trials" / "recipe.json")
+    shutil.rmtree(tmp_path / "a")
+
+    setups = competence.arm_setups(tmp_path / "b", ["recipe", "random_shift"], TINY, 2, TASKS)
+    (recipe, _) = competence.with_earlier_results(setups, {"recipe": saved})  # accepted
+    assert recipe.earlier == saved
+    assert eval_scores(dict.fromkeys(TASKS, saved)) == scores and len(scores) == 2

@@ -8,13 +8,18 @@ can stand in for training and evaluating it again, if it is that arm: its run fo
 was evaluated on the same seeds and trials with the same execution. Anything else is refused,
 naming the difference. What the file cannot show is the data the run trained on (the train
 config does not record the dataset); the run folder's name stands for it.
+
+`trials_file` writes that file for an arm evaluated now, every task and trial in it, so that a
+later session can pair a new arm with this one after its run folder is gone.
 """
 
 import json
 from pathlib import Path
 from typing import Any
 
+from selvla.core import atomic
 from selvla.core.errors import InvalidValueError
+from selvla.eval.report import summarize
 from selvla.study.pipeline import Pipeline
 from selvla.train.config import TrainConfig
 from selvla.train.run_folder import config_differences
@@ -65,3 +70,18 @@ def earlier_results(path: Path, pipeline: Pipeline) -> dict[str, Any]:
             f"{'; tasks missing: ' + ', '.join(missing) if missing else ''})"
         )
     return results
+
+
+def trials_file(pipeline: Pipeline, path: Path) -> Path:
+    """Write to `path` the evaluation of `pipeline`'s preset on each of its tasks as one
+    `selvla eval --task all` results file (each task's trials in it), the form
+    `earlier_results` reads; returns `path`."""
+    preset = pipeline.config.presets[0]
+    files = {
+        task: json.loads((pipeline.eval_dir(preset, task) / "results.json").read_text())
+        for task in pipeline.config.tasks
+    }
+    first = next(iter(files.values()))
+    joined = summarize({task: results["tasks"][task] for task, results in files.items()})
+    atomic.write_json(path, {**joined, "rollout": first["rollout"], "meta": first["meta"]})
+    return path
