@@ -30,7 +30,9 @@ Writes
   the carried wire presses into the gel (`selvla.eval.imprint`) is measured by that wire's
   thickness. With `--imprint-policy RUN`, the run's final policy carries them too (closed loop,
   as `selvla eval` runs it), once as it sees the gel and once with the band moved to the rows
-  the expert shows it on: {"pixel_mm", "seeds", "expert": summary, "policy": {"run", "as_seen":
+  the expert shows it on; with `--imprint-noise σ`, the expert also carries them under DART
+  noise (its executed joint targets perturbed as the demonstrations' are): {"pixel_mm", "seeds",
+  "expert": summary, "expert_noisy": {"noise", **summary}, "policy": {"run", "as_seen":
   summary, "moved": {"to_row", **summary}}}, each summary {"thin" / "thick": {"frames", "rows"
   (mean, median), "centre" (median, p5, p95 row)}, "rows_difference", "places", "wrong_bin",
   "by_place"}: `by_place` splits the carried wires by the bin they ended in and says whether
@@ -176,14 +178,18 @@ def descent_before_closes(task: str, seeds: int, settle: int) -> dict:
     }
 
 
-def bench_imprint(seeds: range, size: int, run: Path | None) -> dict:
+def bench_imprint(seeds: range, size: int, run: Path | None, noise: float) -> dict:
     """The wire's imprint on the tactile gel while it is carried, thin against thick: by the
-    expert, and by the policy of `run` (if any) as it sees the gel and with the band moved to
-    the expert's rows (`selvla.eval.imprint`)."""
+    expert, clean and (`noise` > 0) under DART noise, and by the policy of `run` (if any) as it
+    sees the gel and with the band moved to the clean expert's rows (`selvla.eval.imprint`)."""
     result: dict = {"pixel_mm": tactile.pixel_mm(size), "seeds": f"{seeds[0]}..{seeds[-1]}"}
     expert = imprint.expert_imprints(seeds, size)
     result["expert"] = expert.summary()
     sections = {"expert": result["expert"]}
+    if noise > 0:
+        noisy = imprint.expert_imprints(seeds, size, noise)
+        result["expert_noisy"] = {"noise": noise, **noisy.summary()}
+        sections[f"expert, DART σ {noise}"] = result["expert_noisy"]
     if run is not None:
         policy = Policy.from_pretrained(policy_dir(run)).eval()
         to_row = expert.centre_row()
@@ -231,20 +237,12 @@ def bench_imprint(seeds: range, size: int, run: Path | None) -> dict:
         for place, kinds in entry["by_place"].items()
         for kind, carries in kinds.items()
     ]
-    headers = [
-        "carried by",
-        "ended in",
-        "wire",
-        "carries",
-        "band rows",
-        "clipped",
-        "rows say other",
-    ]
+    headers = ["carried by", "ended in", "wire", *CARRY_COLUMNS]
     print(format_table(headers, rows))
     return result
 
 
-CARRY_COLUMNS = ("carries", "rows", "clipped", "rows_say_other")
+CARRY_COLUMNS = ("carries", "clipped", "whole", "rows", "rows_say_other")
 
 
 def _maybe(value: float | None) -> str:
@@ -448,6 +446,12 @@ def main(argv: list[str]) -> int:
         "--imprint-policy", type=Path, help="a run folder whose final policy also carries wires"
     )
     parser.add_argument(
+        "--imprint-noise",
+        type=float,
+        default=0.0,
+        help="the expert also carries the wires under DART noise of this σ (normalised units)",
+    )
+    parser.add_argument(
         "--imprint-results",
         default="sim_imprint",
         help="results file name under results/ of --parts imprint (e.g. one per policy)",
@@ -482,7 +486,10 @@ def main(argv: list[str]) -> int:
         write("sim_descent", bench_descent(args.descent_seeds, args.grasp_settle))
     if "imprint" in parts:
         seeds = range(args.imprint_seed_start, args.imprint_seed_start + args.imprint_seeds)
-        write(args.imprint_results, bench_imprint(seeds, args.probe_size, args.imprint_policy))
+        write(
+            args.imprint_results,
+            bench_imprint(seeds, args.probe_size, args.imprint_policy, args.imprint_noise),
+        )
     if "probe" in parts:
         write(
             "modality_probe",

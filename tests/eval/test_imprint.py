@@ -56,24 +56,55 @@ def test_a_band_on_the_first_or_last_row_is_clipped():
 
 
 def test_carries_are_split_by_where_they_ended_and_read_against_the_midpoint():
-    def carry(kind, rows, place, clipped=False):
-        bands = [imprint.Band(rows, 30.0, clipped)] * 3
-        return imprint.Carry(kind, bands, place)
+    def carry(kind, rows, place, clipped=0):
+        bands = [imprint.Band(rows, 30.0, False)] * (3 - clipped)
+        return imprint.Carry(kind, bands + [imprint.Band(2, 0.5, True)] * clipped, place)
 
     found = imprint.Imprints(
         carries=[
             carry("thin", 8, "target"),
-            carry("thin", 8, "target"),
+            carry("thin", 8, "target", clipped=1),
             carry("thick", 10, "target"),
-            carry("thick", 8, "other_target", clipped=True),  # as narrow as a thin one
+            carry("thick", 8, "other_target", clipped=2),  # its whole band as narrow as a thin
+            carry("thick", 9, "other_target", clipped=3),  # never whole on the gel
         ],
-        places=["target", "target", "target", "other_target"],
+        places=["target", "target", "target", "other_target", "other_target"],
     )
     summary = found.summary()
-    assert summary["thick"]["rows"]["mean"] == 9.0 and summary["thin"]["rows"]["mean"] == 8.0
+    assert summary["thin"]["clipped"] == 1 / 6 and summary["thick"]["frames"] == 9
     right, wrong = summary["by_place"]["target"], summary["by_place"]["other_target"]
-    assert right["thin"] == {"carries": 2, "rows": 8.0, "clipped": 0.0, "rows_say_other": 0.0}
-    assert right["thick"]["rows_say_other"] == 0.0  # 10 rows > the 8.5 midpoint
-    assert wrong["thick"] == {"carries": 1, "rows": 8.0, "clipped": 1.0, "rows_say_other": 1.0}
-    assert wrong["thin"]["carries"] == 0 and wrong["thin"]["rows"] is None
-    assert summary["wrong_bin"]["successes"] == 1
+    # Whole bands: thin 8 rows, thick 10 and 8, a midpoint of (8 + 28 / 3) / 2.
+    assert right["thin"] == {
+        "carries": 2,
+        "clipped": 1 / 6,
+        "whole": 2,
+        "rows": 8.0,
+        "rows_say_other": 0.0,
+    }
+    assert right["thick"]["rows_say_other"] == 0.0
+    assert wrong["thick"] == {
+        "carries": 2,
+        "clipped": (2 / 3 + 1) / 2,
+        "whole": 1,
+        "rows": 8.0,
+        "rows_say_other": 1.0,
+    }
+    assert wrong["thin"] == {
+        "carries": 0,
+        "clipped": None,
+        "whole": 0,
+        "rows": None,
+        "rows_say_other": None,
+    }
+    assert summary["wrong_bin"]["successes"] == 2
+
+
+@pytest.mark.slow
+def test_under_dart_noise_the_expert_carries_its_wires_elsewhere_on_the_gel():
+    clean = imprint.expert_imprints(range(50_000, 50_002), image_size=64).summary()
+    noisy = imprint.expert_imprints(range(50_000, 50_002), image_size=64, noise=0.05)
+    again = imprint.expert_imprints(range(50_000, 50_002), image_size=64, noise=0.05)
+    assert noisy.summary() == again.summary()  # the noise is seeded by the layout
+    centres = [b.centre for kind in ("thin", "thick") for b in noisy.bands(kind)]
+    assert clean["thin"]["centre"]["p5"] == clean["thin"]["centre"]["p95"]  # one height
+    assert np.ptp(centres) > 5  # the noisy grasps move the band

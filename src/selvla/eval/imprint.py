@@ -23,10 +23,12 @@ import numpy as np
 
 from selvla.core.constants import ENV_OBS_PIXELS, INFO_WORLD_PHASE, PLACES, TACTILE_VIEW
 from selvla.core.errors import InvalidValueError
+from selvla.data.normalizer import JOINT_FLOOR_RAD
+from selvla.data.sim_expert import DART_STREAM
 from selvla.eval.closed_loop import ClosedLoop
 from selvla.eval.wilson import rate_with_interval
 from selvla.model.policy import Policy
-from selvla.sim import WorkCellEnv, make_env
+from selvla.sim import JointNoise, WorkCellEnv, action_scale, make_env
 from selvla.sim.tasks.wire_selection import WIRES, WireSelection
 
 TASK = "wire_selection"
@@ -69,9 +71,14 @@ class Carry:
     bands: list[Band] = field(default_factory=list)
     place: str = ""
 
-    def mean_rows(self) -> float:
-        """The mean of its bands' rows."""
-        return float(np.mean([b.rows for b in self.bands]))
+    def whole_rows(self) -> float | None:
+        """The mean rows of its bands that lie whole on the gel; None if every band is clipped."""
+        rows = [b.rows for b in self.bands if not b.clipped]
+        return float(np.mean(rows)) if rows else None
+
+    def clipped_share(self) -> float:
+        """The share of its bands clipped at the gel's edge."""
+        return float(np.mean([b.clipped for b in self.bands]))
 
 
 @dataclass
@@ -117,10 +124,12 @@ class Imprints:
         """{"thin" / "thick": {"frames", "rows": {mean, median}, "centre": {median, p5, p95}},
         "rows_difference" (thick minus thin, means), "places": {place: count},
         "wrong_bin": rate of the wires brought to a bin that went to the other one,
-        "by_place": {"target" / "other_target": {"thin" / "thick": carries that ended there:
-        "carries", "rows" (mean of their mean rows), "clipped" (share with a band on the gel's
-        edge), "rows_say_other" (share whose mean rows lie on the other thickness's side of
-        the midpoint of the two means)}}}."""
+        "by_place": {"target" / "other_target": {"thin" / "thick": the carries that ended
+        there: "carries", "clipped" (the mean share of their frames with the band on the gel's
+        edge), and of the carries with a whole band, "whole": how many, "rows" (the mean of
+        their whole bands' rows), "rows_say_other" (the share whose whole bands are, on
+        average, on the other thickness's side of the midpoint of the two thicknesses' mean
+        whole-band rows)}}}; "clipped" per thickness is the share of its frames clipped."""
         out: dict[str, Any] = {}
         for kind in ("thin", "thick"):
             bands = self.bands(kind)
@@ -128,13 +137,14 @@ class Imprints:
                 "frames": len(bands),
                 "rows": _stats(np.array([b.rows for b in bands]), "mean", "median"),
                 "centre": _stats(np.array([b.centre for b in bands]), "median", "p5", "p95"),
+                "clipped": float(np.mean([b.clipped for b in bands])) if bands else None,
             }
         out["rows_difference"] = _difference(out)
         out["places"] = {p: self.places.count(p) for p in PLACES}
         binned = out["places"]["target"] + out["places"]["other_target"]
         out["wrong_bin"] = rate_with_interval(out["places"]["other_target"], binned)
-        means = [out[kind]["rows"]["mean"] for kind in ("thin", "thick")]
-        midpoint = None if None in means else float(np.mean(means))
+        whole = [[b.rows for b in self.bands(kind) if not b.clipped] for kind in ("thin", "thick")]
+        midpoint = float(np.mean([np.mean(w) for w in whole])) if all(whole) else None
         out["by_place"] = {
             place: {
                 kind: _carries(
@@ -149,30 +159,37 @@ class Imprints:
 
 def _carries(carries: list[Carry], midpoint: float | None) -> dict[str, Any]:
     """What the bands of `carries` (all of one thickness) show: see `Imprints.summary`."""
-    if not carries:
-        return {"carries": 0, "rows": None, "clipped": None, "rows_say_other": None}
-    rows = np.array([c.mean_rows() for c in carries])
-    thick = carries[0].kind == "thick"
-    other = (
-        None if midpoint is None else float(np.mean(rows < midpoint if thick else rows > midpoint))
-    )
+    rows = np.array([r for r in (c.whole_rows() for c in carries) if r is not None])
+    say_other = None
+    if len(rows) and midpoint is not None:
+        thick = carries[0].kind == "thick"
+        say_other = float(np.mean(rows < midpoint if thick else rows > midpoint))
     return {
         "carries": len(carries),
-        "rows": float(rows.mean()),
-        "clipped": float(np.mean([any(b.clipped for b in c.bands) for c in carries])),
-        "rows_say_other": other,
+        "clipped": float(np.mean([c.clipped_share() for c in carries])) if carries else None,
+        "whole": len(rows),
+        "rows": float(rows.mean()) if len(rows) else None,
+        "rows_say_other": say_other,
     }
 
 
-def expert_imprints(seeds: Iterable[int], image_size: int) -> Imprints:
-    """The scripted expert carrying both wires of each layout."""
+def expert_imprints(seeds: Iterable[int], image_size: int, noise: float = 0.0) -> Imprints:
+    """The scripted expert carrying both wires of each layout; with `noise` > 0, its joint
+    targets perturbed as a DART demonstration's are (σ in normalised action units, the same
+    scale and per-seed stream as `selvla.data.sim_expert`)."""
     env = make_env(TASK, image_size=image_size, views=())
+    scale = action_scale(env, floor=JOINT_FLOOR_RAD) if noise > 0 else None
     found = Imprints()
     try:
         for seed in seeds:
             env.reset(seed=seed)
+            perturb = None
+            if scale is not None:
+                perturb = JointNoise(noise, scale, np.random.default_rng([seed, DART_STREAM]))
             for _ in range(env.max_steps):
-                _, _, terminated, truncated, info = env.step(env.expert_action())
+                action = env.expert_action()
+                action = action if perturb is None else perturb(action)
+                _, _, terminated, truncated, info = env.step(action)
                 found.add(env, str(info[INFO_WORLD_PHASE]))
                 if terminated or truncated:
                     break
