@@ -242,7 +242,7 @@ def bench_imprint(seeds: range, size: int, run: Path | None, noise: float) -> di
     return result
 
 
-CARRY_COLUMNS = ("carries", "clipped", "whole", "rows", "rows_say_other")
+CARRY_COLUMNS = ("carries", "clipped", "whole", "width", "width_says_other")
 
 
 def _maybe(value: float | None) -> str:

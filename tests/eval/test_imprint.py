@@ -10,7 +10,7 @@ def test_a_band_is_the_pressed_rows_and_their_mean_row():
     press = np.zeros((64, 64), np.float32)
     assert imprint.band(press) is None
     press[10:18, 5:40] = 0.2
-    assert imprint.band(press) == (8, 13.5, False)
+    assert imprint.band(press) == (8, 8.0, 13.5, False)
 
 
 def test_moving_a_band_puts_its_centre_on_the_target_row():
@@ -43,6 +43,15 @@ def test_a_policy_carries_in_closed_loop_and_every_episode_is_scored(tiny_run):
     assert found.summary()["thin"]["frames"] == 0  # three steps carry nothing
 
 
+def test_a_wire_lying_aslant_covers_more_rows_and_keeps_its_width():
+    press = np.zeros((64, 64), np.float32)
+    for column in range(64):
+        top = 20 + column // 8  # one row lower every 8 columns
+        press[top : top + 8, column] = 0.2
+    found = imprint.band(press)
+    assert found.rows == 15 and found.width == 8.0
+
+
 def test_a_band_on_the_first_or_last_row_is_clipped():
     press = np.zeros((64, 64), np.float32)
     press[0:6] = 0.3
@@ -57,8 +66,8 @@ def test_a_band_on_the_first_or_last_row_is_clipped():
 
 def test_carries_are_split_by_where_they_ended_and_read_against_the_midpoint():
     def carry(kind, rows, place, clipped=0):
-        bands = [imprint.Band(rows, 30.0, False)] * (3 - clipped)
-        return imprint.Carry(kind, bands + [imprint.Band(2, 0.5, True)] * clipped, place)
+        bands = [imprint.Band(rows, rows, 30.0, False)] * (3 - clipped)
+        return imprint.Carry(kind, bands + [imprint.Band(2, 2, 0.5, True)] * clipped, place)
 
     found = imprint.Imprints(
         carries=[
@@ -73,28 +82,28 @@ def test_carries_are_split_by_where_they_ended_and_read_against_the_midpoint():
     summary = found.summary()
     assert summary["thin"]["clipped"] == 1 / 6 and summary["thick"]["frames"] == 9
     right, wrong = summary["by_place"]["target"], summary["by_place"]["other_target"]
-    # Whole bands: thin 8 rows, thick 10 and 8, a midpoint of (8 + 28 / 3) / 2.
+    # Whole bands: thin 8 rows wide, thick 10, 10, 10 and 8: a midpoint of (8 + 9.5) / 2.
     assert right["thin"] == {
         "carries": 2,
         "clipped": 1 / 6,
         "whole": 2,
-        "rows": 8.0,
-        "rows_say_other": 0.0,
+        "width": 8.0,
+        "width_says_other": 0.0,
     }
-    assert right["thick"]["rows_say_other"] == 0.0
+    assert right["thick"]["width_says_other"] == 0.0
     assert wrong["thick"] == {
         "carries": 2,
         "clipped": (2 / 3 + 1) / 2,
         "whole": 1,
-        "rows": 8.0,
-        "rows_say_other": 1.0,
+        "width": 8.0,
+        "width_says_other": 1.0,
     }
     assert wrong["thin"] == {
         "carries": 0,
         "clipped": None,
         "whole": 0,
-        "rows": None,
-        "rows_say_other": None,
+        "width": None,
+        "width_says_other": None,
     }
     assert summary["wrong_bin"]["successes"] == 2
 

@@ -42,6 +42,10 @@ class Band(NamedTuple):
 
     rows: int
     """How many rows anything presses."""
+    width: float
+    """The median over the columns that press of how many rows press in each: the band's
+    width across the wire, which a wire lying aslant on the gel does not widen as it does
+    `rows`."""
     centre: float
     """Their mean row index."""
     clipped: bool
@@ -50,10 +54,14 @@ class Band(NamedTuple):
 
 def band(press: np.ndarray) -> Band | None:
     """The imprint in a gel indentation float32[H, W], or None when nothing presses."""
-    rows = np.flatnonzero(press.max(axis=1) > 0)
+    pressed = press > 0
+    rows = np.flatnonzero(pressed.any(axis=1))
     if not len(rows):
         return None
-    return Band(len(rows), float(rows.mean()), bool(rows[0] == 0 or rows[-1] == len(press) - 1))
+    per_column = pressed.sum(axis=0)
+    width = float(np.median(per_column[per_column > 0]))
+    clipped = bool(rows[0] == 0 or rows[-1] == len(press) - 1)
+    return Band(len(rows), width, float(rows.mean()), clipped)
 
 
 def moved_rows(image: np.ndarray, centre: float, target: float) -> np.ndarray:
@@ -71,10 +79,11 @@ class Carry:
     bands: list[Band] = field(default_factory=list)
     place: str = ""
 
-    def whole_rows(self) -> float | None:
-        """The mean rows of its bands that lie whole on the gel; None if every band is clipped."""
-        rows = [b.rows for b in self.bands if not b.clipped]
-        return float(np.mean(rows)) if rows else None
+    def whole_width(self) -> float | None:
+        """The mean width of its bands that lie whole on the gel; None if every band is
+        clipped."""
+        widths = [b.width for b in self.bands if not b.clipped]
+        return float(np.mean(widths)) if widths else None
 
     def clipped_share(self) -> float:
         """The share of its bands clipped at the gel's edge."""
@@ -121,21 +130,22 @@ class Imprints:
         self._carrying = {}
 
     def summary(self) -> dict[str, Any]:
-        """{"thin" / "thick": {"frames", "rows": {mean, median}, "centre": {median, p5, p95}},
+        """{"thin" / "thick": {"frames", "rows" and "width": {mean, median}, "centre": {median,
+        p5, p95}, "clipped": the share of its frames with the band on the gel's edge},
         "rows_difference" (thick minus thin, means), "places": {place: count},
         "wrong_bin": rate of the wires brought to a bin that went to the other one,
         "by_place": {"target" / "other_target": {"thin" / "thick": the carries that ended
-        there: "carries", "clipped" (the mean share of their frames with the band on the gel's
-        edge), and of the carries with a whole band, "whole": how many, "rows" (the mean of
-        their whole bands' rows), "rows_say_other" (the share whose whole bands are, on
-        average, on the other thickness's side of the midpoint of the two thicknesses' mean
-        whole-band rows)}}}; "clipped" per thickness is the share of its frames clipped."""
+        there: "carries", "clipped" (the mean share of their frames clipped), and of the
+        carries with a whole band, "whole": how many, "width" (the mean of their whole bands'
+        widths), "width_says_other" (the share whose whole bands are, on average, on the other
+        thickness's side of the midpoint of the two thicknesses' mean whole-band widths)}}}."""
         out: dict[str, Any] = {}
         for kind in ("thin", "thick"):
             bands = self.bands(kind)
             out[kind] = {
                 "frames": len(bands),
                 "rows": _stats(np.array([b.rows for b in bands]), "mean", "median"),
+                "width": _stats(np.array([b.width for b in bands]), "mean", "median"),
                 "centre": _stats(np.array([b.centre for b in bands]), "median", "p5", "p95"),
                 "clipped": float(np.mean([b.clipped for b in bands])) if bands else None,
             }
@@ -159,17 +169,17 @@ class Imprints:
 
 def _carries(carries: list[Carry], midpoint: float | None) -> dict[str, Any]:
     """What the bands of `carries` (all of one thickness) show: see `Imprints.summary`."""
-    rows = np.array([r for r in (c.whole_rows() for c in carries) if r is not None])
+    widths = np.array([w for w in (c.whole_width() for c in carries) if w is not None])
     say_other = None
-    if len(rows) and midpoint is not None:
+    if len(widths) and midpoint is not None:
         thick = carries[0].kind == "thick"
-        say_other = float(np.mean(rows < midpoint if thick else rows > midpoint))
+        say_other = float(np.mean(widths < midpoint if thick else widths > midpoint))
     return {
         "carries": len(carries),
         "clipped": float(np.mean([c.clipped_share() for c in carries])) if carries else None,
-        "whole": len(rows),
-        "rows": float(rows.mean()) if len(rows) else None,
-        "rows_say_other": say_other,
+        "whole": len(widths),
+        "width": float(widths.mean()) if len(widths) else None,
+        "width_says_other": say_other,
     }
 
 
