@@ -31,12 +31,14 @@ Writes
   thickness. With `--imprint-policy RUN`, the run's final policy carries them too (closed loop,
   as `selvla eval` runs it), once as it sees the gel and once with the band moved to the rows
   the expert shows it on; with `--imprint-noise σ`, the expert also carries them under DART
-  noise (its executed joint targets perturbed as the demonstrations' are): {"pixel_mm", "seeds",
-  "expert": summary, "expert_noisy": {"noise", **summary}, "policy": {"run", "as_seen":
-  summary, "moved": {"to_row", **summary}}}, each summary {"thin" / "thick": {"frames", "rows"
-  (mean, median), "centre" (median, p5, p95 row)}, "rows_difference", "places", "wrong_bin",
-  "by_place"}: `by_place` splits the carried wires by the bin they ended in and says whether
-  their bands touched the gel's edge or were as wide as the other thickness's
+  noise (its executed joint targets perturbed as the demonstrations' are), and with
+  `--imprint-close-hold STEPS` the policy closes as `selvla eval --close-hold` runs it:
+  {"pixel_mm", "seeds", "expert": summary, "expert_noisy": {"noise", **summary}, "policy":
+  {"run", "close_hold", "as_seen": summary, "moved": {"to_row", **summary}}}, each summary
+  `Imprints.summary`: per thickness the band's rows, width across the wire, centre row, share
+  clipped at the gel's edge and drift from where the jaw first held the wire; the places and
+  the wrong-bin rate; `width_auc`, how well whole bands' widths tell the wires apart; and
+  `by_place`, the carried wires split by the bin they ended in
   (`Imprints.summary`). `--imprint-results NAME` writes `results/NAME.json` instead, e.g. one
   file per policy. Choose the seeds of a policy's measurement among validation layouts
   (300000..).
@@ -178,10 +180,13 @@ def descent_before_closes(task: str, seeds: int, settle: int) -> dict:
     }
 
 
-def bench_imprint(seeds: range, size: int, run: Path | None, noise: float) -> dict:
+def bench_imprint(
+    seeds: range, size: int, run: Path | None, noise: float, close_hold: int = 0
+) -> dict:
     """The wire's imprint on the tactile gel while it is carried, thin against thick: by the
-    expert, clean and (`noise` > 0) under DART noise, and by the policy of `run` (if any) as it
-    sees the gel and with the band moved to the clean expert's rows (`selvla.eval.imprint`)."""
+    expert, clean and (`noise` > 0) under DART noise, and by the policy of `run` (if any,
+    executed with a blocking close of `close_hold` steps) as it sees the gel and with the band
+    moved to the clean expert's rows (`selvla.eval.imprint`)."""
     result: dict = {"pixel_mm": tactile.pixel_mm(size), "seeds": f"{seeds[0]}..{seeds[-1]}"}
     expert = imprint.expert_imprints(seeds, size)
     result["expert"] = expert.summary()
@@ -193,10 +198,13 @@ def bench_imprint(seeds: range, size: int, run: Path | None, noise: float) -> di
     if run is not None:
         policy = Policy.from_pretrained(policy_dir(run)).eval()
         to_row = expert.centre_row()
+        loop = {"close_hold": close_hold}
+        moved = imprint.policy_imprints(policy, seeds, to_row, **loop).summary()
         result["policy"] = {
             "run": str(run),
-            "as_seen": imprint.policy_imprints(policy, seeds).summary(),
-            "moved": {"to_row": to_row, **imprint.policy_imprints(policy, seeds, to_row).summary()},
+            "close_hold": close_hold,
+            "as_seen": imprint.policy_imprints(policy, seeds, **loop).summary(),
+            "moved": {"to_row": to_row, **moved},
         }
         sections |= {
             "policy": result["policy"]["as_seen"],
@@ -213,7 +221,8 @@ def bench_imprint(seeds: range, size: int, run: Path | None, noise: float) -> di
                     entry[kind]["frames"],
                     band["mean"],
                     centre["median"],
-                    f"[{centre['p5']}, {centre['p95']}]",
+                    f"[{_maybe(centre['p5'])}, {_maybe(centre['p95'])}]",
+                    _maybe(entry[kind]["drift"]["median"]),
                     format_rate(entry["wrong_bin"]),
                 ]
             )
@@ -224,12 +233,14 @@ def bench_imprint(seeds: range, size: int, run: Path | None, noise: float) -> di
         "band rows",
         "centre row",
         "centre p5-p95",
+        "drift",
         "wrong bin",
     ]
     print(format_table(headers, rows))
     print(
         f"expert, thick minus thin: {result['expert']['rows_difference']:+.2f} rows at "
-        f"{result['pixel_mm']:.3f} mm per pixel"
+        f"{result['pixel_mm']:.3f} mm per pixel; whole-band width AUC, thick against thin: "
+        + ", ".join(f"{name} {_maybe(entry['width_auc'])}" for name, entry in sections.items())
     )
     rows = [
         [name, place, kind, *(_maybe(carries[k]) for k in CARRY_COLUMNS)]
@@ -452,6 +463,13 @@ def main(argv: list[str]) -> int:
         help="the expert also carries the wires under DART noise of this σ (normalised units)",
     )
     parser.add_argument(
+        "--imprint-close-hold",
+        type=int,
+        default=0,
+        metavar="STEPS",
+        help="the policy's blocking close (`selvla eval --close-hold`)",
+    )
+    parser.add_argument(
         "--imprint-results",
         default="sim_imprint",
         help="results file name under results/ of --parts imprint (e.g. one per policy)",
@@ -488,7 +506,13 @@ def main(argv: list[str]) -> int:
         seeds = range(args.imprint_seed_start, args.imprint_seed_start + args.imprint_seeds)
         write(
             args.imprint_results,
-            bench_imprint(seeds, args.probe_size, args.imprint_policy, args.imprint_noise),
+            bench_imprint(
+                seeds,
+                args.probe_size,
+                args.imprint_policy,
+                args.imprint_noise,
+                args.imprint_close_hold,
+            ),
         )
     if "probe" in parts:
         write(

@@ -30,6 +30,7 @@ def test_the_expert_carries_a_thin_and_a_thick_wire_to_their_bins():
     assert summary["places"]["target"] == 2 and summary["wrong_bin"]["successes"] == 0
     assert [c.kind for c in found.carries] in (["thin", "thick"], ["thick", "thin"])
     assert all(k["carries"] == 1 for k in summary["by_place"]["target"].values())
+    assert summary["width_auc"] == 1.0
     assert 0 < found.centre_row() < 64
 
 
@@ -67,7 +68,8 @@ def test_a_band_on_the_first_or_last_row_is_clipped():
 def test_carries_are_split_by_where_they_ended_and_read_against_the_midpoint():
     def carry(kind, rows, place, clipped=0):
         bands = [imprint.Band(rows, rows, 30.0, False)] * (3 - clipped)
-        return imprint.Carry(kind, bands + [imprint.Band(2, 2, 0.5, True)] * clipped, place)
+        bands += [imprint.Band(2, 2, 0.5, True)] * clipped
+        return imprint.Carry(kind, bands, place, held_at=40.0)
 
     found = imprint.Imprints(
         carries=[
@@ -106,6 +108,11 @@ def test_carries_are_split_by_where_they_ended_and_read_against_the_midpoint():
         "width_says_other": None,
     }
     assert summary["wrong_bin"]["successes"] == 2
+    # Thick whole widths 10 and 8 against thin 8 and 8: one win, one tie each.
+    assert summary["width_auc"] == 0.75
+    # Held first on row 40; carried on row 30 (0.5 where the whole carry is clipped).
+    assert summary["thin"]["drift"] == {"median": -10.0, "p5": -10.0, "p95": -10.0}
+    assert summary["thick"]["drift"]["p5"] < -10 < summary["thick"]["drift"]["median"] + 1
 
 
 @pytest.mark.slow

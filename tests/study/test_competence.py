@@ -440,3 +440,15 @@ def test_an_arms_trials_file_stands_in_for_it_once_its_run_is_gone(tmp_path):
     (recipe, _) = competence.with_earlier_results(setups, {"recipe": saved})  # accepted
     assert recipe.earlier == saved
     assert eval_scores(dict.fromkeys(TASKS, saved)) == scores and len(scores) == 2
+
+
+def test_the_blocking_close_arms_evaluate_the_runs_they_hold(tmp_path):
+    names = ["recipe", "tactile_shift_24", "close_hold_10", "tactile_shift_24_close_hold_10"]
+    setups = {
+        s.name: s.pipeline.config
+        for s in competence.arm_setups(tmp_path, names, competence.Recipe(), 2, TASKS)
+    }
+    assert setups["close_hold_10"].runs_dir == setups["recipe"].runs_dir
+    assert setups["tactile_shift_24_close_hold_10"].runs_dir == setups["tactile_shift_24"].runs_dir
+    assert [setups[n].close_hold for n in names] == [0, 0, 10, 10]
+    assert competence.ARMS["tactile_shift_24_close_hold_10"].control == "tactile_shift_24"

@@ -16,6 +16,8 @@ ACTION_DIM = 7
 GRIPPER = 6
 """Index of the gripper in the state and the action, after the 6 joints: the binary command
 (0 open, 1 closed) in the state, the command in the action."""
+GRIPPER_THRESHOLD = 0.5
+"""A gripper command at or above this closes the gripper, below it opens it."""
 
 VIEWS = ("wrist", "external", "thermal", "tactile")
 """Every camera the work cell provides, anchor first."""

@@ -107,6 +107,14 @@ def parser() -> argparse.ArgumentParser:
         help="with temporal ensembling, execute the gripper command from the newest chunk "
         "(the joints stay ensembled)",
     )
+    p.add_argument(
+        "--close-hold",
+        type=int,
+        default=0,
+        metavar="STEPS",
+        help="a blocking close: when the gripper command turns to closed, the arm holds that "
+        "step's joint targets for STEPS control steps (0 = off)",
+    )
     return p
 
 
@@ -173,4 +181,5 @@ def _rollout(args: argparse.Namespace) -> dict[str, Any]:
         faults=tuple(args.fault),
         watchdog=args.watchdog,
         gripper_newest=args.gripper_newest,
+        close_hold=args.close_hold,
     )

@@ -50,9 +50,10 @@ class ClosedLoop:
         execute_steps: int = EXECUTE_STEPS,
         temporal_ensemble: float | None = TEMPORAL_ENSEMBLE,
         max_steps: int | None = None,
+        close_hold: int = 0,
     ) -> None:
         self.policy, self.env, self.seed = policy, env, seed
-        self.executor = chunk_executor(execute_steps, temporal_ensemble)
+        self.executor = chunk_executor(execute_steps, temporal_ensemble, close_hold=close_hold)
         self.limit = min(max_steps or env.max_steps, env.max_steps)
         self.obs: dict[str, Any] = {}
         self.info: dict[str, Any] = {}

@@ -73,11 +73,18 @@ def moved_rows(image: np.ndarray, centre: float, target: float) -> np.ndarray:
 @dataclass
 class Carry:
     """One wire carried in one episode: its thickness ("thin" or "thick"), its band on every
-    transporting step, and where it ended (`PLACES`)."""
+    transporting step, where it ended (`PLACES`), and where the jaw first held it."""
 
     kind: str
     bands: list[Band] = field(default_factory=list)
     place: str = ""
+    held_at: float | None = None
+    """The band's centre row on the first step both fingers held the wire (as the jaw closed)."""
+
+    def drift(self) -> float:
+        """Rows the band moved from where the jaw first held the wire to where it was carried."""
+        assert self.held_at is not None
+        return self.bands[0].centre - self.held_at
 
     def whole_width(self) -> float | None:
         """The mean width of its bands that lie whole on the gel; None if every band is
@@ -105,14 +112,21 @@ class Imprints:
         assert isinstance(task, WireSelection)
         wire = task.held_wire(env.data)
         found = band(env.tactile_indentation()) if wire is not None else None
-        if found is not None and phase == CARRYING:
+        if found is not None:
             kind = "thick" if wire == task.thick else "thin"
-            self._carrying.setdefault(str(wire), Carry(kind)).bands.append(found)
+            carry = self._carrying.setdefault(str(wire), Carry(kind, held_at=found.centre))
+            if phase == CARRYING:
+                carry.bands.append(found)
         return found
 
     def bands(self, kind: str) -> list[Band]:
         """Every band of `kind`'s carried wires."""
         return [b for carry in self.carries if carry.kind == kind for b in carry.bands]
+
+    def _whole_widths(self, kind: str) -> np.ndarray:
+        """The whole-band width of each `kind` carry that has a whole band."""
+        widths = (c.whole_width() for c in self.carries if c.kind == kind)
+        return np.array([w for w in widths if w is not None])
 
     def centre_row(self) -> float:
         """The median centre row of every band measured, thin and thick."""
@@ -123,7 +137,7 @@ class Imprints:
         places = env.task.places(env.model, env.data)
         for subtask, wire in zip(env.task.spec.subtasks, WIRES, strict=True):
             self.places.append(places[subtask])
-            if wire in self._carrying:
+            if wire in self._carrying and self._carrying[wire].bands:
                 carry = self._carrying[wire]
                 carry.place = places[subtask]
                 self.carries.append(carry)
@@ -131,8 +145,11 @@ class Imprints:
 
     def summary(self) -> dict[str, Any]:
         """{"thin" / "thick": {"frames", "rows" and "width": {mean, median}, "centre": {median,
-        p5, p95}, "clipped": the share of its frames with the band on the gel's edge},
-        "rows_difference" (thick minus thin, means), "places": {place: count},
+        p5, p95}, "clipped": the share of its frames with the band on the gel's edge, "drift":
+        {median, p5, p95} over its carries of `Carry.drift`},
+        "rows_difference" (thick minus thin, means), "width_auc" (over the carries with a
+        whole band, the chance a thick one's mean whole-band width exceeds a thin one's: 1 when
+        the width always tells them apart, 0.5 when never), "places": {place: count},
         "wrong_bin": rate of the wires brought to a bin that went to the other one,
         "by_place": {"target" / "other_target": {"thin" / "thick": the carries that ended
         there: "carries", "clipped" (the mean share of their frames clipped), and of the
@@ -148,6 +165,12 @@ class Imprints:
                 "width": _stats(np.array([b.width for b in bands]), "mean", "median"),
                 "centre": _stats(np.array([b.centre for b in bands]), "median", "p5", "p95"),
                 "clipped": float(np.mean([b.clipped for b in bands])) if bands else None,
+                "drift": _stats(
+                    np.array([c.drift() for c in self.carries if c.kind == kind]),
+                    "median",
+                    "p5",
+                    "p95",
+                ),
             }
         out["rows_difference"] = _difference(out)
         out["places"] = {p: self.places.count(p) for p in PLACES}
@@ -155,6 +178,7 @@ class Imprints:
         out["wrong_bin"] = rate_with_interval(out["places"]["other_target"], binned)
         whole = [[b.rows for b in self.bands(kind) if not b.clipped] for kind in ("thin", "thick")]
         midpoint = float(np.mean([np.mean(w) for w in whole])) if all(whole) else None
+        out["width_auc"] = _auc(*(self._whole_widths(kind) for kind in ("thin", "thick")))
         out["by_place"] = {
             place: {
                 kind: _carries(
@@ -165,6 +189,15 @@ class Imprints:
             for place in ("target", "other_target")
         }
         return out
+
+
+def _auc(thin: np.ndarray, thick: np.ndarray) -> float | None:
+    """The chance that a thick carry's width exceeds a thin one's (ties count half); None
+    without both."""
+    if not len(thin) or not len(thick):
+        return None
+    greater = thick[:, None] > thin[None, :]
+    return float(greater.mean() + 0.5 * (thick[:, None] == thin[None, :]).mean())
 
 
 def _carries(carries: list[Carry], midpoint: float | None) -> dict[str, Any]:

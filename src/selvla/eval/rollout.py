@@ -28,6 +28,7 @@ from selvla.core.constants import (
     ENV_OBS_PIXELS,
     GRASP_OFFSET,
     GRIPPER,
+    GRIPPER_THRESHOLD,
     INFO_GRASP_OFFSET,
     INFO_GRIPPER_CLOSED,
     INFO_GRIPPING,
@@ -161,6 +162,39 @@ class TemporalEnsemble:
             self.chunks.popleft()
 
 
+@dataclass
+class CloseHold:
+    """A blocking close: when the executed gripper command turns from open to closed, the arm
+    keeps that step's joint targets, the gripper closed, for `steps` control steps, as a robot's
+    grasp primitive waits for its jaw; then `inner`'s actions resume. The chunks predicted
+    meanwhile are kept and ensembled as usual, only not executed. The demonstrations hold the
+    arm still while the jaw closes (the expert's grasping stage); a policy's arm drifts, and a
+    wire on its rails ratchets along the finger as it does (`selvla.eval.imprint`)."""
+
+    inner: ChunkExecutor
+    steps: int
+    held: np.ndarray | None = None
+    left: int = 0
+    closed: bool = False
+
+    def due(self, step: int) -> bool:
+        return self.inner.due(step)
+
+    def add(self, step: int, chunk: np.ndarray) -> None:
+        self.inner.add(step, chunk)
+
+    def action(self, step: int) -> np.ndarray:
+        action = self.inner.action(step)
+        if self.left > 0 and self.held is not None:
+            self.left -= 1
+            return self.held.copy()
+        closing = bool(action[GRIPPER] >= GRIPPER_THRESHOLD)
+        if closing and not self.closed:
+            self.held, self.left = action.copy(), self.steps - 1
+        self.closed = closing
+        return action
+
+
 @dataclass(frozen=True)
 class RolloutConfig:
     """How to roll out one task.
@@ -187,6 +221,7 @@ class RolloutConfig:
             policy sees it: black, saturated or frozen views are masked as missing.
         gripper_newest: with `temporal_ensemble`, execute the gripper command from the newest
             chunk and ensemble only the joints (`TemporalEnsemble.newest`).
+        close_hold: control steps of a blocking close (`CloseHold`); 0 = none.
     """
 
     trials: int = 50
@@ -202,11 +237,13 @@ class RolloutConfig:
     faults: tuple[str, ...] = ()
     watchdog: bool = False
     gripper_newest: bool = False
+    close_hold: int = 0
 
     def __post_init__(self) -> None:
         for name in ("trials", "num_envs", "execute_steps", "image_size"):
             if getattr(self, name) < 1:
                 raise InvalidValueError(f"rollout {name}={getattr(self, name)}: expected >= 1")
+        check_close_hold(self.close_hold)
         if self.seed_start < 0 or (self.max_steps is not None and self.max_steps < 1):
             raise InvalidValueError("rollout seed_start must be >= 0 and max_steps >= 1")
         check_coefficient(self.temporal_ensemble)
@@ -221,7 +258,9 @@ class RolloutConfig:
 
     def chunk_executor(self) -> ChunkExecutor:
         """A fresh executor for one trial, as this config chooses."""
-        return chunk_executor(self.execute_steps, self.temporal_ensemble, self.gripper_newest)
+        return chunk_executor(
+            self.execute_steps, self.temporal_ensemble, self.gripper_newest, self.close_hold
+        )
 
 
 def check_coefficient(m: float | None) -> None:
@@ -234,15 +273,32 @@ def check_coefficient(m: float | None) -> None:
         )
 
 
+def check_close_hold(steps: int) -> None:
+    """Refuse a blocking close that is not a whole number of control steps ≥ 0."""
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
+        raise InvalidValueError(
+            f"close_hold={steps!r}: expected a whole number of control steps >= 0 (0 = none)"
+        )
+
+
 def chunk_executor(
-    execute_steps: int, temporal_ensemble: float | None, gripper_newest: bool = False
+    execute_steps: int,
+    temporal_ensemble: float | None,
+    gripper_newest: bool = False,
+    close_hold: int = 0,
 ) -> ChunkExecutor:
     """A fresh executor for one episode: `TemporalEnsemble(temporal_ensemble)` querying every
     `execute_steps` steps (the gripper from the newest chunk with `gripper_newest`), or with
-    `temporal_ensemble` None `RecedingHorizon(execute_steps)`."""
+    `temporal_ensemble` None `RecedingHorizon(execute_steps)`; inside a `CloseHold` of
+    `close_hold` steps if that is > 0."""
+    check_close_hold(close_hold)
+    executor: ChunkExecutor
     if temporal_ensemble is None:
-        return RecedingHorizon(execute_steps)
-    return TemporalEnsemble(temporal_ensemble, execute_steps, (GRIPPER,) if gripper_newest else ())
+        executor = RecedingHorizon(execute_steps)
+    else:
+        newest = (GRIPPER,) if gripper_newest else ()
+        executor = TemporalEnsemble(temporal_ensemble, execute_steps, newest)
+    return CloseHold(executor, close_hold) if close_hold else executor
 
 
 @dataclass

@@ -12,6 +12,8 @@ frame's +z points out of the palm towards the finger tips; the fingers close alo
 import mujoco
 import numpy as np
 
+from selvla.core.constants import GRIPPER_THRESHOLD
+
 ARM_JOINTS = ("j1", "j2", "j3", "j4", "j5", "j6")
 FINGER_JOINTS = ("finger_left", "finger_right")
 ARM_RANGES = np.array(
@@ -164,10 +166,6 @@ def _descends(model, body: int, ancestor: int) -> bool:
             return True
         body = model.body_parentid[body]
     return False
-
-
-GRIPPER_THRESHOLD = 0.5
-"""A gripper command at or above this closes the gripper, below it opens it."""
 
 
 def binary_gripper(command: float) -> float:

@@ -141,7 +141,7 @@ class Arm:
         about: what the lever is, for the report.
         train: `TrainConfig` overrides on top of the recipe's (`policy_overrides` included).
         rollout: closed-loop execution overrides (`execute_steps`, `temporal_ensemble`, None
-            for receding horizon, `noise_temperature`, `gripper_newest`).
+            for receding horizon, `noise_temperature`, `gripper_newest`, `close_hold`).
         episodes_per_task: demonstrations per task; None = the recipe's.
         codec: the dataset's codec; None = the recipe's.
         early_close: recovery demonstrations (`CollectPlan.early_close`); None = the recipe's.
@@ -215,6 +215,9 @@ demonstrations and 50 rollouts per task, at a third of the recipe's learning rat
 RECEDING_8 = {"temporal_ensemble": None, "execute_steps": 8}
 """Receding-horizon execution of 8 of each 16-step chunk, the recipe's before temporal
 ensembling won."""
+CLOSE_HOLD = 10
+"""Control steps of the blocking-close arms: as long as the expert's grasping stage, in which
+the demonstrations' arm stands still while the jaw closes."""
 ARMS = {
     BASELINE_ARM: Arm("the current recipe, unchanged", curve_every=2500),
     "recipe_v4": Arm(
@@ -240,6 +243,18 @@ ARMS = {
         "demonstrations grasp every wire at one height, so its imprint sits on the same rows, "
         "which a policy's own grasps move by up to 28",
         train={"policy_overrides": {"tactile_shift": 24}},
+    ),
+    "close_hold_10": Arm(
+        "a blocking close in execution: when the gripper command turns to closed, the arm holds "
+        "that step's joint targets for 10 control steps, the expert's grasping stage, as the "
+        "demonstrations do (`CloseHold`); the same policy",
+        rollout={"close_hold": CLOSE_HOLD},
+    ),
+    "tactile_shift_24_close_hold_10": Arm(
+        "tactile_shift_24's policy executed with close_hold_10's blocking close",
+        train={"policy_overrides": {"tactile_shift": 24}},
+        rollout={"close_hold": CLOSE_HOLD},
+        control="tactile_shift_24",
     ),
     "receding_8": Arm(
         "receding-horizon execution, 8 of each 16-step chunk, instead of temporal ensembling",
@@ -482,6 +497,7 @@ def arm_setups(
             execute_steps=arm.rollout.get("execute_steps", recipe.execute_steps),
             temporal_ensemble=arm.rollout.get("temporal_ensemble", recipe.temporal_ensemble),
             gripper_newest=arm.rollout.get("gripper_newest", False),
+            close_hold=arm.rollout.get("close_hold", 0),
             noise_temperature=arm.rollout.get("noise_temperature"),
             eval_seed_start=EVAL_SEED_START if test else VALIDATION_SEED_START,
             codec=data.codec,

@@ -52,8 +52,10 @@ def earlier_results(path: Path, pipeline: Pipeline) -> dict[str, Any]:
         "temporal_ensemble": config.temporal_ensemble,
         "max_steps": config.max_steps,
         "gripper_newest": config.gripper_newest,
+        "close_hold": config.close_hold,
     }
-    predates = {"gripper_newest": False}  # what a file written before the setting existed did
+    # What a file written before a setting existed did.
+    predates = {"gripper_newest": False, "close_hold": 0}
     got = {k: rollout.get(k, predates.get(k)) for k in wanted}
     other = {k: (got[k], v) for k, v in wanted.items() if got[k] != v}
     if config.noise_temperature is not None:

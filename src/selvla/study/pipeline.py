@@ -80,6 +80,8 @@ class PipelineConfig:
             (`RolloutConfig.gripper_newest`), in evaluation.
         noise_temperature: the sampler's noise scale for evaluation
             (`PolicyConfig.noise_temperature`); None = each policy's own.
+        close_hold: control steps of a blocking close in evaluation
+            (`RolloutConfig.close_hold`); 0 = none.
         record_trials: trials per task recorded as video.
         max_steps: evaluation episode cap; None = each task's own (tests shorten it).
         eval_seed_start: first closed-loop seed of every task: `EVAL_SEED_START` (the test
@@ -128,6 +130,7 @@ class PipelineConfig:
     temporal_ensemble: float | None = TEMPORAL_ENSEMBLE
     gripper_newest: bool = False
     noise_temperature: float | None = None
+    close_hold: int = 0
     record_trials: int = 1
     max_steps: int | None = None
     eval_seed_start: int = EVAL_SEED_START
@@ -183,6 +186,7 @@ class PipelineConfig:
             execute_steps=self.execute_steps,
             temporal_ensemble=self.temporal_ensemble,
             gripper_newest=self.gripper_newest,
+            close_hold=self.close_hold,
         )
 
 
@@ -243,6 +247,8 @@ class Pipeline:
             described["noise_temperature"] = c.noise_temperature
         if c.gripper_newest:
             described["gripper_newest"] = True
+        if c.close_hold:
+            described["close_hold"] = c.close_hold
         if c.action_noise:
             described["action_noise"] = c.action_noise
         if c.noise_tasks is not None:
@@ -510,6 +516,7 @@ class Pipeline:
                 execute_steps=self.config.execute_steps,
                 temporal_ensemble=self.config.temporal_ensemble,
                 gripper_newest=self.config.gripper_newest,
+                close_hold=self.config.close_hold,
                 noise_temperature=self.config.noise_temperature,
                 record_trials=self.config.record_trials,
                 max_steps=self.config.max_steps,
