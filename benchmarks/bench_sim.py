@@ -32,11 +32,13 @@ Writes
   as `selvla eval` runs it), once as it sees the gel and once with the band moved to the rows
   the expert shows it on; with `--imprint-noise σ`, the expert also carries them under DART
   noise (its executed joint targets perturbed as the demonstrations' are), and with
-  `--imprint-close-hold STEPS` the policy closes as `selvla eval --close-hold` runs it:
-  {"pixel_mm", "seeds", "expert": summary, "expert_noisy": {"noise", **summary}, "policy":
-  {"run", "close_hold", "as_seen": summary, "moved": {"to_row", **summary}}}, each summary
+  `--imprint-close-hold STEPS` the noisy expert once more and the policy close as `selvla eval
+  --close-hold` runs it: {"pixel_mm", "seeds", "expert": summary, "expert_noisy": {"noise",
+  **summary}, "expert_noisy_held": {"noise", "close_hold", **summary}, "policy": {"run",
+  "close_hold", "as_seen": summary, "moved": {"to_row", **summary}}}, each summary
   `Imprints.summary`: per thickness the band's rows, width across the wire, centre row, share
-  clipped at the gel's edge and drift from where the jaw first held the wire; the places and
+  clipped at the gel's edge, drift from where the jaw first held the wire and travel while it
+  was carried; the places and
   the wrong-bin rate; `width_auc`, how well whole bands' widths tell the wires apart; and
   `by_place`, the carried wires split by the bin they ended in
   (`Imprints.summary`). `--imprint-results NAME` writes `results/NAME.json` instead, e.g. one
@@ -184,9 +186,10 @@ def bench_imprint(
     seeds: range, size: int, run: Path | None, noise: float, close_hold: int = 0
 ) -> dict:
     """The wire's imprint on the tactile gel while it is carried, thin against thick: by the
-    expert, clean and (`noise` > 0) under DART noise, and by the policy of `run` (if any,
-    executed with a blocking close of `close_hold` steps) as it sees the gel and with the band
-    moved to the clean expert's rows (`selvla.eval.imprint`)."""
+    expert, clean and (`noise` > 0) under DART noise, also with a blocking close of
+    `close_hold` steps if > 0, and by the policy of `run` (if any, executed with that close) as
+    it sees the gel and with the band moved to the clean expert's rows
+    (`selvla.eval.imprint`)."""
     result: dict = {"pixel_mm": tactile.pixel_mm(size), "seeds": f"{seeds[0]}..{seeds[-1]}"}
     expert = imprint.expert_imprints(seeds, size)
     result["expert"] = expert.summary()
@@ -195,6 +198,10 @@ def bench_imprint(
         noisy = imprint.expert_imprints(seeds, size, noise)
         result["expert_noisy"] = {"noise": noise, **noisy.summary()}
         sections[f"expert, DART σ {noise}"] = result["expert_noisy"]
+        if close_hold:
+            held = imprint.expert_imprints(seeds, size, noise, close_hold).summary()
+            result["expert_noisy_held"] = {"noise": noise, "close_hold": close_hold, **held}
+            sections[f"expert, DART σ {noise}, close hold {close_hold}"] = held
     if run is not None:
         policy = Policy.from_pretrained(policy_dir(run)).eval()
         to_row = expert.centre_row()
@@ -467,7 +474,8 @@ def main(argv: list[str]) -> int:
         type=int,
         default=0,
         metavar="STEPS",
-        help="the policy's blocking close (`selvla eval --close-hold`)",
+        help="a blocking close (`selvla eval --close-hold`) for the policy and, with "
+        "--imprint-noise, once more for the noisy expert",
     )
     parser.add_argument(
         "--imprint-results",

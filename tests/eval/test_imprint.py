@@ -112,6 +112,7 @@ def test_carries_are_split_by_where_they_ended_and_read_against_the_midpoint():
     assert summary["width_auc"] == 0.75
     # Held first on row 40; carried on row 30 (0.5 where the whole carry is clipped).
     assert summary["thin"]["drift"] == {"median": -10.0, "p5": -10.0, "p95": -10.0}
+    assert summary["thin"]["travel"]["median"] == (0 + 29.5) / 2  # a clipped last frame
     assert summary["thick"]["drift"]["p5"] < -10 < summary["thick"]["drift"]["median"] + 1
 
 

@@ -26,6 +26,7 @@ from selvla.core.errors import InvalidValueError
 from selvla.data.normalizer import JOINT_FLOOR_RAD
 from selvla.data.sim_expert import DART_STREAM
 from selvla.eval.closed_loop import ClosedLoop
+from selvla.eval.rollout import chunk_executor
 from selvla.eval.wilson import rate_with_interval
 from selvla.model.policy import Policy
 from selvla.sim import JointNoise, WorkCellEnv, action_scale, make_env
@@ -80,6 +81,11 @@ class Carry:
     place: str = ""
     held_at: float | None = None
     """The band's centre row on the first step both fingers held the wire (as the jaw closed)."""
+
+    def travel(self) -> float:
+        """Rows the band's centre spanned while the wire was carried (max minus min)."""
+        centres = [b.centre for b in self.bands]
+        return max(centres) - min(centres)
 
     def drift(self) -> float:
         """Rows the band moved from where the jaw first held the wire to where it was carried."""
@@ -146,7 +152,8 @@ class Imprints:
     def summary(self) -> dict[str, Any]:
         """{"thin" / "thick": {"frames", "rows" and "width": {mean, median}, "centre": {median,
         p5, p95}, "clipped": the share of its frames with the band on the gel's edge, "drift":
-        {median, p5, p95} over its carries of `Carry.drift`},
+        {median, p5, p95} and "travel": {median, p95} over its carries of `Carry.drift` and
+        `Carry.travel`},
         "rows_difference" (thick minus thin, means), "width_auc" (over the carries with a
         whole band, the chance a thick one's mean whole-band width exceeds a thin one's: 1 when
         the width always tells them apart, 0.5 when never), "places": {place: count},
@@ -169,6 +176,11 @@ class Imprints:
                     np.array([c.drift() for c in self.carries if c.kind == kind]),
                     "median",
                     "p5",
+                    "p95",
+                ),
+                "travel": _stats(
+                    np.array([c.travel() for c in self.carries if c.kind == kind]),
+                    "median",
                     "p95",
                 ),
             }
@@ -216,10 +228,13 @@ def _carries(carries: list[Carry], midpoint: float | None) -> dict[str, Any]:
     }
 
 
-def expert_imprints(seeds: Iterable[int], image_size: int, noise: float = 0.0) -> Imprints:
+def expert_imprints(
+    seeds: Iterable[int], image_size: int, noise: float = 0.0, close_hold: int = 0
+) -> Imprints:
     """The scripted expert carrying both wires of each layout; with `noise` > 0, its joint
     targets perturbed as a DART demonstration's are (σ in normalised action units, the same
-    scale and per-seed stream as `selvla.data.sim_expert`)."""
+    scale and per-seed stream as `selvla.data.sim_expert`); with `close_hold` > 0, those
+    actions executed with a blocking close of that many steps (`CloseHold`)."""
     env = make_env(TASK, image_size=image_size, views=())
     scale = action_scale(env, floor=JOINT_FLOOR_RAD) if noise > 0 else None
     found = Imprints()
@@ -229,10 +244,12 @@ def expert_imprints(seeds: Iterable[int], image_size: int, noise: float = 0.0) -
             perturb = None
             if scale is not None:
                 perturb = JointNoise(noise, scale, np.random.default_rng([seed, DART_STREAM]))
-            for _ in range(env.max_steps):
+            executor = chunk_executor(1, None, close_hold=close_hold)
+            for step in range(env.max_steps):
                 action = env.expert_action()
                 action = action if perturb is None else perturb(action)
-                _, _, terminated, truncated, info = env.step(action)
+                executor.add(step, np.asarray(action, np.float32)[None])
+                _, _, terminated, truncated, info = env.step(executor.action(step))
                 found.add(env, str(info[INFO_WORLD_PHASE]))
                 if terminated or truncated:
                     break
