@@ -2,9 +2,10 @@
 
 The tactile view decides the wire task: a thin wire's imprint is a band of fewer rows than a
 thick one's. The scripted expert grasps every wire at one height, so in its demonstrations the
-band lies on the same rows every time; a policy's own grasps land higher or lower on the finger
-and move it. This module measures the band on every transporting step of wire-selection
-episodes (`WorkCellEnv.tactile_indentation`): how many rows it covers and where its centre lies,
+band lies on the same rows every time; a policy's own grasps land higher or lower on the
+finger, and an arm that moves while the jaw closes ratchets the wire toward the palm. This module measures the band on every transporting step of wire-selection
+episodes (`WorkCellEnv.tactile_indentation`): how many rows it covers, how wide it is across
+the wire, where its centre lies and how far it moved from where the jaw first held the wire,
 grouped by the carried wire's thickness, and, wire by wire, whether the bands of a wire that
 ended in the wrong bin were unlike those of one that ended in its own (on the gel's edge, or as
 wide as the other thickness's). For a policy it can also *move* the band, before the
@@ -48,7 +49,7 @@ class Band(NamedTuple):
     width across the wire, which a wire lying aslant on the gel does not widen as it does
     `rows`."""
     centre: float
-    """Their mean row index."""
+    """The mean index of the rows that press."""
     clipped: bool
     """Whether it touches the gel's first or last row (part of it may lie off the gel)."""
 
@@ -129,11 +130,6 @@ class Imprints:
         """Every band of `kind`'s carried wires."""
         return [b for carry in self.carries if carry.kind == kind for b in carry.bands]
 
-    def _whole_widths(self, kind: str) -> np.ndarray:
-        """The whole-band width of each `kind` carry that has a whole band."""
-        widths = (c.whole_width() for c in self.carries if c.kind == kind)
-        return np.array([w for w in widths if w is not None])
-
     def centre_row(self) -> float:
         """The median centre row of every band measured, thin and thick."""
         return float(np.median([b.centre for b in self.bands("thin") + self.bands("thick")]))
@@ -190,7 +186,9 @@ class Imprints:
         out["wrong_bin"] = rate_with_interval(out["places"]["other_target"], binned)
         whole = [[b.rows for b in self.bands(kind) if not b.clipped] for kind in ("thin", "thick")]
         midpoint = float(np.mean([np.mean(w) for w in whole])) if all(whole) else None
-        out["width_auc"] = _auc(*(self._whole_widths(kind) for kind in ("thin", "thick")))
+        out["width_auc"] = _auc(
+            *(_whole_widths([c for c in self.carries if c.kind == k]) for k in ("thin", "thick"))
+        )
         out["by_place"] = {
             place: {
                 kind: _carries(
@@ -201,6 +199,11 @@ class Imprints:
             for place in ("target", "other_target")
         }
         return out
+
+
+def _whole_widths(carries: list[Carry]) -> np.ndarray:
+    """The whole-band width of each of `carries` that has a whole band."""
+    return np.array([w for w in (c.whole_width() for c in carries) if w is not None])
 
 
 def _auc(thin: np.ndarray, thick: np.ndarray) -> float | None:
@@ -214,7 +217,7 @@ def _auc(thin: np.ndarray, thick: np.ndarray) -> float | None:
 
 def _carries(carries: list[Carry], midpoint: float | None) -> dict[str, Any]:
     """What the bands of `carries` (all of one thickness) show: see `Imprints.summary`."""
-    widths = np.array([w for w in (c.whole_width() for c in carries) if w is not None])
+    widths = _whole_widths(carries)
     say_other = None
     if len(widths) and midpoint is not None:
         thick = carries[0].kind == "thick"
