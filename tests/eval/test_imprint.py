@@ -84,7 +84,7 @@ def test_carries_are_split_by_where_they_ended_and_read_against_the_midpoint():
     summary = found.summary()
     assert summary["thin"]["clipped"] == 1 / 6 and summary["thick"]["frames"] == 9
     right, wrong = summary["by_place"]["target"], summary["by_place"]["other_target"]
-    # Whole bands: thin 8 rows wide, thick 10, 10, 10 and 8: a midpoint of (8 + 9.5) / 2.
+    # Whole bands: thin 8 rows wide, thick 10, 10, 10 and 8: a midpoint of (8 + 10) / 2.
     assert right["thin"] == {
         "carries": 2,
         "clipped": 1 / 6,

@@ -94,10 +94,10 @@ class Carry:
         return self.bands[0].centre - self.held_at
 
     def whole_width(self) -> float | None:
-        """The mean width of its bands that lie whole on the gel; None if every band is
+        """The median width of its bands that lie whole on the gel; None if every band is
         clipped."""
         widths = [b.width for b in self.bands if not b.clipped]
-        return float(np.mean(widths)) if widths else None
+        return float(np.median(widths)) if widths else None
 
     def clipped_share(self) -> float:
         """The share of its bands clipped at the gel's edge."""
@@ -151,14 +151,16 @@ class Imprints:
         {median, p5, p95} and "travel": {median, p95} over its carries of `Carry.drift` and
         `Carry.travel`},
         "rows_difference" (thick minus thin, means), "width_auc" (over the carries with a
-        whole band, the chance a thick one's mean whole-band width exceeds a thin one's: 1 when
+        whole band, the chance a thick one's `Carry.whole_width` exceeds a thin one's: 1 when
         the width always tells them apart, 0.5 when never), "places": {place: count},
         "wrong_bin": rate of the wires brought to a bin that went to the other one,
         "by_place": {"target" / "other_target": {"thin" / "thick": the carries that ended
         there: "carries", "clipped" (the mean share of their frames clipped), and of the
-        carries with a whole band, "whole": how many, "width" (the mean of their whole bands'
-        widths), "width_says_other" (the share whose whole bands are, on average, on the other
-        thickness's side of the midpoint of the two thicknesses' mean whole-band widths)}}}."""
+        carries with a whole band, "whole": how many, "width" (the mean over them of
+        `Carry.whole_width`), "width_says_other" (the share whose whole width lies on the other
+        thickness's side of the midpoint between the two thicknesses' median whole-band
+        widths)}}}. Medians, because a wire turned along the finger presses many rows in a few
+        columns."""
         out: dict[str, Any] = {}
         for kind in ("thin", "thick"):
             bands = self.bands(kind)
@@ -185,7 +187,7 @@ class Imprints:
         binned = out["places"]["target"] + out["places"]["other_target"]
         out["wrong_bin"] = rate_with_interval(out["places"]["other_target"], binned)
         whole = [[b.rows for b in self.bands(kind) if not b.clipped] for kind in ("thin", "thick")]
-        midpoint = float(np.mean([np.mean(w) for w in whole])) if all(whole) else None
+        midpoint = float(np.mean([np.median(w) for w in whole])) if all(whole) else None
         out["width_auc"] = _auc(
             *(_whole_widths([c for c in self.carries if c.kind == k]) for k in ("thin", "thick"))
         )
