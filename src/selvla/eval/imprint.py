@@ -3,15 +3,16 @@
 The tactile view decides the wire task: a thin wire's imprint is a band of fewer rows than a
 thick one's. The scripted expert grasps every wire at one height, so in its demonstrations the
 band lies on the same rows every time; a policy's own grasps land higher or lower on the
-finger, and an arm that moves while the jaw closes ratchets the wire toward the palm. This module measures the band on every transporting step of wire-selection
-episodes (`WorkCellEnv.tactile_indentation`): how many rows it covers, how wide it is across
-the wire, where its centre lies and how far it moved from where the jaw first held the wire,
-grouped by the carried wire's thickness, and, wire by wire, whether the bands of a wire that
-ended in the wrong bin were unlike those of one that ended in its own (on the gel's edge, or as
-wide as the other thickness's). For a policy it can also *move* the band, before the
-policy sees the tactile image, to the rows the demonstrations show it on: a diagnostic with the
-simulator's knowledge of the gel (no sensor gives it), which says whether the position alone
-costs the policy its decision.
+finger, and an arm that moves while the jaw closes ratchets the wire toward the palm. This
+module measures the band on every transporting step of wire-selection episodes
+(`WorkCellEnv.tactile_indentation`): how many rows it covers, how wide it is across the wire,
+where its centre lies and how far it moved from where the jaw first held the wire, grouped by
+the carried wire's thickness, and, wire by wire, whether the bands of a wire that ended in the
+wrong bin were unlike those of one that ended in its own (on the gel's edge, or as wide as the
+other thickness's). For a policy it can also *move* the band, before the policy sees the
+tactile image, to the rows the demonstrations show it on: a diagnostic with the simulator's
+knowledge of the gel (no sensor gives it), which says whether the position alone costs the
+policy its decision.
 
 Knows the wire task (`WireSelection.held_wire`, its `thick` wire) and the env; not training.
 """
