@@ -121,10 +121,11 @@ class Imprints:
         wire = task.held_wire(env.data)
         found = band(env.tactile_indentation()) if wire is not None else None
         if found is not None:
-            kind = "thick" if wire == task.thick else "thin"
-            carry = self._carrying.setdefault(str(wire), Carry(kind, held_at=found.centre))
+            if wire not in self._carrying:
+                kind = "thick" if wire == task.thick else "thin"
+                self._carrying[str(wire)] = Carry(kind, held_at=found.centre)
             if phase == CARRYING:
-                carry.bands.append(found)
+                self._carrying[str(wire)].bands.append(found)
         return found
 
     def bands(self, kind: str) -> list[Band]:
