@@ -5,7 +5,7 @@ import pytest
 
 from selvla.core.errors import InvalidValueError
 from selvla.sim import make_env, robot
-from selvla.sim.tactile import TactileConfig, TactileSensor
+from selvla.sim.tactile import TactileConfig, TactileSensor, centred_on_contact
 from selvla.sim.thermal import AMBIENT_C, ThermalConfig, ThermalSensor, colormap_lut
 
 
@@ -29,10 +29,11 @@ def test_sensor_configs_reject_bad_values():
         TactileConfig(gel_mm=0.0)
 
 
-def _cylinder_depth(radius: float, size: int = 64) -> np.ndarray:
-    """Depth seen by the pad camera of a cylinder of `radius` pressed onto the pad."""
+def _cylinder_depth(radius: float, size: int = 64, offset: float = 0.0) -> np.ndarray:
+    """Depth seen by the pad camera of a cylinder of `radius` pressed onto the pad, `offset` (m)
+    along the finger from the pad's middle."""
     field = robot.TACTILE_FIELD
-    v = (np.arange(size) + 0.5) / size * field - field / 2
+    v = (np.arange(size) + 0.5) / size * field - field / 2 - offset
     gap = np.where(np.abs(v) < radius, radius - np.sqrt(np.clip(radius**2 - v**2, 0, None)), 1.0)
     return np.repeat((robot.TACTILE_BACKOFF + gap)[:, None], size, axis=1).astype(np.float32)
 
@@ -49,6 +50,36 @@ def test_tactile_imprint_width_tracks_the_wire_diameter():
     assert np.abs(pressed.astype(int) - untouched.astype(int)).max() > 40
 
 
+def test_a_contact_is_moved_to_the_middle_row_and_keeps_its_shape():
+    press = np.zeros((64, 8), dtype=np.float32)
+    press[5:13] = np.linspace(0.2, 1.0, 8)[:, None]
+    for band in (press, press[::-1]):  # above and below the middle
+        centred = centred_on_contact(band)
+        rows = np.flatnonzero(centred.any(axis=1))
+        weights = centred.sum(axis=1)
+        assert abs(np.arange(64) @ weights / weights.sum() - 31.5) <= 0.5
+        assert np.array_equal(centred[rows], band[band.any(axis=1)])
+    untouched = np.zeros((64, 8), dtype=np.float32)
+    assert np.array_equal(centred_on_contact(untouched), untouched)
+
+
+def test_the_tactile_image_of_a_wire_is_the_same_wherever_the_jaw_holds_it():
+    rng = np.random.default_rng(0)
+    images = {
+        centre: [
+            TactileSensor(TactileConfig(noise=0.0, centre_contact=centre)).image(
+                _cylinder_depth(0.0010, offset=offset), rng
+            )
+            for offset in (-0.003, 0.0, 0.003)
+        ]
+        for centre in (True, False)
+    }
+    low, middle, high = images[True]
+    assert np.array_equal(low, middle) and np.array_equal(high, middle)
+    low, middle, high = images[False]
+    assert not np.array_equal(low, middle) and not np.array_equal(high, middle)
+
+
 def test_tactile_lights_up_only_when_grasping():
     env = make_env("wire_selection", image_size=32, views=("tactile",))
     observation, _ = env.reset(seed=0)
@@ -58,8 +89,9 @@ def test_tactile_lights_up_only_when_grasping():
         observation, *_ = env.step(env.expert_action())
     held = observation["pixels"]["tactile"].astype(int)
     assert np.abs(held - resting).max() > 40
-    # The indentation is the field that image shades: the wire's band, across the whole gel.
-    pressed_rows = env.unwrapped.tactile_indentation().max(axis=1) > 0
+    # The indentation, centred on the contact, is the field that image shades: the wire's band,
+    # across the whole gel.
+    pressed_rows = centred_on_contact(env.unwrapped.tactile_indentation()).max(axis=1) > 0
     assert 0 < pressed_rows.sum() < 32
     changed_rows = np.abs(held - resting).max(axis=(1, 2)) > 40
     assert changed_rows[pressed_rows].mean() > changed_rows[~pressed_rows].mean()

@@ -9,10 +9,11 @@ module measures the band on every transporting step of wire-selection episodes
 where its centre lies and how far it moved from where the jaw first held the wire, grouped by
 the carried wire's thickness, and, wire by wire, whether the bands of a wire that ended in the
 wrong bin were unlike those of one that ended in its own (on the gel's edge, or as wide as the
-other thickness's). For a policy it can also *move* the band, before the policy sees the
-tactile image, to the rows the demonstrations show it on: a diagnostic with the simulator's
-knowledge of the gel (no sensor gives it), which says whether the position alone costs the
-policy its decision.
+other thickness's). These are places on the gel: the tactile image shows the band moved to its
+middle row (`TactileConfig.centre_contact`) unless that is turned off. For a policy it can also
+*move* the band, before the policy sees the tactile image, to another row: a diagnostic with the
+simulator's knowledge of the gel, which says whether the position alone costs the policy its
+decision.
 
 Knows the wire task (`WireSelection.held_wire`, its `thick` wire) and the env; not training.
 """
@@ -271,7 +272,7 @@ def policy_imprints(
 ) -> Imprints:
     """`policy` in closed loop on each layout (`ClosedLoop`, its keyword arguments `loop`);
     with `move_to`, every tactile image that shows a band is first rolled so that the band's
-    centre lies on that row (`moved_rows`)."""
+    centre lies on that row (`moved_rows`), from the middle row where the sensor centres it."""
     if TACTILE_VIEW not in policy.config.views:
         name = policy.config.name
         raise InvalidValueError(f"preset {name!r} has no {TACTILE_VIEW} view to measure")
@@ -284,7 +285,12 @@ def policy_imprints(
                 imprint = found.add(env, str(episode.info[INFO_WORLD_PHASE]))
                 if move_to is not None and imprint is not None:
                     pixels = episode.obs[ENV_OBS_PIXELS]
-                    pixels[TACTILE_VIEW] = moved_rows(pixels[TACTILE_VIEW], imprint.centre, move_to)
+                    shown = (
+                        (len(pixels[TACTILE_VIEW]) - 1) / 2
+                        if env.tactile.config.centre_contact
+                        else imprint.centre
+                    )
+                    pixels[TACTILE_VIEW] = moved_rows(pixels[TACTILE_VIEW], shown, move_to)
             found.finish(env)
     finally:
         env.close()

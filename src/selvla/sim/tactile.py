@@ -27,11 +27,15 @@ class TactileConfig:
         gel_mm: elastomer thickness in mm; objects closer than this to the pad indent it.
         relief: how strongly surface slopes are shaded (unitless gain on the normal).
         noise: standard deviation of per-pixel noise in 8-bit levels.
+        centre_contact: the image is shifted along the finger (its rows) so that the contact
+            lies on the middle row (`centred_on_contact`), as a driver that tracks the contact
+            patch would report it.
     """
 
     gel_mm: float = robot.TACTILE_GEL * 1e3
     relief: float = 0.9
     noise: float = 1.5
+    centre_contact: bool = True
 
     def __post_init__(self) -> None:
         if self.gel_mm <= 0:
@@ -61,6 +65,28 @@ def background(height: int, width: int) -> np.ndarray:
     return image.astype(np.float32)
 
 
+def centred_on_contact(press: np.ndarray) -> np.ndarray:
+    """A gel indentation float32[H, W] shifted along its rows, zero-filled, so that the
+    press-weighted mean row lies on the middle row (nearest whole row); as it is when nothing
+    presses.
+
+    A wire held across the finger presses a band whose row says how deep in the jaw it lies,
+    which a learner's own grasps vary by millimetres; centred, only the band's shape is left.
+    """
+    total = float(press.sum())
+    if total <= 0:
+        return press
+    rows = np.arange(len(press), dtype=np.float64)
+    centre = float(rows @ press.sum(axis=1)) / total
+    shift = int(np.floor((len(press) - 1) / 2 - centre + 0.5))
+    out = np.zeros_like(press)
+    if shift >= 0:
+        out[shift:] = press[: len(press) - shift]
+    else:
+        out[:shift] = press[-shift:]
+    return out
+
+
 def pixel_mm(size: int) -> float:
     """Millimetres of pad per pixel of a `size`-pixel tactile image."""
     return robot.TACTILE_FIELD * 1e3 / size
@@ -86,7 +112,8 @@ class TactileSensor:
 
     def image(self, depth: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Tactile image uint8[H, W, 3] from a depth render float32[H, W] (m)."""
-        return self._finish(self.indentation(depth), rng)
+        press = self.indentation(depth)
+        return self._finish(centred_on_contact(press) if self.config.centre_contact else press, rng)
 
     def _finish(self, press: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         height, width = press.shape
