@@ -6,7 +6,9 @@ into a virtual elastomer; the indentation field is shaded by three coloured ligh
 background, like a GelSight/DIGIT image. A wire pressed through the whole gel would leave a band
 as wide as its diameter (the thick wire's 2 pixels wider at 64×64); a wire held in the grasp
 indents the gel only 0.35 mm, so its band is a chord of it: 8 rows for the thin wire, 9 for the
-thick one (`selvla bench sim --parts imprint`, `results/sim_imprint.json`).
+thick one (`selvla bench sim --parts imprint`, `results/sim_imprint.json`). Where on the finger
+that band lies depends on how deep in the jaw the wire is held; the image shows it moved to its
+middle row (`centred_on_contact`), as a driver tracking the contact patch would.
 
 Knows nothing of tasks; it only needs the depth image and the camera geometry from `robot`.
 """
