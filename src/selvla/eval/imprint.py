@@ -272,7 +272,8 @@ def policy_imprints(
 ) -> Imprints:
     """`policy` in closed loop on each layout (`ClosedLoop`, its keyword arguments `loop`);
     with `move_to`, every tactile image that shows a band is first rolled so that the band's
-    centre lies on that row (`moved_rows`), from the middle row where the sensor centres it."""
+    centre lies on that row (`moved_rows`), from where the image shows it
+    (`TactileSensor.shown`)."""
     if TACTILE_VIEW not in policy.config.views:
         name = policy.config.name
         raise InvalidValueError(f"preset {name!r} has no {TACTILE_VIEW} view to measure")
@@ -285,12 +286,9 @@ def policy_imprints(
                 imprint = found.add(env, str(episode.info[INFO_WORLD_PHASE]))
                 if move_to is not None and imprint is not None:
                     pixels = episode.obs[ENV_OBS_PIXELS]
-                    shown = (
-                        (len(pixels[TACTILE_VIEW]) - 1) / 2
-                        if env.tactile.config.centre_contact
-                        else imprint.centre
-                    )
-                    pixels[TACTILE_VIEW] = moved_rows(pixels[TACTILE_VIEW], shown, move_to)
+                    shown = band(env.tactile.shown(env.tactile_indentation()))
+                    assert shown is not None  # centring moves a band, never removes it
+                    pixels[TACTILE_VIEW] = moved_rows(pixels[TACTILE_VIEW], shown.centre, move_to)
             found.finish(env)
     finally:
         env.close()

@@ -112,10 +112,14 @@ class TactileSensor:
         """The image when nothing is within the gel: background and noise, no render needed."""
         return self._finish(np.zeros((height, width), dtype=np.float32), rng)
 
+    def shown(self, press: np.ndarray) -> np.ndarray:
+        """The indentation float32[H, W] as the image shades it: centred on its contact when
+        `centre_contact`, else as it is."""
+        return centred_on_contact(press) if self.config.centre_contact else press
+
     def image(self, depth: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Tactile image uint8[H, W, 3] from a depth render float32[H, W] (m)."""
-        press = self.indentation(depth)
-        return self._finish(centred_on_contact(press) if self.config.centre_contact else press, rng)
+        return self._finish(self.shown(self.indentation(depth)), rng)
 
     def _finish(self, press: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         height, width = press.shape
