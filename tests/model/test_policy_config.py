@@ -11,6 +11,7 @@ def test_every_preset_is_valid_and_named_after_its_key():
     assert set(POLICY_PRESETS) == {
         "rgb_only", "static_multimodal", "channel_concat",
         "router_wrist_prompt", "router_wrist_state", "router_external_prompt", "privileged",
+        "privileged_router",
     }  # fmt: skip
     for name, config in POLICY_PRESETS.items():
         assert config.name == name

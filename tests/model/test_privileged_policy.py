@@ -1,5 +1,6 @@
-"""The `privileged` preset (the skill ceiling): rgb_only plus the hidden variable in the state
-token. It really reads it, other policies ignore it, a missing one is named, checkpoints keep it."""
+"""The skill ceilings: `privileged` (rgb_only plus the hidden variable in the state token) and
+`privileged_router` (the paper's router plus it). They really read it, other policies ignore
+it, a missing one is named, checkpoints keep it."""
 
 import dataclasses
 import json
@@ -32,11 +33,16 @@ def predict(policy, obs):
     return policy.predict_action_chunk(obs, noise=noise)[0]
 
 
-def test_the_preset_is_rgb_only_plus_the_hidden_variable():
-    privileged, rgb = POLICY_PRESETS["privileged"], POLICY_PRESETS["rgb_only"]
-    assert privileged.privileged and not rgb.privileged
-    assert dataclasses.replace(privileged, name="rgb_only", privileged=False) == rgb
-    assert not any(c.privileged for n, c in POLICY_PRESETS.items() if n != "privileged")
+CEILINGS = {"privileged": "rgb_only", "privileged_router": "router_wrist_prompt"}
+"""Each ceiling and the policy whose inputs it has, besides the hidden variable."""
+
+
+@pytest.mark.parametrize(("ceiling", "policy"), CEILINGS.items())
+def test_a_ceiling_is_its_policy_plus_the_hidden_variable(ceiling, policy):
+    privileged, plain = POLICY_PRESETS[ceiling], POLICY_PRESETS[policy]
+    assert privileged.privileged and not plain.privileged
+    assert dataclasses.replace(privileged, name=policy, privileged=False) == plain
+    assert not any(c.privileged for n, c in POLICY_PRESETS.items() if n not in CEILINGS)
 
 
 def test_its_other_weights_start_as_rgb_only_and_the_token_count_is_the_same(normalizer):
@@ -47,16 +53,18 @@ def test_its_other_weights_start_as_rgb_only_and_the_token_count_is_the_same(nor
     assert privileged.num_prefix_tokens == rgb.num_prefix_tokens
 
 
-def test_flipping_only_the_hidden_variable_changes_the_prediction(normalizer, generator):
-    policy = make("privileged", normalizer)
+@pytest.mark.parametrize("ceiling", CEILINGS)
+def test_flipping_only_the_hidden_variable_changes_the_prediction(ceiling, normalizer, generator):
+    policy = make(ceiling, normalizer)
     obs = obs_with(policy.config, generator, hidden=0)
     flipped = {**obs, OBS_PRIVILEGED: torch.ones(2, 1)}
     assert not torch.allclose(predict(policy, obs), predict(policy, flipped))
     assert torch.equal(predict(policy, obs), predict(policy, dict(obs)))  # deterministic
 
 
-def test_it_gets_gradient_from_the_action_loss(normalizer, generator):
-    policy = make("privileged", normalizer).train()
+@pytest.mark.parametrize("ceiling", CEILINGS)
+def test_it_gets_gradient_from_the_action_loss(ceiling, normalizer, generator):
+    policy = make(ceiling, normalizer).train()
     batch = synthetic_batch(policy.config, 4, generator=generator)
     batch[OBS_PRIVILEGED] = torch.tensor([[0.0], [1.0], [1.0], [0.0]])
     loss, _ = policy.compute_loss(batch)

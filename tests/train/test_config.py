@@ -74,11 +74,12 @@ def test_every_policy_preset_with_a_router_is_routed():
 
     routed = {name for name, policy in POLICY_PRESETS.items() if policy.has_router}
     assert set(ROUTED_POLICIES) == routed
-    # the hand-written list this replaced: deriving it changed nothing
+    # the hand-written list this replaced, and the router's ceiling, which reads labels too
     assert set(ROUTED_POLICIES) == {
         "router_wrist_prompt",
         "router_wrist_state",
         "router_external_prompt",
+        "privileged_router",
     }
     for name, config in TRAIN_PRESETS.items():
         if config.policy_config().has_router:

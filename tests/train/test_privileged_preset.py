@@ -1,5 +1,5 @@
-"""The `privileged` training preset (the skill ceiling): rgb_only's recipe plus the hidden
-variable; a dataset that lacks it (or holds the episode's bit of older collections) is refused
+"""The skill ceilings' training presets: `privileged` (rgb_only's recipe plus the hidden
+variable) and `privileged_router` (the paper's router's, with its labels, plus it); a dataset that lacks it (or holds the episode's bit of older collections) is refused
 before any work, one that has it trains, and a run trained on the episode's bit is not
 evaluated."""
 
@@ -29,6 +29,12 @@ def test_the_preset_is_rgb_only_with_the_hidden_variable_and_no_labels():
     assert dataclasses.replace(policy, name="rgb_only", privileged=False) == rgb
 
 
+def test_the_router_ceiling_is_the_routers_recipe_with_the_hidden_variable():
+    config, router = train_config("privileged_router"), train_config("router_wrist_prompt")
+    assert config.policy_config().privileged
+    assert dataclasses.replace(config, policy="router_wrist_prompt") == router  # labels too
+
+
 def test_a_dataset_without_the_hidden_variable_is_refused(tiny_dataset, tmp_path):
     with pytest.raises(
         DatasetError,
@@ -50,9 +56,10 @@ def _privileged_dataset(root):
     return root
 
 
-def test_it_trains_on_a_dataset_with_the_hidden_variable(tmp_path):
+@pytest.mark.parametrize("ceiling", ["privileged", "privileged_router"])
+def test_it_trains_on_a_dataset_with_the_hidden_variable(ceiling, tmp_path):
     data = _privileged_dataset(tmp_path / "data")
-    train(train_config("privileged", **TINY), data, tmp_path / "run", progress=False)
+    train(train_config(ceiling, **TINY), data, tmp_path / "run", progress=False)
     exported = Policy.from_pretrained(tmp_path / "run" / "policy")
     assert exported.config.privileged and exported.privileged_proj is not None
     assert checkpoint.latest(tmp_path / "run") is not None

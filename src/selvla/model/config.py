@@ -11,7 +11,9 @@ Presets (each ablation changes one thing relative to its neighbour):
     router_wrist_state     router ablation: wrist tokens + robot state
     router_external_prompt router ablation: external tokens + prompt
     privileged             rgb_only + the simulator's hidden variable in the state token: the
-                           skill ceiling (what perfect perception would give at this skill)
+                           RGB policies' ceiling (what perfect perception would give them)
+    privileged_router      router_wrist_prompt + the hidden variable: the sensor policies'
+                           skill ceiling (every view they read, and the decision for free)
 """
 
 import dataclasses
@@ -361,6 +363,9 @@ POLICY_PRESETS: dict[str, PolicyConfig] = {
 }
 POLICY_PRESETS["privileged"] = dataclasses.replace(
     POLICY_PRESETS["rgb_only"], name="privileged", privileged=True
+)
+POLICY_PRESETS["privileged_router"] = dataclasses.replace(
+    _BASE, name="privileged_router", privileged=True
 )
 assert _BASE.routed_views == ROUTED_VIEWS  # the router's weight order is the labels' order
 

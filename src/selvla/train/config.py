@@ -260,8 +260,10 @@ def _preset(policy: str, labels: str = "oracle_labels", **policy_overrides: Any)
 TRAIN_PRESETS: dict[str, TrainConfig] = {
     **{name: _preset(name) for name in TABLE1_POLICIES},
     "channel_concat": _preset("channel_concat"),
-    # The skill ceiling: rgb_only plus the simulator's hidden variable (no labels, as rgb_only).
+    # The skill ceilings: rgb_only plus the simulator's hidden variable (no labels, as
+    # rgb_only), and the paper's router plus it (oracle labels, as the router).
     "privileged": _preset("privileged"),
+    "privileged_router": _preset("privileged_router"),
     **{
         f"router_wrist_prompt_{labels}": _preset("router_wrist_prompt", labels)
         for labels in LABEL_PRESETS
@@ -271,9 +273,9 @@ TRAIN_PRESETS: dict[str, TrainConfig] = {
     "router_wrist_prompt_sigmoid": _preset("router_wrist_prompt", router_activation="sigmoid"),
 }
 """Table I columns (router presets on oracle labels, the simulator's stand-in for the paper's
-human/VLM labels), `channel_concat`, the `privileged` skill ceiling (rgb_only + the hidden
-variable) and the labeling study on the paper's router; every one with the competence recipe
-(`RECIPE_POLICY`)."""
+human/VLM labels), `channel_concat`, the skill ceilings `privileged` (rgb_only + the hidden
+variable) and `privileged_router` (router_wrist_prompt + it), and the labeling study on the
+paper's router; every one with the competence recipe (`RECIPE_POLICY`)."""
 
 
 def train_config(name: str, **overrides: Any) -> TrainConfig:
