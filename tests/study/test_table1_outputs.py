@@ -97,17 +97,20 @@ def test_table1_pairs_every_preset_with_static_fusion_by_seed(tmp_path):
 def test_the_ceiling_below_the_bar_on_one_task_marks_the_study_not_yet_valid():
     presets = {
         "rgb_only": report.preset_summary({"a": _task(9, 8), "b": _task(7, 7)}),
-        "privileged": report.preset_summary({"a": _task(50, 45), "b": _task(40, 39)}),
+        "privileged_router": report.preset_summary({"a": _task(50, 45), "b": _task(40, 39)}),
     }
     found = table1.ceiling(presets)
     assert found["tasks"] == {"a": 0.95, "b": 0.79} and not found["valid"]
     assert found["exceeded_by"] == {}
-    assert "**the study is not yet valid**" in "\n".join(report.ceiling_markdown(found))
+    text = "\n".join(report.ceiling_markdown(found))
+    assert "**the study is not yet valid**" in text and "Router + hidden variable" in text
+    presets["privileged"] = report.preset_summary({"a": _task(9, 1), "b": _task(9, 1)})
+    assert table1.ceiling(presets)["tasks"] == found["tasks"]  # the RGB ceiling decides nothing
     presets["router_wrist_prompt"] = report.preset_summary({"a": _task(9, 8), "b": _task(45, 40)})
     found = table1.ceiling(presets)
     assert found["exceeded_by"] == {"b": ["router_wrist_prompt"]}  # one policy bounds nothing
     assert "exceeded on b by Router: Wrist + Prompt" in "\n".join(report.ceiling_markdown(found))
-    presets["privileged"] = report.preset_summary({"a": _task(50, 45), "b": _task(40, 40)})
+    presets["privileged_router"] = report.preset_summary({"a": _task(50, 45), "b": _task(40, 40)})
     assert table1.ceiling(presets)["valid"]  # 80 % on every task is enough
     assert table1.ceiling({"rgb_only": presets["rgb_only"]}) == {}  # not evaluated yet
 
@@ -115,9 +118,8 @@ def test_the_ceiling_below_the_bar_on_one_task_marks_the_study_not_yet_valid():
 def test_the_full_protocol_trains_with_the_competence_recipe_and_every_study_preset():
     full = table1.train_overrides(table1.FULL["steps"], table1.FULL["batch_size"], "cpu")
     assert full == Recipe().train  # so the recipe's finished runs resume here as they are
-    assert {"privileged", "router_wrist_prompt_sigmoid", *table1.LABELING_STUDY} <= set(
-        table1.STUDY_PRESETS
-    )
+    extra = {"privileged", "privileged_router", "router_wrist_prompt_sigmoid"}
+    assert extra | set(table1.LABELING_STUDY) <= set(table1.STUDY_PRESETS)
     assert set(TABLE1_POLICIES) <= set(table1.STUDY_PRESETS)
 
 
@@ -125,13 +127,13 @@ def test_invocations_sharing_a_root_each_report_every_preset_finished_there(tmp_
     common = dict(root=tmp_path, tasks=("battery_sorting",), episodes_per_task=1, image_size=32)
     common |= dict(train_overrides={"size": "tiny"})
     mine = Pipeline(PipelineConfig(presets=("rgb_only",), **common))
-    other = Pipeline(PipelineConfig(presets=("router_wrist_prompt", "privileged"), **common))
+    other = Pipeline(PipelineConfig(presets=("router_wrist_prompt", "privileged_router"), **common))
     mine.stage("eval_rgb_only_battery_sorting", lambda: _task(9, 8))
     mine.stage("offline_rgb_only", lambda: _offline(0.9))
     other.stage("eval_router_wrist_prompt_battery_sorting", lambda: _task(20, 10))  # no probe yet
-    other.stage("eval_privileged_battery_sorting", lambda: _task(45, 40))
-    other.stage("offline_privileged", lambda: _offline(0.5))
+    other.stage("eval_privileged_router_battery_sorting", lambda: _task(45, 40))
+    other.stage("offline_privileged_router", lambda: _offline(0.5))
     payload = table1.root_payload(mine, planning=True)
-    assert list(payload["presets"]) == ["rgb_only", "privileged"]  # in the study's order
+    assert list(payload["presets"]) == ["rgb_only", "privileged_router"]  # the study's order
     assert payload["ceiling"]["tasks"] == {"battery_sorting": 0.85} and payload["ceiling"]["valid"]
     assert not payload["complete"]

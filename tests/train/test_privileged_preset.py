@@ -1,7 +1,7 @@
 """The skill ceilings' training presets: `privileged` (rgb_only's recipe plus the hidden
-variable) and `privileged_router` (the paper's router's, with its labels, plus it); a dataset that lacks it (or holds the episode's bit of older collections) is refused
-before any work, one that has it trains, and a run trained on the episode's bit is not
-evaluated."""
+variable) and `privileged_router` (the paper's router's, with its labels, plus it). A dataset
+that lacks it (or holds the episode's bit of older collections) is refused before any work,
+one that has it trains, and a run trained on the episode's bit is not evaluated."""
 
 import dataclasses
 import json

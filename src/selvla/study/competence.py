@@ -896,8 +896,9 @@ def check_tasks(tasks: Sequence[str] | None) -> tuple[str, ...]:
     return tuple(check_name("task", t, TASK_NAMES) for t in (tasks or TASK_NAMES))
 
 
-FINAL_PRESETS = ("privileged", "static_multimodal", "router_wrist_prompt")
-"""The presets the final recipe is reported on: the skill ceiling, static fusion, the router."""
+FINAL_PRESETS = ("privileged", "privileged_router", "static_multimodal", "router_wrist_prompt")
+"""The presets the final recipe is reported on: the skill ceilings (RGB's and the router's),
+static fusion, the router."""
 
 
 def final_payload(

@@ -35,6 +35,7 @@ HEADERS = {
     "router_wrist_prompt_noisy_labels": "Wrist + Prompt, noisy labels",
     "router_wrist_prompt_sigmoid": "Wrist + Prompt, sigmoid",
     "privileged": "Ceiling: RGB + hidden variable",
+    "privileged_router": "Ceiling: Router + hidden variable",
 }
 
 
@@ -180,7 +181,7 @@ def ceiling_markdown(ceiling: dict[str, Any]) -> list[str]:
     )
     return [
         "",
-        f"Skill ceiling (`{ceiling['preset']}`, RGB plus the task's hidden variable): {per_task}, "
+        f"Skill ceiling ({HEADERS[ceiling['preset']]}, `{ceiling['preset']}`): {per_task}, "
         f"{100 * ceiling['average']:.1f} % on average. Against the bar of "
         f"{100 * ceiling['threshold']:.0f} % on every task, {verdict}."
         + (

@@ -2,9 +2,9 @@
 the stages.
 
 Collects demonstrations of every task, trains every study preset (the five Table I columns, the
-`privileged` skill ceiling, the sigmoid router, and the paper's router without labels and on
-noisy labels) with the competence recipe, evaluates each on unseen seeds, probes it open-loop
-on held-out demonstrations, and rewrites the report after every preset
+skill ceilings `privileged` and `privileged_router`, the sigmoid router, and the paper's router
+without labels and on noisy labels) with the competence recipe, evaluates each on unseen seeds,
+probes it open-loop on held-out demonstrations, and rewrites the report after every preset
 (`selvla.study.report`). One resumable call: every stage leaves a marker under the root, so
 calling again continues where it stopped. Anything below the full protocol is a planning run,
 labelled REDUCED in every output.
@@ -37,10 +37,21 @@ side): collection ~2.5 s per episode (6 min), a `cpu`-size training step at batc
 REDUCED = {"episodes": 8, "trials": 5, "steps": 300}
 LABELING_STUDY = ("router_wrist_prompt_no_labels", "router_wrist_prompt_noisy_labels")
 """The paper's router without routing labels and on noisy labels."""
-CEILING = "privileged"
-"""The skill ceiling (`rgb_only`'s views plus the task's hidden variable): what perfect
-perception would give at this skill."""
-STUDY_PRESETS = (*TABLE1_POLICIES, CEILING, "router_wrist_prompt_sigmoid", *LABELING_STUDY)
+RGB_CEILING = "privileged"
+"""`rgb_only`'s views plus the task's hidden variable: what perfect perception of the decision
+would give an RGB policy."""
+CEILING = "privileged_router"
+"""The skill ceiling that decides the study's validity: the paper's router (every view, its
+labels) plus the hidden variable. The sensor policies read more than the decision from their
+views (where a battery lies, when the jaw touches), so only a ceiling with their inputs bounds
+them; against it a router's gap is what reading the hidden variable costs it."""
+STUDY_PRESETS = (
+    *TABLE1_POLICIES,
+    RGB_CEILING,
+    CEILING,
+    "router_wrist_prompt_sigmoid",
+    *LABELING_STUDY,
+)
 """Every preset of the study, in the order they are trained."""
 VALID_CEILING = 0.8
 """The study answers the paper's question only where the ceiling reaches this average
