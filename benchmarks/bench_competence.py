@@ -62,9 +62,10 @@ def parser() -> argparse.ArgumentParser:
         "--final-evals",
         nargs="+",
         default=[],
-        metavar="PRESET=DIR",
-        help="with --final: the folder of each preset's validation evaluation "
-        "(ROOT/arms/ARM/eval/PRESET, <task>/results.json in it), for the paired differences",
+        metavar="PRESET=PATH",
+        help="with --final: each preset's validation evaluation, for the paired differences: "
+        "its folder (ROOT/arms/ARM/eval/PRESET, <task>/results.json in it) or its trials file "
+        "(results/<name>_trials/<arm>.json)",
     )
     for flag, seeds in (("--final", "validation"), ("--final-test", "test")):
         p.add_argument(

@@ -296,6 +296,10 @@ def test_the_final_payload_pairs_the_presets_by_seed_from_their_evaluations(tmp_
     assert pair == "privileged minus router_wrist_prompt"  # FINAL_PRESETS order
     assert payload["paired"][pair]["mean"] == pytest.approx(0.25)  # (0 + 0.5) / 2
     assert "- privileged minus router_wrist_prompt" in competence.final_markdown(payload)
+    trials = tmp_path / "router_trials.json"  # one `--task all` file reads the same
+    trials.write_text((tmp_path / "router_wrist_prompt/battery_sorting/results.json").read_text())
+    from_file = competence.final_payload(validation, {}, {**evals, "router_wrist_prompt": trials})
+    assert from_file["paired"] == payload["paired"]
     with pytest.raises(InvalidValueError, match="preset with a validation source"):
         competence.final_payload(validation, {}, {"static_multimodal": tmp_path})
 

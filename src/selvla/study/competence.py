@@ -910,10 +910,11 @@ def final_payload(
     ablations that measured it. `validation` / `test`: {preset: (results stem, that file's
     payload, the arm in it that is the final recipe)}, on validation and on test seeds. Each
     preset's summary keeps `results/table1.json`'s layout (`presets.<preset>.tasks.<task>`);
-    `sources` says which file, arm, seeds and commit each came from. `evals`: {preset: the
-    folder of its validation evaluation, `<task>/results.json` in it}; then `paired` holds
-    every preset minus each later one in `FINAL_PRESETS`, paired by seed, with a bootstrap
-    95% interval."""
+    `sources` says which file, arm, seeds and commit each came from. `evals`: {preset: its
+    validation evaluation, a folder with `<task>/results.json` in it or one `selvla eval --task
+    all` file (the `results/<name>_trials/<arm>.json` an ablation leaves)}; then `paired`
+    holds every preset minus each later one in `FINAL_PRESETS`, paired by seed, with a
+    bootstrap 95% interval."""
     for parts, seeds in ((validation, "validation seeds"), (test, "the test seeds")):
         for preset, (stem, payload, arm) in parts.items():
             _check_final_source(preset, stem, payload, arm, seeds)
@@ -943,9 +944,9 @@ def final_payload(
 
     scores = {
         check_name("preset with a validation source", preset, validation): eval_scores(
-            {task: Path(folder) / task / "results.json" for task in tasks[preset]}
+            _results_files(Path(where), tasks[preset])
         )
-        for preset, folder in (evals or {}).items()
+        for preset, where in (evals or {}).items()
     }
     ordered = [preset for preset in FINAL_PRESETS if preset in scores]
     return {
@@ -958,6 +959,14 @@ def final_payload(
             for b in ordered[i + 1 :]
         },
     }
+
+
+def _results_files(where: Path, tasks: Sequence[str]) -> dict[str, Path]:
+    """{task: its `selvla eval` results file}: `where` itself for every task if it is a file,
+    else `where/<task>/results.json`."""
+    if where.is_file():
+        return dict.fromkeys(tasks, where)
+    return {task: where / task / "results.json" for task in tasks}
 
 
 def _check_final_source(
