@@ -33,7 +33,7 @@ FULL: dict[str, Any] = {
 """Budget (measured on this 2-core machine, one thread per process, two processes side by
 side): collection ~2.5 s per episode (6 min), a `cpu`-size training step at batch 32 ~0.3 s
 (10000 steps: 45-55 min per preset), an evaluation trial with a policy query every step 5-15 s
-(150 trials: 15-30 min per preset): about 8 h of one core for the nine presets."""
+(150 trials: 15-30 min per preset): about 9 h of one core for the ten presets."""
 REDUCED = {"episodes": 8, "trials": 5, "steps": 300}
 LABELING_STUDY = ("router_wrist_prompt_no_labels", "router_wrist_prompt_noisy_labels")
 """The paper's router without routing labels and on noisy labels."""
