@@ -115,12 +115,13 @@ class Imprints:
     places: list[str] = field(default_factory=list)
     _carrying: dict[str, Carry] = field(default_factory=dict, repr=False)
 
-    def add(self, env: WorkCellEnv, phase: str) -> Band | None:
-        """Measure the band of the wire the gripper holds now, kept if it is being carried."""
+    def add(self, env: WorkCellEnv, phase: str, press: np.ndarray) -> Band | None:
+        """Measure the band of the wire the gripper holds now in `press`, the gel's indentation
+        float32[H, W] now (`WorkCellEnv.tactile_indentation`), kept if it is being carried."""
         task = env.task
         assert isinstance(task, WireSelection)
         wire = task.held_wire(env.data)
-        found = band(env.tactile_indentation()) if wire is not None else None
+        found = band(press) if wire is not None else None
         if found is not None:
             if wire not in self._carrying:
                 kind = "thick" if wire == task.thick else "thin"
@@ -258,7 +259,7 @@ def expert_imprints(
                 action = action if perturb is None else perturb(action)
                 executor.add(step, np.asarray(action, np.float32)[None])
                 _, _, terminated, truncated, info = env.step(executor.action(step))
-                found.add(env, str(info[INFO_WORLD_PHASE]))
+                found.add(env, str(info[INFO_WORLD_PHASE]), env.tactile_indentation())
                 if terminated or truncated:
                     break
             found.finish(env)
@@ -283,10 +284,11 @@ def policy_imprints(
         for seed in seeds:
             episode = ClosedLoop(policy, env, seed, **loop)
             for _ in episode.steps():
-                imprint = found.add(env, str(episode.info[INFO_WORLD_PHASE]))
+                press = env.tactile_indentation()
+                imprint = found.add(env, str(episode.info[INFO_WORLD_PHASE]), press)
                 if move_to is not None and imprint is not None:
                     pixels = episode.obs[ENV_OBS_PIXELS]
-                    shown = band(env.tactile.shown(env.tactile_indentation()))
+                    shown = band(env.tactile.shown(press))
                     assert shown is not None  # centring moves a band, never removes it
                     pixels[TACTILE_VIEW] = moved_rows(pixels[TACTILE_VIEW], shown.centre, move_to)
             found.finish(env)

@@ -44,7 +44,8 @@ CEILING = "privileged_router"
 """The skill ceiling that decides the study's validity: the paper's router (every view, its
 labels) plus the hidden variable. The sensor policies read more than the decision from their
 views (where a battery lies, when the jaw touches), so only a ceiling with their inputs bounds
-them; against it a router's gap is what reading the hidden variable costs it."""
+them; against it a router's gap is what reading the hidden variable costs it (up to the
+spread between two trainings)."""
 STUDY_PRESETS = (
     *TABLE1_POLICIES,
     RGB_CEILING,
