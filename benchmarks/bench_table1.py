@@ -5,8 +5,9 @@ the `privileged` skill ceiling, the sigmoid router, and the paper's router witho
 on noisy labels) with the competence recipe, evaluates each on unseen seeds, and writes
 `results/table1.json`, `results/table1.md` and `results/long_horizon.png`. One resumable
 command: every stage leaves a marker under `--root`, so rerunning it continues where it
-stopped. `--reduced` runs a small version for planning (clearly labelled as such in every
-output); its per-stage times are in the results. Thin: the work lives in `selvla.study.table1`.
+stopped; `--record` carries the finished presets to another root or machine. `--reduced` runs
+a small version for planning (clearly labelled as such in every output); its per-stage times
+are in the results. Thin: the work lives in `selvla.study.table1`.
 """
 
 import argparse
@@ -34,6 +35,12 @@ def parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--tasks", nargs="+", default=None, help="default: every task")
     p.add_argument("--num-envs", type=int, default=1)
+    p.add_argument(
+        "--record",
+        type=Path,
+        help="keep a copy of each finished preset here and restore what it holds into --root: "
+        "committed (results/table1_record), it carries the study to a fresh machine",
+    )
     p.add_argument("--no-progress", action="store_true")
     return p
 

@@ -16,6 +16,7 @@ from selvla.eval.dagger import DAGGER_FIRST_SEED, DaggerExpert
 from selvla.eval.offline import HELDOUT_SEED_START
 from selvla.eval.rollout import VALIDATION_SEED_START
 from selvla.sim.tasks import label_rule_id
+from selvla.study import table1
 from selvla.study.pipeline import Pipeline, PipelineConfig
 from selvla.study.table1 import study_payload
 
@@ -212,3 +213,44 @@ def test_a_dagger_round_trains_on_the_demonstrations_and_the_labelled_rollouts(
     assert second.dagger()["merged"]["episodes"] == 3
     seeds = [e.seed for e in DatasetReader(second.train_data).episodes]
     assert seeds == [0, DAGGER_FIRST_SEED, DAGGER_FIRST_SEED]
+
+
+def test_a_study_goes_on_from_its_record_on_a_fresh_root_with_the_same_demonstrations(tmp_path):
+    record = tmp_path / "record"
+    common = dict(tasks=("battery_sorting",), episodes_per_task=1, image_size=32, trials=1)
+    common |= dict(presets=("rgb_only",), progress=False, max_steps=3, record=record)
+    common |= dict(train_overrides={"size": "tiny", "steps": 2, "batch_size": 4})
+
+    def prepared(root):
+        pipeline = Pipeline(PipelineConfig(root=root, **common))
+        pipeline.claim()
+        restored = pipeline.restore()
+        pipeline.collect()
+        pipeline.collect_heldout(episodes_per_task=1)
+        return pipeline, restored
+
+    first, restored = prepared(tmp_path / "first")
+    assert restored == [] and first.check_data() == json.loads((record / "data.json").read_text())
+    first.train("rgb_only")
+    first.evaluate("rgb_only", "battery_sorting")
+    first.offline("rgb_only")
+    first.record_preset("rgb_only")
+
+    second, restored = prepared(tmp_path / "second")  # the first root is gone, say
+    assert restored == ["rgb_only"]
+    assert second.check_data() == first.check_data()  # the collection is deterministic
+    assert not second.run_dir("rgb_only").exists()  # finished: nothing to train again
+    payload = table1.root_payload(second, planning=True)
+    assert list(payload["presets"]) == ["rgb_only"]
+    assert payload["paired_vs_static"] == table1.root_payload(first, planning=True)[
+        "paired_vs_static"]  # fmt: skip
+    assert set(payload["stage_commits"]) >= {"train_rgb_only", "offline_rgb_only"}
+
+    video = next((tmp_path / "second" / "data").glob("videos/*/*/*.mp4"))
+    video.write_bytes(video.read_bytes() + b"\0")  # another collection than the record's
+    with pytest.raises(InvalidValueError, match="differ from those the presets in"):
+        second.check_data()
+    other = Pipeline(PipelineConfig(root=tmp_path / "third", **{**common, "trials": 2}))
+    with pytest.raises(InvalidValueError, match=rf"{record} holds .*other settings \(trials\)"):
+        other.claim()
+    assert not (tmp_path / "third" / "pipeline.json").exists()  # refused before claiming either

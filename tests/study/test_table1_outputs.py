@@ -47,6 +47,7 @@ def test_markdown_and_figure_from_a_synthetic_study(tmp_path):
         },
         "paired_vs_static": {"router_wrist_prompt": {"mean": 0.5, "ci95": [0.25, 0.75]}},
         "stage_seconds": {"collect": 3.0, "train_rgb_only": 10.0},
+        "stage_commits": {"collect": "7f6fe10" + "0" * 33, "train_rgb_only": "ab12cd3e-dirty"},
     }
     router = payload["presets"]["router_wrist_prompt"]["tasks"]
     router["a"]["router"] = {"top1_in_oracle": 0.5}
@@ -59,6 +60,7 @@ def test_markdown_and_figure_from_a_synthetic_study(tmp_path):
     assert "**17.0%**" in text  # task a of the router: (9 + 8) / 100
     assert "| **Δ vs w/ Multimodal, paired** | | — | +50.0 [+25.0, +75.0] |" in text
     assert "| a | grasping (12) | 0.25 | 1.00 | 0.900 | **0.400** |" in text  # best in bold
+    assert "| collect | 3 | 7f6fe10 |" in text and "| train_rgb_only | 10 | ab12cd3-dirty |" in text
     payload["offline"]["router_wrist_prompt"]["tasks"]["a"]["phases"]["grasping"][
         "tool_tip_error_mm"
     ] = 12.4  # a probe that measured the tool-tip error shows it beside the normalised one

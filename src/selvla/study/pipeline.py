@@ -16,7 +16,15 @@ Owns the work-folder layout and the stage markers:
     ROOT/stages/<stage>.json           written when a stage finishes: seconds + its result
 
 A stage whose marker exists is skipped on a rerun, so an interrupted study continues where it
-stopped; a stage interrupted midway resumes through its own mechanism. Knows the parts only
+stopped; a stage interrupted midway resumes through its own mechanism. With a `record` folder
+(kept apart from the root, e.g. committed beside the results) a study also outlives its root:
+
+    RECORD/pipeline.json               the settings, as in the root
+    RECORD/data.json                   the fingerprints of the demonstrations it trained on
+    RECORD/stages/, RECORD/eval/       each finished preset's markers and evaluation results
+
+A fresh root restores every preset the record holds, collects the demonstrations again (they
+must match the fingerprints) and goes on with the presets still to do. Knows the parts only
 through their library entry points.
 """
 
@@ -33,6 +41,7 @@ from selvla.core.bench import provenance
 from selvla.core.errors import InvalidValueError, check_name
 from selvla.data.collect import DART_NOISE, DART_TASKS, CollectPlan, collect, noise_among
 from selvla.data.dataset import Dataset
+from selvla.data.fingerprint import fingerprint
 from selvla.data.layout import check_codec
 from selvla.data.merge import merge
 from selvla.data.sim_expert import SimExpert
@@ -114,6 +123,8 @@ class PipelineConfig:
         dagger_onto: the dataset the round's rollouts are merged onto: the data the driving
             policy was trained on, when that already holds an earlier round's rollouts (DAgger
             aggregates every round); None = the demonstrations.
+        record: a folder that keeps a copy of each finished preset (see the module docstring)
+            and restores it into a root that lacks it; None = none.
         progress: show progress bars.
     """
 
@@ -145,6 +156,7 @@ class PipelineConfig:
     dagger_episodes: int = 50
     dagger_gripper_label: str = "expert"
     dagger_onto: Path | None = None
+    record: Path | None = None
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -208,21 +220,82 @@ class Pipeline:
         demonstrations and its rollouts merged."""
 
     def claim(self) -> None:
-        """Record this config in ROOT/pipeline.json, or refuse a folder made with another one:
-        its stage markers would otherwise pass off old results as this config's."""
-        path = self.root / "pipeline.json"
+        """Record this config in ROOT/pipeline.json (and the record's), or refuse a folder made
+        with another one: its stage markers would otherwise pass off old results as this
+        config's."""
         mine = json.loads(json.dumps(self._describe()))
-        if path.exists():
+        paths = [folder / "pipeline.json" for folder in self._folders()]
+        for path in filter(Path.exists, paths):
             theirs = json.loads(path.read_text())
             if theirs != mine:
                 keys = mine.keys() | theirs.keys()
                 diff = sorted(k for k in keys if theirs.get(k) != mine.get(k))
                 raise InvalidValueError(
-                    f"{self.root} holds a pipeline run with other settings ({', '.join(diff)}); "
-                    "rerun with those settings to resume it, or choose another folder"
+                    f"{path.parent} holds a pipeline run with other settings "
+                    f"({', '.join(diff)}); rerun with those settings to resume it, or choose "
+                    "another folder"
                 )
+        for path in paths:
+            if not path.exists():
+                atomic.write_json(path, mine)
+
+    def _folders(self) -> tuple[Path, ...]:
+        """The root, and the record if there is one."""
+        record = self.config.record
+        return (self.root,) if record is None else (self.root, Path(record))
+
+    def restore(self) -> list[str]:
+        """Copy into the root every file of the record that the root lacks: the presets an
+        earlier invocation finished, perhaps on another machine, then count as finished here.
+        Returns the presets restored."""
+        record = self.config.record
+        if record is None:
+            return []
+        restored = []
+        for source in sorted(Path(record).glob("stages/*.json")):
+            target = self.root / "stages" / source.name
+            if not target.exists():
+                atomic.write_bytes(target, source.read_bytes())
+                restored.append(source.stem)
+        for source in sorted(Path(record).glob("eval/*/*/results.json")):
+            target = self.root / source.relative_to(record)
+            if not target.exists():
+                atomic.write_bytes(target, source.read_bytes())
+        return [name.removeprefix("train_") for name in restored if name.startswith("train_")]
+
+    def check_data(self) -> dict[str, str]:
+        """The fingerprints (`selvla.data.fingerprint`) of the collected demonstrations and
+        held-out demonstrations, written to the record or checked against it: presets restored
+        from a record must have trained on the demonstrations the new ones train on. {} without
+        a record."""
+        if self.config.record is None:
+            return {}
+        mine = {"data": fingerprint(self.data), "heldout": fingerprint(self.heldout)}
+        path = Path(self.config.record) / "data.json"
+        if not path.exists():
+            atomic.write_json(path, mine)
+            return mine
+        theirs = json.loads(path.read_text())
+        if theirs != mine:
+            raise InvalidValueError(
+                f"the demonstrations collected under {self.root} ({mine}) differ from those the "
+                f"presets in {self.config.record} trained on ({theirs}): the collection changed "
+                "(code, settings or renderer); start a new record or restore that code"
+            )
+        return mine
+
+    def record_preset(self, preset: str) -> None:
+        """Copy a finished preset (trained, evaluated on every task, probed) from the root
+        into the record; nothing without a record."""
+        record = self.config.record
+        if record is None:
             return
-        atomic.write_json(path, mine)
+        tasks = self.config.tasks
+        stages = [f"train_{preset}", *(f"eval_{preset}_{t}" for t in tasks), f"offline_{preset}"]
+        files = [Path("stages") / f"{name}.json" for name in stages]
+        files += [self.eval_dir(preset, t).relative_to(self.root) / "results.json" for t in tasks]
+        for file in files:
+            atomic.write_bytes(Path(record) / file, (self.root / file).read_bytes())
 
     def _describe(self) -> dict[str, Any]:
         c = self.config
@@ -304,6 +377,10 @@ class Pipeline:
     def times(self) -> dict[str, float]:
         """Seconds of every finished stage, by name."""
         return {name: record["seconds"] for name, record in self._markers().items()}
+
+    def commits(self) -> dict[str, str | None]:
+        """The commit of the code that ran every finished stage, by name."""
+        return {name: record.get("commit") for name, record in self._markers().items()}
 
     def wall_clock(self) -> dict[str, float]:
         """First start to last finish over every finished stage (Unix seconds), whichever

@@ -107,7 +107,9 @@ def to_markdown(payload: dict[str, Any]) -> str:
     lines += router_markdown(payload["presets"], payload.get("offline") or {})
     if payload.get("offline"):
         lines += offline_markdown(payload["offline"], payload["protocol"])
-    lines += times_markdown(payload["stage_seconds"], payload.get("wall_clock_seconds"))
+    lines += times_markdown(
+        payload["stage_seconds"], payload.get("wall_clock_seconds"), payload.get("stage_commits")
+    )
     lines.append("")
     return "\n".join(lines)
 
@@ -268,17 +270,29 @@ def _probe_cell(entry: dict[str, Any], bold: bool) -> str:
     return error if millimetres is None else f"{error} / {millimetres:.0f} mm"
 
 
-def times_markdown(times: dict[str, float], wall: float | None) -> list[str]:
-    """Seconds per stage, their sum, and the study's wall clock when it is known."""
-    lines = ["", "Measured stage times (s):", "", "| stage | seconds |", "|---|---|"]
-    lines += [f"| {k} | {v:.0f} |" for k, v in times.items()]
+def times_markdown(
+    times: dict[str, float], wall: float | None, commits: dict[str, str | None] | None = None
+) -> list[str]:
+    """Seconds per stage and the commit that ran it (results from before commits were
+    reported have none), their sum, and the study's wall clock when it is known."""
+    commits = commits or {}
+    lines = ["", "Measured stage times (s):", "", "| stage | seconds | commit |", "|---|---|---|"]
+    lines += [f"| {k} | {v:.0f} | {_short(commits.get(k))} |" for k, v in times.items()]
     lines += ["", f"Sum of stage times: {sum(times.values()) / 3600:.2f} h."]
     if wall is not None:
         lines += [
             f"Wall clock, first stage start to last stage end: {wall / 3600:.2f} h (invocations "
-            "sharing the root may run stages side by side on the machine's cores)."
+            "sharing the root may run stages side by side on the machine's cores; a study "
+            "restored from its record spans the time between its sessions)."
         ]
     return lines
+
+
+def _short(commit: str | None) -> str:
+    """`7f6fe10` or `7f6fe10-dirty` (uncommitted changes); "" when unknown."""
+    if not commit:
+        return ""
+    return commit[:7] + ("-dirty" if commit.endswith("-dirty") else "")
 
 
 def plot_long_horizon(payload: dict[str, Any], path: Path) -> Path:

@@ -6,8 +6,10 @@ skill ceilings `privileged` and `privileged_router`, the sigmoid router, and the
 without labels and on noisy labels) with the competence recipe, evaluates each on unseen seeds,
 probes it open-loop on held-out demonstrations, and rewrites the report after every preset
 (`selvla.study.report`). One resumable call: every stage leaves a marker under the root, so
-calling again continues where it stopped. Anything below the full protocol is a planning run,
-labelled REDUCED in every output.
+calling again continues where it stopped; with a record (`PipelineConfig.record`, committed
+beside the results) a study that needs more hours than a machine is lent for goes on from a
+fresh root, after collecting the same demonstrations again. Anything below the full protocol
+is a planning run, labelled REDUCED in every output.
 """
 
 from collections.abc import Sequence
@@ -90,10 +92,12 @@ def run_table1(
     presets: Sequence[str] = STUDY_PRESETS,
     tasks: Sequence[str] | None = None,
     num_envs: int = 1,
+    record: Path | None = None,
     progress: bool = True,
 ) -> dict[str, Any]:
     """Run (or resume) the study under `root` and write its results; returns the payload of
-    `results/table1.json`. `reduced` picks the REDUCED budget for counts left as None."""
+    `results/table1.json`. `reduced` picks the REDUCED budget for counts left as None;
+    `record` keeps each finished preset there and restores what it holds."""
     scale = REDUCED if reduced else FULL
     episodes = episodes or scale["episodes"]
     trials = trials or scale["trials"]
@@ -111,6 +115,7 @@ def run_table1(
         trials=trials,
         num_envs=num_envs,
         record_trials=1,
+        record=record,
         progress=progress,
     )
     return run_stages(Pipeline(config), planning)
@@ -153,12 +158,16 @@ def ceiling(presets: dict[str, dict[str, Any]]) -> dict[str, Any]:
 
 
 def run_stages(pipeline: Pipeline, planning: bool) -> dict[str, Any]:
-    """Collect, label if a preset trains on noisy labels, then train, evaluate and probe each
-    preset, rewriting the (partial) report after each one; returns the last report."""
+    """Restore what the record holds, collect (checked against the record), label if a preset
+    trains on noisy labels, then train, evaluate and probe each preset, recording it and
+    rewriting the (partial) report after each one; returns the last report."""
     presets, tasks = pipeline.config.presets, pipeline.config.tasks
     pipeline.claim()
+    if restored := pipeline.restore():
+        print(f"restored from {pipeline.config.record}: {', '.join(restored)}", flush=True)
     pipeline.collect()
     pipeline.collect_heldout()
+    pipeline.check_data()
     if any(train_config(p).label_source == "noisy" for p in presets):
         pipeline.perturb_labels()
     payload: dict[str, Any] = {}
@@ -167,6 +176,7 @@ def run_stages(pipeline: Pipeline, planning: bool) -> dict[str, Any]:
         for task in tasks:
             pipeline.evaluate(preset, task)
         pipeline.offline(preset)
+        pipeline.record_preset(preset)
         payload = root_payload(pipeline, planning)
         write_outputs(payload)
     return payload
@@ -234,5 +244,6 @@ def study_payload(
         "offline": offline,
         "paired_vs_static": paired_vs_static(pipeline, list(table), config.tasks),
         "stage_seconds": pipeline.times(),
+        "stage_commits": pipeline.commits(),
         "wall_clock_seconds": pipeline.wall_clock()["seconds"],
     }
