@@ -34,7 +34,7 @@ def test_labels_added_after_the_collection_leave_the_fingerprint_as_it_was(tmp_p
     assert fingerprint(root) != before  # the collection's own labels are part of it
 
 
-def test_a_changed_action_or_video_changes_the_fingerprint(tmp_path, dataset_root):
+def test_a_changed_action_video_or_prompt_changes_the_fingerprint(tmp_path, dataset_root):
     before = fingerprint(_collected(tmp_path, dataset_root, "a"))
     acted = _collected(tmp_path, dataset_root, "b")
     data = next(acted.glob("data/*/*.parquet"))
@@ -49,3 +49,9 @@ def test_a_changed_action_or_video_changes_the_fingerprint(tmp_path, dataset_roo
     video = next(filmed.glob("videos/*/*/*.mp4"))
     video.write_bytes(video.read_bytes() + b"\0")
     assert fingerprint(filmed) != before
+    told = _collected(tmp_path, dataset_root, "d")
+    tasks = pq.read_table(told / layout.TASKS_PATH)
+    prompts = pa.array([f"{p}, gently" for p in tasks.column("task").to_pylist()])
+    pq.write_table(tasks.set_column(tasks.schema.get_field_index("task"), "task", prompts),
+                   told / layout.TASKS_PATH)  # fmt: skip
+    assert fingerprint(told) != before

@@ -11,14 +11,16 @@ import pytest
 from selvla.core import strict_json
 from selvla.core.errors import InvalidValueError
 from selvla.data.collect import DART_TASKS
+from selvla.data.fingerprint import fingerprint
 from selvla.data.reader import DatasetReader
 from selvla.eval.dagger import DAGGER_FIRST_SEED, DaggerExpert
 from selvla.eval.offline import HELDOUT_SEED_START
 from selvla.eval.rollout import VALIDATION_SEED_START
 from selvla.sim.tasks import label_rule_id
-from selvla.study import table1
+from selvla.study import report, table1
 from selvla.study.pipeline import Pipeline, PipelineConfig
 from selvla.study.table1 import study_payload
+from selvla.train.config import train_config
 
 
 def test_a_folder_made_with_other_settings_is_refused(tmp_path):
@@ -221,36 +223,51 @@ def test_a_study_goes_on_from_its_record_on_a_fresh_root_with_the_same_demonstra
     common |= dict(presets=("rgb_only",), progress=False, max_steps=3, record=record)
     common |= dict(train_overrides={"size": "tiny", "steps": 2, "batch_size": 4})
 
-    def prepared(root):
+    def collected(root):
         pipeline = Pipeline(PipelineConfig(root=root, **common))
         pipeline.claim()
-        restored = pipeline.restore()
         pipeline.collect()
         pipeline.collect_heldout(episodes_per_task=1)
-        return pipeline, restored
+        return pipeline
 
-    first, restored = prepared(tmp_path / "first")
-    assert restored == [] and first.check_data() == json.loads((record / "data.json").read_text())
+    first = collected(tmp_path / "first")
+    assert first.restore() == []
+    prints = {"data": fingerprint(first.data), "heldout": fingerprint(first.heldout)}
+    assert json.loads((record / "data.json").read_text()) == prints
     first.train("rgb_only")
     first.evaluate("rgb_only", "battery_sorting")
     first.offline("rgb_only")
     first.record_preset("rgb_only")
 
-    second, restored = prepared(tmp_path / "second")  # the first root is gone, say
-    assert restored == ["rgb_only"]
-    assert second.check_data() == first.check_data()  # the collection is deterministic
+    second = collected(tmp_path / "second")  # the first root is gone, say
+    assert second.restore() == ["rgb_only"]  # the collection is deterministic: it matches
     assert not second.run_dir("rgb_only").exists()  # finished: nothing to train again
+    tasks = ("battery_sorting",)
+    scores = report.trial_scores(second, "rgb_only", tasks)
+    assert scores == report.trial_scores(first, "rgb_only", tasks) and scores
     payload = table1.root_payload(second, planning=True)
     assert list(payload["presets"]) == ["rgb_only"]
-    assert payload["paired_vs_static"] == table1.root_payload(first, planning=True)[
-        "paired_vs_static"]  # fmt: skip
-    assert set(payload["stage_commits"]) >= {"train_rgb_only", "offline_rgb_only"}
+    assert set(payload["stage_commits"]) >= set(second.preset_stages("rgb_only"))
+    second.record_preset("rgb_only")  # the same files: recording it again changes nothing
 
-    video = next((tmp_path / "second" / "data").glob("videos/*/*/*.mp4"))
+    changed = Pipeline(PipelineConfig(root=tmp_path / "second", **common))
+    changed.train_config = lambda preset: train_config(preset, **common["train_overrides"], seed=5)
+    with pytest.raises(InvalidValueError, match=r"another config .*\(seed: 0 there, 5 here\)"):
+        changed.restore()  # the preset's definition changed since it was recorded
+    results = record / "eval" / "rgb_only" / "battery_sorting" / "results.json"
+    results.write_text(results.read_text() + " ")
+    with pytest.raises(InvalidValueError, match=r"results.json: missing or altered since"):
+        second.restore()
+
+    third = collected(tmp_path / "third")
+    video = next(third.data.glob("videos/*/*/*.mp4"))
     video.write_bytes(video.read_bytes() + b"\0")  # another collection than the record's
     with pytest.raises(InvalidValueError, match="differ from those the presets in"):
-        second.check_data()
-    other = Pipeline(PipelineConfig(root=tmp_path / "third", **{**common, "trials": 2}))
-    with pytest.raises(InvalidValueError, match=rf"{record} holds .*other settings \(trials\)"):
+        third.restore()
+    assert not (tmp_path / "third" / "stages" / "train_rgb_only.json").exists()
+    other = Pipeline(PipelineConfig(root=tmp_path / "fourth", **{**common, "trials": 2}))
+    with pytest.raises(InvalidValueError, match=rf"{record} holds .*\(trials\).*another --record"):
         other.claim()
-    assert not (tmp_path / "third" / "pipeline.json").exists()  # refused before claiming either
+    assert not (tmp_path / "fourth" / "pipeline.json").exists()  # refused before claiming either
+    with pytest.raises(InvalidValueError, match="record with dagger_policy"):
+        PipelineConfig(root=tmp_path, **common, dagger_policy=tmp_path / "policy")

@@ -280,7 +280,7 @@ class DatasetReader:
             frames = self._image_column(key)
             every = np.arange(len(frames))
             return ViewFrames((frames,), np.zeros_like(every), every)
-        files = sorted({e.video_spans[key][:2] for e in self.episodes})
+        files = self._video_files(key)
         position = {chunk_file: i for i, chunk_file in enumerate(files)}
         arrays = []
         for chunk, file in files:
@@ -295,6 +295,19 @@ class DatasetReader:
             file_of_row[rows] = position[(chunk, file)]
             frame_of_row[rows] = round(start * self.fps) + np.arange(e.length)
         return ViewFrames(tuple(arrays), file_of_row, frame_of_row)
+
+    def _video_files(self, key: str) -> list[tuple[int, int]]:
+        """(chunk, file) of every video file of feature `key` the episodes reference, sorted."""
+        return sorted({e.video_spans[key][:2] for e in self.episodes})
+
+    def video_files(self) -> list[Path]:
+        """Every video file the episodes reference, view by view in feature order."""
+        return [
+            layout.video_path(self.root, key, chunk, file)
+            for key in map(image_key, self.views)
+            if self.features[key]["dtype"] == "video"
+            for chunk, file in self._video_files(key)
+        ]
 
     # -- checks --------------------------------------------------------------------------------
 

@@ -29,9 +29,11 @@ through their library entry points.
 """
 
 import fcntl
+import hashlib
 import json
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -61,7 +63,7 @@ from selvla.sim import TASK_NAMES
 from selvla.sim.tasks import label_rule_id
 from selvla.train.checkpoint import latest
 from selvla.train.config import TrainConfig, train_config
-from selvla.train.run_folder import config_differences, saved_config
+from selvla.train.run_folder import CONFIG_FILE, config_differences, saved_config
 from selvla.train.trainer import POLICY_DIR, train
 
 
@@ -180,6 +182,11 @@ class PipelineConfig:
         if bad := {name: n for name, n in counts.items() if n < 1}:
             raise InvalidValueError(f"{bad}: each must be ≥ 1")
         check_codec(self.codec)
+        if self.record is not None and self.dagger_policy is not None:
+            raise InvalidValueError(
+                "record with dagger_policy: the record fingerprints the demonstrations, not the "
+                "DAgger rollouts merged with them; run a DAgger round without a record"
+            )
         for task in self.noise_tasks or ():
             check_name("noise task", task, TASK_NAMES)
         noise = noise_among(self.tasks, self.action_noise, self.noise_tasks)
@@ -224,78 +231,125 @@ class Pipeline:
         with another one: its stage markers would otherwise pass off old results as this
         config's."""
         mine = json.loads(json.dumps(self._describe()))
-        paths = [folder / "pipeline.json" for folder in self._folders()]
-        for path in filter(Path.exists, paths):
-            theirs = json.loads(path.read_text())
-            if theirs != mine:
-                keys = mine.keys() | theirs.keys()
-                diff = sorted(k for k in keys if theirs.get(k) != mine.get(k))
-                raise InvalidValueError(
-                    f"{path.parent} holds a pipeline run with other settings "
-                    f"({', '.join(diff)}); rerun with those settings to resume it, or choose "
-                    "another folder"
-                )
-        for path in paths:
-            if not path.exists():
-                atomic.write_json(path, mine)
+        with ExitStack() as locks:
+            for folder in self._folders():  # check both before claiming either
+                locks.enter_context(_locked(folder))
+                path = folder / "pipeline.json"
+                if path.exists() and (theirs := json.loads(path.read_text())) != mine:
+                    keys = mine.keys() | theirs.keys()
+                    diff = ", ".join(sorted(k for k in keys if theirs.get(k) != mine.get(k)))
+                    other = "another --record" if folder != self.root else "another folder"
+                    raise InvalidValueError(
+                        f"{folder} holds a pipeline run with other settings ({diff}); rerun "
+                        f"with those settings to resume it, or choose {other}"
+                    )
+            for folder in self._folders():
+                if not (folder / "pipeline.json").exists():
+                    atomic.write_json(folder / "pipeline.json", mine)
 
     def _folders(self) -> tuple[Path, ...]:
         """The root, and the record if there is one."""
         record = self.config.record
         return (self.root,) if record is None else (self.root, Path(record))
 
+    def preset_stages(self, preset: str) -> list[str]:
+        """The stages that make `preset` finished: trained, evaluated on every task, probed."""
+        tasks = self.config.tasks
+        return [f"train_{preset}", *(f"eval_{preset}_{t}" for t in tasks), f"offline_{preset}"]
+
+    def _preset_files(self, preset: str) -> list[Path]:
+        """What a finished preset restores into a root, relative to it: its stage markers and
+        each task's evaluation results."""
+        files = [Path("stages") / f"{name}.json" for name in self.preset_stages(preset)]
+        tasks = self.config.tasks
+        return files + [self.eval_dir(preset, t).relative_to(self.root) / "results.json"
+                        for t in tasks]  # fmt: skip
+
+    @staticmethod
+    def _recorded_config(preset: str) -> Path:
+        """Where the record keeps the config `preset` trained with (relative to the record)."""
+        return Path("runs") / preset / CONFIG_FILE
+
     def restore(self) -> list[str]:
-        """Copy into the root every file of the record that the root lacks: the presets an
-        earlier invocation finished, perhaps on another machine, then count as finished here.
-        Returns the presets restored."""
-        record = self.config.record
-        if record is None:
+        """Check the collected demonstrations against the record (`check_data`), then copy into
+        the root every preset the record holds whole and the root lacks: an earlier
+        invocation's, perhaps on another machine, that then counts as finished here. Refuses a
+        preset whose recorded files are missing or altered, or that was trained with another
+        config than this pipeline's. Returns the presets restored; [] without a record."""
+        if self.config.record is None:
             return []
+        self.check_data()
+        record = Path(self.config.record)
         restored = []
-        for source in sorted(Path(record).glob("stages/*.json")):
-            target = self.root / "stages" / source.name
-            if not target.exists():
-                atomic.write_bytes(target, source.read_bytes())
-                restored.append(source.stem)
-        for source in sorted(Path(record).glob("eval/*/*/results.json")):
-            target = self.root / source.relative_to(record)
-            if not target.exists():
-                atomic.write_bytes(target, source.read_bytes())
-        return [name.removeprefix("train_") for name in restored if name.startswith("train_")]
+        for manifest in sorted((record / "presets").glob("*.json")):
+            preset, files = manifest.stem, json.loads(manifest.read_text())["files"]
+            for file, digest in files.items():
+                if not (record / file).is_file() or _sha256(record / file) != digest:
+                    raise InvalidValueError(
+                        f"{record / file}: missing or altered since {manifest} recorded it; "
+                        "restore it from the repository, or delete that manifest to train "
+                        f"{preset} again"
+                    )
+            self.check_run(preset, (record / self._recorded_config(preset)).parent)
+            copied = [file for file in map(Path, files) if file.parts[0] != "runs"]
+            copied = [file for file in copied if not (self.root / file).exists()]
+            for file in copied:
+                atomic.write_bytes(self.root / file, (record / file).read_bytes())
+            restored += [preset] if copied else []
+        return restored
 
     def check_data(self) -> dict[str, str]:
-        """The fingerprints (`selvla.data.fingerprint`) of the collected demonstrations and
-        held-out demonstrations, written to the record or checked against it: presets restored
-        from a record must have trained on the demonstrations the new ones train on. {} without
-        a record."""
+        """The fingerprints (`selvla.data.fingerprint`) of the demonstrations and the held-out
+        demonstrations, written to the record or checked against it: every preset of a record
+        trains on the same demonstrations. Both must be collected. {} without a record."""
         if self.config.record is None:
             return {}
+        record = Path(self.config.record)
         mine = {"data": fingerprint(self.data), "heldout": fingerprint(self.heldout)}
-        path = Path(self.config.record) / "data.json"
-        if not path.exists():
-            atomic.write_json(path, mine)
-            return mine
+        with _locked(record):
+            path = record / "data.json"
+            if not path.exists():
+                if any((record / "presets").glob("*.json")):
+                    raise InvalidValueError(
+                        f"{path} is missing: the presets recorded in {record} cannot be checked "
+                        "against these demonstrations; restore it from the repository"
+                    )
+                atomic.write_json(path, mine)
+                return mine
         theirs = json.loads(path.read_text())
         if theirs != mine:
             raise InvalidValueError(
                 f"the demonstrations collected under {self.root} ({mine}) differ from those the "
-                f"presets in {self.config.record} trained on ({theirs}): the collection changed "
-                "(code, settings or renderer); start a new record or restore that code"
+                f"presets in {record} trained on ({theirs}): the collection changed (code, "
+                "settings, renderer or encoder); start a new --record, or collect with the "
+                "code and machine that made it"
             )
         return mine
 
     def record_preset(self, preset: str) -> None:
-        """Copy a finished preset (trained, evaluated on every task, probed) from the root
-        into the record; nothing without a record."""
-        record = self.config.record
-        if record is None:
+        """Copy a finished preset from the root into the record, then its manifest (each
+        file's sha256) last, so a record interrupted midway holds no half preset. A preset the
+        record holds already (restored here, or recorded before) must match it. Nothing
+        without a record."""
+        if self.config.record is None:
             return
-        tasks = self.config.tasks
-        stages = [f"train_{preset}", *(f"eval_{preset}_{t}" for t in tasks), f"offline_{preset}"]
-        files = [Path("stages") / f"{name}.json" for name in stages]
-        files += [self.eval_dir(preset, t).relative_to(self.root) / "results.json" for t in tasks]
-        for file in files:
-            atomic.write_bytes(Path(record) / file, (self.root / file).read_bytes())
+        record = Path(self.config.record)
+        manifest = record / "presets" / f"{preset}.json"
+        sources = {file: self.root / file for file in self._preset_files(preset)}
+        if manifest.exists():
+            recorded = json.loads(manifest.read_text())["files"]
+            for file, source in sources.items():
+                if _sha256(source) != recorded[str(file)]:
+                    raise InvalidValueError(
+                        f"{source} differs from what {manifest} recorded: {preset} was run "
+                        f"again under {self.root}; record it in another --record"
+                    )
+            return
+        sources[self._recorded_config(preset)] = self.run_dir(preset) / CONFIG_FILE
+        for file, source in sources.items():
+            atomic.write_bytes(record / file, source.read_bytes())
+        digests = {str(file): _sha256(record / file) for file in sources}
+        atomic.write_json(manifest, {"files": digests})
 
     def _describe(self) -> dict[str, Any]:
         c = self.config
@@ -544,10 +598,11 @@ class Pipeline:
         """What this pipeline trains `preset` with: the preset and `train_overrides`."""
         return train_config(preset, **self.config.train_overrides)
 
-    def check_run(self, preset: str) -> None:
-        """Refuse a run of `preset` trained with another config than this pipeline's (e.g. an
-        older recipe's run in a shared `runs_dir`): its results would pass for this config's."""
-        run = self.run_dir(preset)
+    def check_run(self, preset: str, run: Path | None = None) -> None:
+        """Refuse a run of `preset` (by default its run folder; a record's copy of its config)
+        trained with another config than this pipeline's (e.g. an older recipe's run in a
+        shared `runs_dir`): its results would pass for this config's."""
+        run = self.run_dir(preset) if run is None else run
         saved = saved_config(run, "train it with `selvla train`")
         mine = self.train_config(preset)
         differ = config_differences(saved, mine)
@@ -628,3 +683,17 @@ class Pipeline:
             self.train(preset)
             out[preset] = {t: self.evaluate(preset, t)["result"] for t in self.config.tasks}
         return out
+
+
+@contextmanager
+def _locked(folder: Path) -> Iterator[None]:
+    """Hold `folder`'s claim lock: invocations sharing a root or a record write its settings
+    and fingerprints one at a time."""
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / ".claim.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        yield
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()

@@ -158,16 +158,17 @@ def ceiling(presets: dict[str, dict[str, Any]]) -> dict[str, Any]:
 
 
 def run_stages(pipeline: Pipeline, planning: bool) -> dict[str, Any]:
-    """Restore what the record holds, collect (checked against the record), label if a preset
-    trains on noisy labels, then train, evaluate and probe each preset, recording it and
+    """Collect, restore what the record holds (once the demonstrations match it), label if a
+    preset trains on noisy labels, then train, evaluate and probe each preset, recording it and
     rewriting the (partial) report after each one; returns the last report."""
     presets, tasks = pipeline.config.presets, pipeline.config.tasks
     pipeline.claim()
-    if restored := pipeline.restore():
-        print(f"restored from {pipeline.config.record}: {', '.join(restored)}", flush=True)
     pipeline.collect()
     pipeline.collect_heldout()
-    pipeline.check_data()
+    restored = pipeline.restore()
+    if pipeline.config.record is not None:
+        record = Path(pipeline.config.record).resolve()
+        print(f"record {record}: restored {', '.join(restored) or 'nothing'}", flush=True)
     if any(train_config(p).label_source == "noisy" for p in presets):
         pipeline.perturb_labels()
     payload: dict[str, Any] = {}
