@@ -249,6 +249,12 @@ def test_a_study_goes_on_from_its_record_on_a_fresh_root_with_the_same_demonstra
     assert list(payload["presets"]) == ["rgb_only"]
     assert set(payload["stage_commits"]) >= set(second.preset_stages("rgb_only"))
     second.record_preset("rgb_only")  # the same files: recording it again changes nothing
+    marker = tmp_path / "second" / "stages" / "train_rgb_only.json"
+    original = marker.read_bytes()
+    marker.write_bytes(original + b" ")  # as if this root had trained it itself
+    with pytest.raises(InvalidValueError, match=r"was run under .* too"):
+        second.restore()
+    marker.write_bytes(original)
 
     changed = Pipeline(PipelineConfig(root=tmp_path / "second", **common))
     changed.train_config = lambda preset: train_config(preset, **common["train_overrides"], seed=5)

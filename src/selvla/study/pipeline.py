@@ -22,10 +22,12 @@ stopped; a stage interrupted midway resumes through its own mechanism. With a `r
     RECORD/pipeline.json               the settings, as in the root
     RECORD/data.json                   the fingerprints of the demonstrations it trained on
     RECORD/stages/, RECORD/eval/       each finished preset's markers and evaluation results
+    RECORD/runs/<preset>/config.json   the config each preset trained with
+    RECORD/presets/<preset>.json       written last: the sha256 of each of the preset's files
 
-A fresh root restores every preset the record holds, collects the demonstrations again (they
-must match the fingerprints) and goes on with the presets still to do. Knows the parts only
-through their library entry points.
+A fresh root collects the demonstrations again, checks them against the fingerprints,
+restores every preset the record holds whole, and goes on with the presets still to do. Knows
+the parts only through their library entry points.
 """
 
 import fcntl
@@ -291,8 +293,15 @@ class Pipeline:
                         f"{preset} again"
                     )
             self.check_run(preset, (record / self._recorded_config(preset)).parent)
-            copied = [file for file in map(Path, files) if file.parts[0] != "runs"]
-            copied = [file for file in copied if not (self.root / file).exists()]
+            kept = {Path(file): digest for file, digest in files.items()}
+            del kept[self._recorded_config(preset)]  # checked, never copied: no run is here
+            for file, digest in kept.items():
+                if (self.root / file).exists() and _sha256(self.root / file) != digest:
+                    raise InvalidValueError(
+                        f"{self.root / file} differs from what {manifest} recorded: {preset} "
+                        f"was run under {self.root} too; use another root to restore it"
+                    )
+            copied = [file for file in kept if not (self.root / file).exists()]
             for file in copied:
                 atomic.write_bytes(self.root / file, (record / file).read_bytes())
             restored += [preset] if copied else []
