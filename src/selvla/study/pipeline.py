@@ -262,10 +262,9 @@ class Pipeline:
     def _preset_files(self, preset: str) -> list[Path]:
         """What a finished preset restores into a root, relative to it: its stage markers and
         each task's evaluation results."""
-        files = [Path("stages") / f"{name}.json" for name in self.preset_stages(preset)]
-        tasks = self.config.tasks
-        return files + [self.eval_dir(preset, t).relative_to(self.root) / "results.json"
-                        for t in tasks]  # fmt: skip
+        stages = [Path("stages") / f"{name}.json" for name in self.preset_stages(preset)]
+        evaluations = [self.eval_dir(preset, t).relative_to(self.root) for t in self.config.tasks]
+        return stages + [folder / "results.json" for folder in evaluations]
 
     @staticmethod
     def _recorded_config(preset: str) -> Path:
@@ -284,24 +283,21 @@ class Pipeline:
         record = Path(self.config.record)
         restored = []
         for manifest in sorted((record / "presets").glob("*.json")):
-            preset, files = manifest.stem, json.loads(manifest.read_text())["files"]
-            for file, digest in files.items():
-                if not (record / file).is_file() or _sha256(record / file) != digest:
-                    raise InvalidValueError(
-                        f"{record / file}: missing or altered since {manifest} recorded it; "
-                        "restore it from the repository, or delete that manifest to train "
-                        f"{preset} again"
-                    )
+            preset, files = manifest.stem, _manifest_files(manifest)
+            if (altered := _first_altered(record, files, missing=True)) is not None:
+                raise InvalidValueError(
+                    f"{record / altered}: missing or altered since {manifest} recorded it; "
+                    f"restore it from the repository, or delete that manifest to train {preset} "
+                    "again"
+                )
             self.check_run(preset, (record / self._recorded_config(preset)).parent)
-            kept = {Path(file): digest for file, digest in files.items()}
-            del kept[self._recorded_config(preset)]  # checked, never copied: no run is here
-            for file, digest in kept.items():
-                if (self.root / file).exists() and _sha256(self.root / file) != digest:
-                    raise InvalidValueError(
-                        f"{self.root / file} differs from what {manifest} recorded: {preset} "
-                        f"was run under {self.root} too; use another root to restore it"
-                    )
-            copied = [file for file in kept if not (self.root / file).exists()]
+            del files[self._recorded_config(preset)]  # checked, never copied: no run is here
+            if (altered := _first_altered(self.root, files, missing=False)) is not None:
+                raise InvalidValueError(
+                    f"{self.root / altered} differs from what {manifest} recorded: {preset} was "
+                    f"run under {self.root} too; use another root to restore it"
+                )
+            copied = [file for file in files if not (self.root / file).exists()]
             for file in copied:
                 atomic.write_bytes(self.root / file, (record / file).read_bytes())
             restored += [preset] if copied else []
@@ -344,16 +340,17 @@ class Pipeline:
             return
         record = Path(self.config.record)
         manifest = record / "presets" / f"{preset}.json"
-        sources = {file: self.root / file for file in self._preset_files(preset)}
+        files = self._preset_files(preset)
         if manifest.exists():
-            recorded = json.loads(manifest.read_text())["files"]
-            for file, source in sources.items():
-                if _sha256(source) != recorded[str(file)]:
-                    raise InvalidValueError(
-                        f"{source} differs from what {manifest} recorded: {preset} was run "
-                        f"again under {self.root}; record it in another --record"
-                    )
+            recorded = _manifest_files(manifest)
+            ours = {file: recorded[file] for file in files}
+            if (altered := _first_altered(self.root, ours, missing=True)) is not None:
+                raise InvalidValueError(
+                    f"{self.root / altered} differs from what {manifest} recorded: {preset} was "
+                    f"run again under {self.root}; record it in another --record"
+                )
             return
+        sources = {file: self.root / file for file in files}
         sources[self._recorded_config(preset)] = self.run_dir(preset) / CONFIG_FILE
         for file, source in sources.items():
             atomic.write_bytes(record / file, source.read_bytes())
@@ -706,3 +703,19 @@ def _locked(folder: Path) -> Iterator[None]:
 
 def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _manifest_files(manifest: Path) -> dict[Path, str]:
+    """A record manifest's files (relative to the record) and their sha256."""
+    files = json.loads(manifest.read_text())["files"]
+    return {Path(file): digest for file, digest in files.items()}
+
+
+def _first_altered(folder: Path, digests: dict[Path, str], missing: bool) -> Path | None:
+    """The first file of `digests` (relative to `folder`) whose sha256 differs, or that is
+    absent where `missing` counts absence as altered; None when every file there matches."""
+    for file, digest in digests.items():
+        path = folder / file
+        if (not path.is_file() and missing) or (path.is_file() and _sha256(path) != digest):
+            return file
+    return None
