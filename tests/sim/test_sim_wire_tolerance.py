@@ -1,12 +1,25 @@
 """The wire cell forgives a shaky arm as a real one would: an insulated copper wire, heavy
 enough that the force-limited pads hold it, slides on the rack's smooth rails into a jaw that
-closes off-centre; and random actions still sort no wire."""
+closes off-centre; a grasp a few centimetres along the wire keeps its pads off the rails; and
+random actions still sort no wire."""
+
+import dataclasses
+import math
 
 import numpy as np
 import pytest
 
 from selvla.sim.env import WorkCellEnv
-from selvla.sim.tasks.wire_selection import INSULATION_FRICTION, RAIL_FRICTION, WIRES
+from selvla.sim.rollout import run_expert
+from selvla.sim.tasks.wire_selection import (
+    HALF_LENGTH,
+    INSULATION_FRICTION,
+    RAIL_FRICTION,
+    RAIL_GAP,
+    RAIL_HALF_WIDTH,
+    WIRE_OFFSET,
+    WIRES,
+)
 from selvla.sim.tolerance import Perturbation, perturbed_episode
 
 SCALE = np.array([0.54, 0.26, 0.33, 0.01, 0.26, 0.61])
@@ -37,6 +50,41 @@ def test_the_wire_slides_on_the_rails_and_the_pads_grip_it():
         INSULATION_FRICTION, RAIL_FRICTION
     )
     assert min(model.geom_friction[pads, 0]) >= 3 * INSULATION_FRICTION
+
+
+def test_the_pads_clear_the_rails_a_few_centimetres_along_the_wire_and_the_wire_spans_them():
+    model = WorkCellEnv("wire_selection", views=()).model
+    pad_half_width = model.geom("pad_left").size[0]
+    rail_inner_edge = RAIL_GAP - RAIL_HALF_WIDTH
+    assert rail_inner_edge - WIRE_OFFSET - pad_half_width >= 0.028
+    # Wherever the wire lies, each end rests on a rail for at least 1 cm.
+    assert HALF_LENGTH - WIRE_OFFSET - rail_inner_edge >= 0.01
+
+
+@pytest.mark.parametrize("seed", (50000, 50001))
+@pytest.mark.parametrize("along_m", (-0.02, 0.02))
+def test_a_grasp_two_centimetres_along_the_wire_still_sorts_it(seed, along_m, monkeypatch):
+    """With rails at ±4 cm, a pad landed on a rail in each of these four episodes, and the
+    closing jaw missed a wire."""
+    env = WorkCellEnv("wire_selection", views=())
+    plan = env.task.plan
+
+    def moved_grasps():
+        def moved(goal):
+            def goal_along(model, data):
+                (x, y, z), yaw = goal(model, data)
+                return [x + along_m * math.cos(yaw), y + along_m * math.sin(yaw), z], yaw
+
+            return goal_along
+
+        return [
+            dataclasses.replace(s, goal=moved(s.goal)) if s.phase == "adjusting" else s
+            for s in plan()
+        ]
+
+    monkeypatch.setattr(env.task, "plan", moved_grasps)
+    episode = run_expert("wire_selection", seed, env=env)
+    assert all(episode.success.values()), episode.success
 
 
 def test_random_actions_sort_no_wire():

@@ -35,7 +35,9 @@ from selvla.sim.tasks.base import (
 
 WIRES = ("wire_left", "wire_right")
 RADIUS_THIN, RADIUS_THICK = 0.0010, 0.0012
-HALF_LENGTH = 0.06
+HALF_LENGTH = 0.075
+"""A 15 cm cut of wire: it spans the rails with 15 mm on each (wherever it lies, ±1 cm) and lies
+flat in a 16 cm bin."""
 WIRE_DENSITY = 5000.0
 """kg/m³ of an insulated copper wire (a 1.4 mm copper core, 8960, in PVC, 1400). MuJoCo's soft
 contact yields in proportion to the lighter body's mass: in a shaky grip (σ 0.05) the pads sank
@@ -43,8 +45,18 @@ up to 0.96 mm (p95 0.58) into a 1 mm radius wire as light as a plastic rod (1500
 squeezed out of the jaw on 3 of 40 lifts; at this density, up to 0.47 mm (p95 0.38)."""
 
 RAIL_TOP = 0.03
-RAIL_GAP = 0.04
-"""Rails at ±4 cm of the rack centre; the gripper takes the wire between them."""
+RAIL_GAP = 0.06
+"""Rails at ±6 cm of the rack centre; the gripper takes the wire between them. The 22 mm pads
+then clear a rail with the grasp 29-49 mm along the wire from its centre (the wire lies ±1 cm
+off the rack centre), a margin like a real rack's. With rails at ±4 cm (9-29 mm), a pad landed
+on a rail in every missed grasp of the policies on validation seeds (300000..300049: 12-46 mm
+along the wire, the tool stopped 15 mm above it), and the expert's grasp moved 10 mm along the
+wire failed on up to 45 % of layouts."""
+
+RAIL_HALF_WIDTH = 0.01
+
+WIRE_OFFSET = 0.01
+"""A wire's centre lies up to this far (m) from the rack centre, along the wire."""
 
 INSULATION_FRICTION, RAIL_FRICTION = 0.4, 0.4
 """Sliding friction of the wire's PVC insulation and of the rack's smooth steel rails (PVC on
@@ -100,7 +112,8 @@ def _wire_xml(name: str, radius: float) -> str:
 
 def _rack_xml() -> str:
     rails = "".join(
-        f'<geom type="box" size="0.01 0.17 {RAIL_TOP / 2}" pos="{dx} 0 {RAIL_TOP / 2}" '
+        f'<geom type="box" size="{RAIL_HALF_WIDTH} 0.17 {RAIL_TOP / 2}" '
+        f'pos="{dx} 0 {RAIL_TOP / 2}" '
         f'rgba="0.35 0.4 0.45 1" friction="{RAIL_FRICTION} 0.02 0.0005"/>'
         for dx in (-RAIL_GAP, RAIL_GAP)
     )
@@ -145,7 +158,7 @@ class WireSelection(Task):
             model.geom_size[geom, 0] = radius
             model.geom_rbound[geom] = HALF_LENGTH + radius
             model.geom_aabb[geom, 3:] = [radius, radius, HALF_LENGTH + radius]
-            x = rack_x + rng.uniform(-0.01, 0.01)
+            x = rack_x + rng.uniform(-WIRE_OFFSET, WIRE_OFFSET)
             y = side * rng.uniform(0.05, 0.10)
             position = np.array([x, y, RAIL_TOP + radius])
             set_free_pose(model, data, name, position, rng.uniform(-0.15, 0.15))
