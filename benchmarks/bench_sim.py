@@ -18,6 +18,11 @@ Writes
   on every sub-task at iid σ 0.05 (≈ 2 cm RMS at the gripper). With `--expert recovering`, the
   same sweep of the expert that reads the world (`selvla.sim.recovering_expert`), written to
   `results/sim_tolerance_recovering.json`.
+- `results/sim_grasp_window.json` (`--parts grasp_window`, not in the default parts): how far
+  from its grasp point the expert may close (`selvla.sim.grasp_window`: the goal of every move
+  onto a grasp displaced by `--window-offsets` mm along, across and up, one axis at a time),
+  over `--window-seeds` layouts per task from seed 50000: {task: {"offset_0": cell, axis:
+  {mm: cell}}}, each cell {"subtasks": {name: {successes, trials, rate, ci95}}, "all": {...}}.
 - `results/sim_descent.json` (`--parts descent`, not in the default parts): how the expert ends
   its moves onto the grasps, without and with `--grasp-settle` steps of standing still there,
   over `--descent-seeds` layouts per task from seed 50000: {task: {"settle_<n>": {"success",
@@ -74,7 +79,7 @@ from selvla.eval import imprint
 from selvla.eval.report import format_rate
 from selvla.eval.wilson import rate_with_interval
 from selvla.model import Policy
-from selvla.sim import TASK_NAMES, get_task_spec, run_expert, tactile
+from selvla.sim import TASK_NAMES, get_task_spec, grasp_window, run_expert, tactile
 from selvla.sim.env import EXPERTS, RGB_VIEWS, WorkCellEnv
 from selvla.sim.tolerance import (
     PERTURBATIONS,
@@ -284,6 +289,45 @@ def bench_descent(seeds: int, settle: int) -> dict:
     return result
 
 
+# --- grasp window --------------------------------------------------------------------------------
+def window_cell(env: WorkCellEnv, seeds: list[int], offset_m: np.ndarray) -> dict:
+    """Sub-task success of the expert over `seeds` with its grasps displaced by `offset_m`."""
+    outcomes = [grasp_window.window_episode(env, seed, offset_m) for seed in seeds]
+    n = len(outcomes)
+    return {
+        "subtasks": {
+            k: rate_with_interval(sum(o[k] for o in outcomes), n) for k in env.task_spec.subtasks
+        },
+        "all": rate_with_interval(sum(all(o.values()) for o in outcomes), n),
+    }
+
+
+def bench_grasp_window(seeds: int, tasks: list[str], offsets_mm: list[float]) -> dict:
+    first = grasp_window.WINDOW_FIRST_SEED
+    result: dict = {"seeds": list(range(first, first + seeds)), "offsets_mm": offsets_mm}
+    rows = []
+
+    def row(task: str, axis: str, mm: float, cell: dict) -> list:
+        rates = " ".join(f"{s['rate']:.2f}" for s in cell["subtasks"].values())
+        return [task, axis, mm, rates]
+
+    for task in tasks:
+        env = WorkCellEnv(task, views=())
+        zero = window_cell(env, result["seeds"], np.zeros(len(grasp_window.WINDOW_AXES)))
+        cells: dict = {"offset_0": zero}
+        rows.append(row(task, "-", 0.0, zero))
+        for axis in tqdm(grasp_window.WINDOW_AXES, desc=f"grasp window {task}", leave=False):
+            cells[axis] = {}
+            for mm in offsets_mm:
+                offset = grasp_window.axis_offset(axis, mm)
+                cells[axis][f"{mm:g}"] = cell = window_cell(env, result["seeds"], offset)
+                rows.append(row(task, axis, mm, cell))
+        env.close()
+        result[task] = cells
+    print(format_table(["task", "axis", "mm", "per sub-task"], rows))
+    return result
+
+
 # --- tolerance sweep -----------------------------------------------------------------------------
 def bench_tolerance(seeds: int, tasks: list[str], expert: str) -> dict:
     result: dict = {
@@ -458,6 +502,14 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--expert-seeds", type=int, default=100)
     parser.add_argument("--tolerance-seeds", type=int, default=20, help="seeds per sweep cell")
     parser.add_argument("--descent-seeds", type=int, default=10, help="layouts per task")
+    parser.add_argument("--window-seeds", type=int, default=20, help="layouts per window cell")
+    parser.add_argument(
+        "--window-offsets",
+        type=float,
+        nargs="+",
+        default=list(grasp_window.WINDOW_OFFSETS_MM),
+        help="grasp displacements (mm) per axis of --parts grasp_window",
+    )
     parser.add_argument("--imprint-seeds", type=int, default=10, help="wire layouts")
     parser.add_argument("--imprint-seed-start", type=int, default=50_000)
     parser.add_argument(
@@ -489,7 +541,7 @@ def main(argv: list[str]) -> int:
         "--expert", default="scripted", choices=sorted(EXPERTS), help="the tolerance sweep's expert"
     )
     parser.add_argument(
-        "--tasks", nargs="+", default=list(TASK_NAMES), help="probe and tolerance tasks"
+        "--tasks", nargs="+", default=list(TASK_NAMES), help="probe, tolerance and window tasks"
     )
     parser.add_argument("--no-write", action="store_true", help="print, write no results")
     parser.add_argument("--threads", type=int, default=2, help="torch threads for the probe")
@@ -508,6 +560,11 @@ def main(argv: list[str]) -> int:
     if "tolerance" in parts:
         name = "sim_tolerance" + ("" if args.expert == "scripted" else f"_{args.expert}")
         write(name, bench_tolerance(args.tolerance_seeds, args.tasks, args.expert))
+    if "grasp_window" in parts:
+        write(
+            "sim_grasp_window",
+            bench_grasp_window(args.window_seeds, args.tasks, args.window_offsets),
+        )
     if "descent" in parts:
         write("sim_descent", bench_descent(args.descent_seeds, args.grasp_settle))
     if "imprint" in parts:

@@ -3,14 +3,11 @@ enough that the force-limited pads hold it, slides on the rack's smooth rails in
 closes off-centre; a grasp a few centimetres along the wire keeps its pads off the rails; and
 random actions still sort no wire."""
 
-import dataclasses
-import math
-
 import numpy as np
 import pytest
 
 from selvla.sim.env import WorkCellEnv
-from selvla.sim.rollout import run_expert
+from selvla.sim.grasp_window import axis_offset, window_episode
 from selvla.sim.tasks.wire_selection import (
     HALF_LENGTH,
     INSULATION_FRICTION,
@@ -62,29 +59,13 @@ def test_the_pads_clear_the_rails_a_few_centimetres_along_the_wire_and_the_wire_
 
 
 @pytest.mark.parametrize("seed", (50000, 50001))
-@pytest.mark.parametrize("along_m", (-0.02, 0.02))
-def test_a_grasp_two_centimetres_along_the_wire_still_sorts_it(seed, along_m, monkeypatch):
+@pytest.mark.parametrize("across_m", (-0.02, 0.02))
+def test_a_grasp_two_centimetres_along_the_wire_still_sorts_it(seed, across_m):
     """With rails at ±4 cm, a pad landed on a rail in each of these four episodes, and the
-    closing jaw missed a wire."""
+    closing jaw missed a wire. (Along the wire is across the fingers' closing axis.)"""
     env = WorkCellEnv("wire_selection", views=())
-    plan = env.task.plan
-
-    def moved_grasps():
-        def moved(goal):
-            def goal_along(model, data):
-                (x, y, z), yaw = goal(model, data)
-                return [x + along_m * math.cos(yaw), y + along_m * math.sin(yaw), z], yaw
-
-            return goal_along
-
-        return [
-            dataclasses.replace(s, goal=moved(s.goal)) if s.phase == "adjusting" else s
-            for s in plan()
-        ]
-
-    monkeypatch.setattr(env.task, "plan", moved_grasps)
-    episode = run_expert("wire_selection", seed, env=env)
-    assert all(episode.success.values()), episode.success
+    outcome = window_episode(env, seed, axis_offset("across", across_m * 1000))
+    assert all(outcome.values()), outcome
 
 
 def test_random_actions_sort_no_wire():

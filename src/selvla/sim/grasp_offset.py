@@ -27,14 +27,22 @@ from selvla.sim.expert import nearest_half_turn, tool_yaw
 from selvla.sim.tasks.base import Stage, ToolGoal
 
 
+def grasp_moves(plan: list[Stage]) -> list[int]:
+    """Indices of the moves onto a grasp in `plan`: the stages with a goal that a `grasping`
+    stage follows."""
+    return [
+        i
+        for i, (stage, after) in enumerate(itertools.pairwise(plan))
+        if after.phase == "grasping" and stage.goal is not None
+    ]
+
+
 class GraspGoals:
     """The grasps of one episode's plan (`Task.plan()`, built after the task's reset)."""
 
     def __init__(self, plan: list[Stage]) -> None:
         self.goals: list[ToolGoal] = [
-            stage.goal
-            for stage, after in itertools.pairwise(plan)
-            if after.phase == "grasping" and stage.goal is not None
+            goal for i in grasp_moves(plan) if (goal := plan[i].goal) is not None
         ]
 
     def offset(self, model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
