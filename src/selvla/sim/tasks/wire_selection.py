@@ -38,11 +38,14 @@ RADIUS_THIN, RADIUS_THICK = 0.0010, 0.0012
 HALF_LENGTH = 0.075
 """A 15 cm cut of wire: it spans the rails with 15 mm on each (wherever it lies, ±1 cm) and lies
 flat in a 16 cm bin."""
-WIRE_DENSITY = 5000.0
-"""kg/m³ of an insulated copper wire (a 1.4 mm copper core, 8960, in PVC, 1400). MuJoCo's soft
-contact yields in proportion to the lighter body's mass: in a shaky grip (σ 0.05) the pads sank
-up to 0.96 mm (p95 0.58) into a 1 mm radius wire as light as a plastic rod (1500), which
-squeezed out of the jaw on 3 of 40 lifts; at this density, up to 0.47 mm (p95 0.38)."""
+WIRE_DENSITY = 4000.0
+"""kg/m³ of an insulated copper wire (a copper core in PVC): 1.9 and 2.7 g for the thin and the
+thick 15 cm wire. MuJoCo's soft contact yields in proportion to the lighter body's mass, and so
+does the tactile band that tells the wires apart (8 against 9 rows): the wire weighs what the
+earlier 12 cm wire at 5000 did, whose band the tactile probe was measured on (at 5000 the 15 cm
+thick wire pressed a thin one's 8 rows on 3 layouts of 50000.., width AUC 0.67 against 1.0). As
+light as a plastic rod (1500), the wire sank up to 0.96 mm (p95 0.58) into a shaky grip (σ 0.05)
+and squeezed out of the jaw on 3 of 40 lifts; at this mass, up to 0.47 mm (p95 0.38)."""
 
 RAIL_TOP = 0.03
 RAIL_GAP = 0.06
