@@ -55,7 +55,9 @@ def displaced_grasps(plan: list[Stage], offset_m: Sequence[float]) -> list[Stage
     if 0 in moves:
         raise InvalidValueError("the plan starts with a move onto a grasp: its goal is already set")
     return [
-        replace(stage, goal=displaced(stage.goal, offset_m)) if i in moves else stage
+        replace(stage, goal=displaced(stage.goal, offset_m))
+        if i in moves and stage.goal is not None
+        else stage
         for i, stage in enumerate(plan)
     ]
 
