@@ -303,8 +303,7 @@ def window_cell(env: WorkCellEnv, seeds: list[int], offset_m: np.ndarray) -> dic
 
 
 def bench_grasp_window(seeds: int, tasks: list[str], offsets_mm: list[float]) -> dict:
-    first = grasp_window.WINDOW_FIRST_SEED
-    result: dict = {"seeds": list(range(first, first + seeds)), "offsets_mm": offsets_mm}
+    result: dict = {"seeds": sweep_seeds(seeds), "offsets_mm": offsets_mm}  # the sweep's seeds
     rows = []
 
     def row(task: str, axis: str, mm: float, cell: dict) -> list:

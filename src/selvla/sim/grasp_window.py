@@ -32,9 +32,6 @@ WINDOW_AXES = ("along", "across", "up")
 WINDOW_OFFSETS_MM = (-30.0, -20.0, -10.0, 10.0, 20.0, 30.0)
 """Default displacements per axis (mm), each axis on its own."""
 
-WINDOW_FIRST_SEED = 50_000
-"""Window episodes use the tolerance sweep's seeds: disjoint from demonstrations and tests."""
-
 
 def displaced(goal: ToolGoal, offset_m: Sequence[float]) -> ToolGoal:
     """`goal` moved by `offset_m` = (along, across, up) in m, in the frame of its own yaw; the

@@ -36,8 +36,8 @@ from selvla.sim.tasks.base import (
 WIRES = ("wire_left", "wire_right")
 RADIUS_THIN, RADIUS_THICK = 0.0010, 0.0012
 HALF_LENGTH = 0.075
-"""A 15 cm cut of wire: it spans the rails with 15 mm on each (wherever it lies, ±1 cm) and lies
-flat in a 16 cm bin."""
+"""A 15 cm cut of wire: wherever it lies (±1 cm), it rests at least 15 mm on each rail, and it
+lies flat in a 16 cm bin."""
 WIRE_DENSITY = 4000.0
 """kg/m³ of an insulated copper wire (a copper core in PVC): 1.9 and 2.7 g for the thin and the
 thick 15 cm wire. MuJoCo's soft contact yields in proportion to the lighter body's mass, and so
@@ -52,11 +52,12 @@ RAIL_GAP = 0.06
 """Rails at ±6 cm of the rack centre; the gripper takes the wire between them. The 22 mm pads
 then clear a rail with the grasp 29-49 mm along the wire from its centre (the wire lies ±1 cm
 off the rack centre), a margin like a real rack's. With rails at ±4 cm (9-29 mm), a pad landed
-on a rail in every missed grasp of the policies on validation seeds (300000..300049: 12-46 mm
-along the wire, the tool stopped 15 mm above it), and the expert's grasp moved 10 mm along the
+on a rail in every missed grasp of the policies on validation seeds (300000..300049: 9-59 mm
+along the wire, the tool stopped 14-16 mm above it), and the expert's grasp moved 10 mm along the
 wire failed on up to 45 % of layouts."""
 
 RAIL_HALF_WIDTH = 0.01
+"""Half the width (m) of a steel rail, measured along the wire."""
 
 WIRE_OFFSET = 0.01
 """A wire's centre lies up to this far (m) from the rack centre, along the wire."""
