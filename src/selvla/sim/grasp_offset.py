@@ -37,6 +37,14 @@ def grasp_moves(plan: list[Stage]) -> list[int]:
     ]
 
 
+def grasp_axes(yaw: float) -> np.ndarray:
+    """float64[2, 2]: the horizontal unit vectors of a grasp's frame at `yaw` (rows: along the
+    fingers' closing axis, tool y, and across it, tool x). `axes @ d` projects a world offset
+    into the frame, `axes.T @ (along, across)` maps one back."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[s, -c], [c, s]])
+
+
 class GraspGoals:
     """The grasps of one episode's plan (`Task.plan()`, built after the task's reset)."""
 
@@ -55,7 +63,6 @@ class GraspGoals:
         position, yaw = min(goals, key=lambda g: float(np.linalg.norm(tcp[:2] - g[0][:2])))
         d = tcp - np.asarray(position)
         tool = tool_yaw(data)
-        along = d[0] * math.sin(yaw) - d[1] * math.cos(yaw)
-        across = d[0] * math.cos(yaw) + d[1] * math.sin(yaw)
+        along, across = grasp_axes(yaw) @ d[:2]
         yaw_error = tool - nearest_half_turn(yaw, tool)
         return np.array([along * 1e3, across * 1e3, d[2] * 1e3, math.degrees(yaw_error)])

@@ -12,7 +12,6 @@ The displacement applies from the expert's reset on: no task's first stage is a 
 grasp, so every displaced goal is computed when its stage starts. Knows nothing of policies.
 """
 
-import math
 from collections.abc import Sequence
 from dataclasses import replace
 
@@ -22,7 +21,7 @@ import numpy as np
 from selvla.core.constants import INFO_SUBTASK_SUCCESS
 from selvla.core.errors import InvalidValueError
 from selvla.sim.env import WorkCellEnv
-from selvla.sim.grasp_offset import grasp_moves
+from selvla.sim.grasp_offset import grasp_axes, grasp_moves
 from selvla.sim.recovering_expert import RecoveringExpert
 from selvla.sim.tasks.base import Stage, ToolGoal
 
@@ -34,14 +33,14 @@ WINDOW_OFFSETS_MM = (-30.0, -20.0, -10.0, 10.0, 20.0, 30.0)
 
 
 def displaced(goal: ToolGoal, offset_m: Sequence[float]) -> ToolGoal:
-    """`goal` moved by `offset_m` = (along, across, up) in m, in the frame of its own yaw; the
-    inverse of `GraspGoals.offset`'s projection."""
+    """`goal` moved by `offset_m` = (along, across, up) in m, in the frame of its own yaw
+    (`grasp_axes`, the frame `GraspGoals.offset` measures in)."""
     along, across, up = (float(v) for v in offset_m)
 
     def goal_displaced(model: mujoco.MjModel, data: mujoco.MjData):
-        (x, y, z), yaw = goal(model, data)
-        c, s = math.cos(yaw), math.sin(yaw)
-        return [x + across * c + along * s, y + across * s - along * c, z + up], yaw
+        position, yaw = goal(model, data)
+        x, y = np.asarray(position[:2]) + grasp_axes(yaw).T @ (along, across)
+        return [x, y, position[2] + up], yaw
 
     return goal_displaced
 
@@ -70,7 +69,7 @@ def window_episode(env: WorkCellEnv, seed: int, offset_m: Sequence[float]) -> di
         )
     if len(offset_m) != len(WINDOW_AXES):
         raise InvalidValueError(f"offset {offset_m!r}: expected {len(WINDOW_AXES)} values (m)")
-    _, info = env.reset(seed=seed)
+    env.reset(seed=seed)
     env.expert.stages = displaced_grasps(env.expert.stages, offset_m)
     while True:
         _, _, terminated, truncated, info = env.step(env.expert_action())
