@@ -37,15 +37,10 @@ DEFAULTS = {
 per task, batch 32) with fewer steps; the presets bring the recipe's levers and evaluation its
 temporally ensembled execution. The steps are the 25-minute budget's: the recipe's exported
 policies on validation seeds scored 32.5 % at 2,500 and 59.4 % at 5,000 steps of its
-10,000-step run (`selvla eval --policy-step`, README), and about 3,500 steps fit the budget
-beside collection and ensembled evaluation. Measured from a fresh clone at 77922d0 (beside one
-evaluation for its first 7 minutes): 19 min 32 s in all, 33.9 % average sub-task success on
-ten test seeds per task (results/demo.json), within the 25-minute aim and below the 40 % one.
-At 6,000 steps (798cd55, one thread, under load): 42 min 16 s, 33.3 %. With `--workers`
-(default: every core; that many expert processes collect and that many envs evaluate), from a
-fresh clone at d6932e5 alone on the machine: 20 min 49 s, 30.0 % (collection 189 s instead of
-269 s; training 734 s, this machine's spread). With per-task DART in the demonstrations (the
-collection default since), at 4e461a3 alone: 22 min 55 s, 32.8 %."""
+10,000-step run (`selvla eval --policy-step`, docs/competence.md), and about 3,500 steps fit
+the budget beside collection and ensembled evaluation. Measured from a fresh clone at 91a49d4
+alone on the machine: 18 min 30 s in all, 40.6 % average sub-task success on ten test seeds per
+task (results/demo.json); every earlier measurement is in docs/demo.md."""
 
 
 def parser() -> argparse.ArgumentParser:

@@ -28,7 +28,8 @@ from selvla.data.writer import DatasetWriter, WriterConfig
 DART_NOISE = 0.05
 """The default DART σ of the training demonstrations (normalised action units, ~13-19 mm RMS
 at the tool), on `DART_TASKS` only: issue 11's per-task DART, which gained 14.2 points on the
-skill ceiling and 13.9 on the router over clean demonstrations (validation seeds, README)."""
+skill ceiling and 13.9 on the router over clean demonstrations (validation seeds;
+docs/competence.md)."""
 DART_TASKS = ("battery_sorting", "valve_operation")
 """The tasks whose demonstrations get `DART_NOISE` by default. The wire's stay clean: DART on
 every task cost the ceiling 20 points there."""

@@ -197,9 +197,9 @@ class PolicyConfig:
             (its image rows; columns stay), training only, after `random_shift`. Where a held
             object presses the gel depends on how high it was grasped: scripted demonstrations
             grasp at one height, so a wire's imprint lies on the same rows in all of them, and
-            up to 28 rows away under a policy's own grasps (README, "The tactile imprint under
-            a policy"). 0 disables it; at most image_size / 2; a policy without a tactile view
-            ignores it.
+            up to 28 rows away under a policy's own grasps (docs/competence.md, "The tactile
+            imprint under a policy"). 0 disables it; at most image_size / 2; a policy without a
+            tactile view ignores it.
         privileged: also read `observation.privileged` (float32[B, 1], the task's hidden
             variable, 0 or 1), mapped to ±1 and embedded into the state token. The skill
             ceiling only: a simulator's ground truth, never a real sensor.

@@ -15,9 +15,9 @@ beside the clean grasps, the states a premature close leads to and the way out o
 descend, grasp. Like DART, it moves the states and keeps the labels the expert's; unlike
 DART's small iid noise, it moves them where the policies actually fail.
 
-Measured on the skill ceiling (README, competence: "Recovery demonstrations make the ceiling
-worse"): trained on such data the policy closes higher above the objects and misses more grasps,
-and still does not retry; the recipe does not use it.
+Measured on the skill ceiling (docs/competence.md, "Recovery demonstrations make the
+ceiling worse"): trained on such data the policy closes higher above the objects and misses
+more grasps, and still does not retry; the recipe does not use it.
 
 Heights: the fingers close clear of the object. Closing lower pushed batteries off their place
 in the measurements that chose `HEIGHT_M` (10 layouts per task): 3-5 cm above the goal, no

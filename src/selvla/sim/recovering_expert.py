@@ -33,7 +33,7 @@ dropped object is never picked up again. DAgger needs a label for every state a 
   never runs more than about one step ahead of a slow tool. Without it the labels of a slow
   policy ran ahead until the tool "strayed" and then snapped back to it (a sawtooth), and a turn,
   never planned afresh, ran on alone. (One DAgger round on such labels took the recipe's policy
-  from 31 % to 2 %; with this and the via points, to 8 %: the README's competence section
+  from 31 % to 2 %; with this and the via points, to 8 %: docs/competence.md
   measures why the round still fails.)
 
 On its own clean rollouts none of this fires: its tracking lag peaks at ~21 mm and 0.11 rad (the
