@@ -110,11 +110,11 @@ class MaskSpy:
         return torch.zeros(len(obs[image_mask_key("thermal")]), 4, 7), None
 
 
-def rollout(spy, faults, watchdog, trials=2, num_envs=1):
+def rollout(spy, faults, watchdog, trials=2, num_envs=1, frozen_after=()):
     config = RolloutConfig(
         trials=trials, num_envs=num_envs, execute_steps=2, image_size=16,
         views=("wrist", "thermal"), record_trials=0, timeline_trials=0,
-        faults=faults, watchdog=watchdog,
+        faults=faults, watchdog=watchdog, frozen_after=frozen_after,
     )  # fmt: skip
     results, _ = rollout_task(
         spy, "fake", config, make_env=NoisyFakeEnv, max_steps=50, prompt=SPEC.prompt,
@@ -149,6 +149,22 @@ def test_no_fault_crashes_a_rollout_and_the_watchdog_masks_black_and_frozen(kind
         assert masks == [True, False, False] * 2
     else:
         assert masks == [True] * 6
+
+
+def test_a_view_with_its_own_count_is_masked_later():
+    spy = MaskSpy()
+    results = rollout(spy, ("thermal:frozen@0",), watchdog=True, frozen_after=("thermal=2",))
+    # One query in two steps: the frozen frame repeats once by the second query, twice by
+    # the third, which is the first the count of 2 masks.
+    assert [r.watchdog_flags.get("thermal", 0) for r in results] == [1, 1]
+    assert [m[0] for m in spy.masks] == [True, True, False] * 2
+
+
+def test_frozen_after_needs_the_watchdog_and_a_view_the_policy_reads():
+    with pytest.raises(InvalidValueError, match="turn on watchdog"):
+        RolloutConfig(views=("wrist", "thermal"), frozen_after=("thermal=2",))
+    with pytest.raises(InvalidValueError, match="reads only"):
+        RolloutConfig(views=("wrist", "thermal"), watchdog=True, frozen_after=("tactile=2",))
 
 
 def test_without_faults_the_watchdog_changes_nothing():

@@ -6,7 +6,14 @@ import torch
 
 from selvla.core.constants import VIEWS, image_key, image_mask_key
 from selvla.core.errors import InvalidValueError
-from selvla.eval.watchdog import BLACK, FROZEN, SATURATED, SensorWatchdog, WatchdogConfig
+from selvla.eval.watchdog import (
+    BLACK,
+    FROZEN,
+    SATURATED,
+    SensorWatchdog,
+    WatchdogConfig,
+    parse_frozen_after,
+)
 
 
 def noisy(seed, size=32, level=120):
@@ -88,3 +95,44 @@ def test_thresholds_are_validated():
         WatchdogConfig(dark_level=250, bright_level=200)
     with pytest.raises(InvalidValueError):
         WatchdogConfig(frozen_after=0)
+
+
+def test_a_slow_view_gets_its_own_count_of_repeats():
+    # A thermal camera slower than the loop repeats frames while healthy; the wrist does not.
+    config = WatchdogConfig(view_frozen_after={"thermal": 2})
+    watchdog = SensorWatchdog(("wrist", "thermal"), config)
+    thermal, wrist = noisy(9), noisy(10)
+    assert [watchdog.check(0, "thermal", thermal) for _ in range(3)] == [None, None, FROZEN]
+    assert [watchdog.check(0, "wrist", wrist) for _ in range(2)] == [None, FROZEN]
+    assert config.frozen_after_for("wrist") == 1 and config.frozen_after_for("thermal") == 2
+
+
+def test_parse_frozen_after():
+    assert parse_frozen_after(["thermal=3", "tactile=2"], VIEWS) == {"thermal": 3, "tactile": 2}
+    assert parse_frozen_after([], VIEWS) == {}
+
+
+@pytest.mark.parametrize(
+    ("item", "named"),
+    [
+        ("thermal", "expected VIEW=N"),
+        ("thermal=", "expected VIEW=N"),
+        ("thermal=2.5", "expected VIEW=N"),
+        ("thermal=-1", "expected VIEW=N"),
+        ("thermo=3", "reads only"),
+        ("thermal=0", "thermal frozen_after=0"),
+    ],
+)
+def test_a_bad_frozen_after_names_the_value(item, named):
+    with pytest.raises(InvalidValueError, match=named):
+        parse_frozen_after([item], VIEWS)
+
+
+def test_a_view_named_twice_is_refused():
+    with pytest.raises(InvalidValueError, match="named twice"):
+        parse_frozen_after(["thermal=2", "thermal=3"], VIEWS)
+
+
+def test_per_view_counts_are_validated():
+    with pytest.raises(InvalidValueError, match="tactile frozen_after=0"):
+        WatchdogConfig(view_frozen_after={"tactile": 0})

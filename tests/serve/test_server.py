@@ -14,9 +14,11 @@ from serve_fakes import CountingPolicy, observation
 from websockets.sync.client import connect
 
 from selvla.core.constants import OBS_STATE, TASK, image_key, image_mask_key
+from selvla.core.errors import InvalidValueError
 from selvla.eval import protocol
 from selvla.eval.protocol import ServerError
 from selvla.eval.remote import PolicyClient
+from selvla.serve import PolicyServer, ServeSettings, server_metadata
 
 
 def local_chunk(policy, obs, noise, missing=()):
@@ -188,6 +190,24 @@ def test_the_watchdog_masks_a_black_view(start_server):
     assert reply[protocol.WATCHDOG] == {"thermal": "black"}
     assert reply[protocol.SENSOR_MASK]["thermal"] is False
     assert reply[protocol.ROUTER_WEIGHTS][1] == 0
+
+
+def test_a_slow_view_is_frozen_only_after_its_own_count(start_server):
+    _, url = start_server(frozen_after=("thermal=2",))
+    obs = observation(32)
+    with PolicyClient(url) as client:
+        replies = [client.infer(obs) for _ in range(3)]  # the same frames three times
+    assert [r[protocol.WATCHDOG].get("thermal") for r in replies] == [None, None, "frozen"]
+    # The other views keep the default: frozen at their first repeat.
+    assert replies[1][protocol.WATCHDOG].get("wrist") == "frozen"
+
+
+def test_frozen_after_is_checked_against_the_served_views(tiny_policy):
+    settings = ServeSettings(port=0, frozen_after=("sonar=2",))
+    with pytest.raises(InvalidValueError, match="reads only"):
+        PolicyServer(tiny_policy, settings, server_metadata(tiny_policy, settings))
+    with pytest.raises(InvalidValueError, match="turn on watchdog"):
+        ServeSettings(port=0, watchdog=False, frozen_after=("thermal=2",))
 
 
 def test_a_refused_connection_is_a_clear_error():

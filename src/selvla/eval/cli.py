@@ -102,6 +102,14 @@ def parser() -> argparse.ArgumentParser:
         help="mask black, saturated and frozen views as missing before the policy sees them",
     )
     p.add_argument(
+        "--frozen-after",
+        action="append",
+        default=[],
+        metavar="VIEW=N",
+        help="with --watchdog, VIEW is frozen once a frame repeats N times in a row, not "
+        "once (a sensor slower than the control rate repeats frames; repeatable)",
+    )
+    p.add_argument(
         "--gripper-newest",
         action="store_true",
         help="with temporal ensembling, execute the gripper command from the newest chunk "
@@ -180,6 +188,7 @@ def _rollout(args: argparse.Namespace) -> dict[str, Any]:
         timeline_trials=args.timelines,
         faults=tuple(args.fault),
         watchdog=args.watchdog,
+        frozen_after=tuple(args.frozen_after),
         gripper_newest=args.gripper_newest,
         close_hold=args.close_hold,
     )

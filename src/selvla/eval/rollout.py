@@ -52,7 +52,7 @@ from selvla.core.constants import (
 from selvla.core.errors import InvalidValueError
 from selvla.core.inference import InferencePolicy
 from selvla.eval.faults import ENV_OBS_SENSOR_PRESENT, parse_fault, with_faults
-from selvla.eval.watchdog import SensorWatchdog
+from selvla.eval.watchdog import SensorWatchdog, WatchdogConfig, parse_frozen_after
 
 EVAL_SEED_START = 100_000
 """Evaluation (test) seeds start here; `selvla collect` seeds start at 0, so the two never meet.
@@ -219,6 +219,9 @@ class RolloutConfig:
             (`selvla.eval.faults`); each view must be one of `views`.
         watchdog: run the sensor watchdog (`selvla.eval.watchdog`) on every batch before the
             policy sees it: black, saturated or frozen views are masked as missing.
+        frozen_after: with `watchdog`, per-view counts of repeated frames that make a view
+            frozen, as `VIEW=N` strings (`selvla.eval.watchdog.parse_frozen_after`); a view
+            not named is frozen at its first repeat.
         gripper_newest: with `temporal_ensemble`, execute the gripper command from the newest
             chunk and ensemble only the joints (`TemporalEnsemble.newest`).
         close_hold: control steps of a blocking close (`CloseHold`); 0 = none.
@@ -236,6 +239,7 @@ class RolloutConfig:
     temporal_ensemble: float | None = TEMPORAL_ENSEMBLE
     faults: tuple[str, ...] = ()
     watchdog: bool = False
+    frozen_after: tuple[str, ...] = ()
     gripper_newest: bool = False
     close_hold: int = 0
 
@@ -255,6 +259,13 @@ class RolloutConfig:
         for fault in map(parse_fault, self.faults):
             if fault.view not in self.views:
                 raise InvalidValueError(f"fault {fault}: the policy reads only {self.views}")
+        self.watchdog_config()
+
+    def watchdog_config(self) -> WatchdogConfig:
+        """The sensor watchdog's thresholds: the defaults with `frozen_after`'s counts."""
+        if self.frozen_after and not self.watchdog:
+            raise InvalidValueError("frozen_after sets the watchdog's counts: turn on watchdog")
+        return WatchdogConfig(view_frozen_after=parse_frozen_after(self.frozen_after, self.views))
 
     def chunk_executor(self) -> ChunkExecutor:
         """A fresh executor for one trial, as this config chooses."""
@@ -508,7 +519,9 @@ class _VectorRollout:
         read at every step; NaN: not reported), for the privileged skill-ceiling policy only."""
         self.previous = np.zeros((envs.num_envs, ACTION_DIM), dtype=np.float32)
         """The action each env executed last (its state after a reset): OBS_PREVIOUS_ACTION."""
-        self.watchdog = SensorWatchdog(config.views) if config.watchdog else None
+        self.watchdog = (
+            SensorWatchdog(config.views, config.watchdog_config()) if config.watchdog else None
+        )
         """One stream per trial (its index), so no history crosses from one trial to the next."""
 
     @property

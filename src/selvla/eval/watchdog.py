@@ -14,7 +14,10 @@ Per frame [S, S, 3] uint8 of a watched view:
 - saturated: at least `fraction` of the pixels have every channel ≥ `bright_level`;
 - frozen: the frame is bit-identical to the previous frame of the same stream, `frozen_after`
   times in a row. Every sensor has per-pixel noise, so a healthy stream never repeats a whole
-  frame exactly; a stream queried faster than its sensor's frame rate needs a larger count.
+  frame exactly; a stream queried faster than its sensor's frame rate repeats frames while
+  healthy and needs a larger count of its own (`view_frozen_after`; the CLIs' `--frozen-after
+  VIEW=N`): a 9 Hz thermal camera read by a 15 Hz control loop repeats 6 frames in 15, never
+  twice in a row, so a count of 2 keeps it.
 
 Healthy frames of the simulated work cell (64 px, 3 tasks, 200 expert steps) have at most 6.4 %
 dark and 2 % saturated pixels, far from the default 95 %. Heavy pixel noise is not detected: a
@@ -24,7 +27,7 @@ State is kept per stream (an env's trial, a server connection) and per view; `fo
 stream when its episode or connection ends. Knows nothing of models, envs or sockets.
 """
 
-from collections.abc import Hashable, MutableMapping, Sequence
+from collections.abc import Hashable, Mapping, MutableMapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -47,18 +50,51 @@ class WatchdogConfig:
         bright_level: a channel value at or above it is saturated (8-bit).
         fraction: share of dark (or saturated) pixels that makes the frame black (saturated).
         frozen_after: consecutive exact repeats of the previous frame that make it frozen.
+        view_frozen_after: {view: count} replacing `frozen_after` for those views (a sensor
+            slower than the rate it is read at).
     """
 
     dark_level: int = 8
     bright_level: int = 247
     fraction: float = 0.95
     frozen_after: int = 1
+    view_frozen_after: Mapping[str, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not 0 <= self.dark_level < self.bright_level <= 255:
             raise InvalidValueError("watchdog levels: expected 0 <= dark < bright <= 255")
-        if not 0 < self.fraction <= 1 or self.frozen_after < 1:
-            raise InvalidValueError("watchdog fraction must lie in (0, 1], frozen_after >= 1")
+        if not 0 < self.fraction <= 1:
+            raise InvalidValueError(f"watchdog fraction={self.fraction}: expected (0, 1]")
+        for view, count in {"": self.frozen_after, **self.view_frozen_after}.items():
+            if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+                name = f"{view} " if view else ""
+                raise InvalidValueError(
+                    f"watchdog {name}frozen_after={count!r}: expected a whole number of "
+                    "repeated frames >= 1"
+                )
+
+    def frozen_after_for(self, view: str) -> int:
+        """The count of exact repeats that makes a frame of `view` frozen."""
+        return self.view_frozen_after.get(view, self.frozen_after)
+
+
+def parse_frozen_after(items: Sequence[str], views: Sequence[str]) -> dict[str, int]:
+    """`VIEW=N` strings (the CLIs' `--frozen-after`) → {view: N}: each view one of `views`
+    and named once, N a whole number of repeated frames >= 1."""
+    counts: dict[str, int] = {}
+    for item in items:
+        view, sep, count = item.partition("=")
+        if not sep or not count.strip().isdigit():
+            raise InvalidValueError(
+                f"frozen_after {item!r}: expected VIEW=N, N a whole number of repeated frames"
+            )
+        if view not in views:
+            raise InvalidValueError(f"frozen_after {item!r}: the policy reads only {tuple(views)}")
+        if view in counts:
+            raise InvalidValueError(f"frozen_after {item!r}: {view} is named twice")
+        counts[view] = int(count)
+    WatchdogConfig(view_frozen_after=counts)  # refuses a count of 0
+    return counts
 
 
 def frame_fault(frame: np.ndarray, config: WatchdogConfig) -> str | None:
@@ -110,7 +146,7 @@ class SensorWatchdog:
         state.previous = np.array(frame, copy=True)
         # A black or saturated frame repeats too; name what it shows, not that it repeats.
         fault = frame_fault(frame, self.config)
-        if fault is None and state.repeats >= self.config.frozen_after:
+        if fault is None and state.repeats >= self.config.frozen_after_for(view):
             return FROZEN
         return fault
 

@@ -39,6 +39,14 @@ def parser() -> argparse.ArgumentParser:
         "--max-message-bytes", type=int, default=0, help="frame limit (0: from the policy)"
     )
     p.add_argument("--no-watchdog", action="store_true", help="do not mask failed sensors")
+    p.add_argument(
+        "--frozen-after",
+        action="append",
+        default=[],
+        metavar="VIEW=N",
+        help="the watchdog takes VIEW as frozen once a frame repeats N times in a row, not "
+        "once (a sensor slower than the rate it is queried at repeats frames; repeatable)",
+    )
     p.add_argument("--device", default="cpu")
     return p
 
@@ -75,6 +83,7 @@ def main(argv: list[str]) -> int:
         max_batch=args.max_batch,
         batch_window_ms=args.batch_window_ms,
         watchdog=not args.no_watchdog,
+        frozen_after=tuple(args.frozen_after),
     )
     run = Path(args.run)
     policy, metadata = load_run(run, settings, args.device)

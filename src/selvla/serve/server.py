@@ -38,7 +38,7 @@ from selvla.core.constants import FPS, image_mask_key
 from selvla.core.errors import InvalidValueError
 from selvla.eval import protocol
 from selvla.eval.protocol import ServerMetadata
-from selvla.eval.watchdog import SensorWatchdog
+from selvla.eval.watchdog import SensorWatchdog, WatchdogConfig, parse_frozen_after
 from selvla.model.policy import LoadedPolicy, encoded_image_size
 from selvla.serve.batcher import InferenceQueue, Result
 from selvla.serve.request import parse_request
@@ -60,6 +60,9 @@ class ServeSettings:
         max_batch: requests that wait together run as one forward pass, up to this many.
         batch_window_ms: with max_batch > 1, wait this long for more requests before a pass.
         watchdog: mask black, saturated and frozen views of every connection's stream.
+        frozen_after: the watchdog's per-view counts of repeated frames that make a view
+            frozen, as `VIEW=N` strings (`selvla.eval.watchdog.parse_frozen_after`), checked
+            against the served policy's views when the server is built.
     """
 
     host: str = "127.0.0.1"
@@ -70,6 +73,7 @@ class ServeSettings:
     max_batch: int = 1
     batch_window_ms: float = 0.0
     watchdog: bool = True
+    frozen_after: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if not 0 <= self.port <= 65535:
@@ -80,6 +84,8 @@ class ServeSettings:
             raise InvalidValueError(f"batch_window_ms={self.batch_window_ms}: expected 0..1000")
         if self.api_key is not None and not self.api_key.strip():
             raise InvalidValueError("an empty API key protects nothing; omit it instead")
+        if self.frozen_after and not self.watchdog:
+            raise InvalidValueError("frozen_after sets the watchdog's counts: turn on watchdog")
 
 
 def message_limit(policy: LoadedPolicy, settings: ServeSettings, image_size: int) -> int:
@@ -146,6 +152,9 @@ class PolicyServer:
         self.settings = settings
         self.metadata = metadata
         self._metadata_frame = protocol.pack(metadata.to_dict())
+        self._watchdog_config = WatchdogConfig(
+            view_frozen_after=parse_frozen_after(settings.frozen_after, metadata.views)
+        )
         self.connections = 0
         self.requests = 0
         self.queue: InferenceQueue | None = None
@@ -176,7 +185,11 @@ class PolicyServer:
 
     async def _handler(self, connection: ServerConnection) -> None:
         self.connections += 1
-        watchdog = SensorWatchdog(self.metadata.views) if self.settings.watchdog else None
+        watchdog = (
+            SensorWatchdog(self.metadata.views, self._watchdog_config)
+            if self.settings.watchdog
+            else None
+        )
         log.info("client %s connected", connection.remote_address)
         try:
             await connection.send(self._metadata_frame)
