@@ -52,7 +52,12 @@ from selvla.core.constants import (
 from selvla.core.errors import InvalidValueError
 from selvla.core.inference import InferencePolicy
 from selvla.eval.faults import ENV_OBS_SENSOR_PRESENT, parse_fault, with_faults
-from selvla.eval.watchdog import SensorWatchdog, WatchdogConfig, parse_frozen_after
+from selvla.eval.watchdog import (
+    SensorWatchdog,
+    WatchdogConfig,
+    check_watchdog_on,
+    parse_frozen_after,
+)
 
 EVAL_SEED_START = 100_000
 """Evaluation (test) seeds start here; `selvla collect` seeds start at 0, so the two never meet.
@@ -263,8 +268,7 @@ class RolloutConfig:
 
     def watchdog_config(self) -> WatchdogConfig:
         """The sensor watchdog's thresholds: the defaults with `frozen_after`'s counts."""
-        if self.frozen_after and not self.watchdog:
-            raise InvalidValueError("frozen_after sets the watchdog's counts: turn on watchdog")
+        check_watchdog_on(self.frozen_after, self.watchdog)
         return WatchdogConfig(view_frozen_after=parse_frozen_after(self.frozen_after, self.views))
 
     def chunk_executor(self) -> ChunkExecutor:

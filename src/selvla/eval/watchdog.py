@@ -97,6 +97,12 @@ def parse_frozen_after(items: Sequence[str], views: Sequence[str]) -> dict[str, 
     return counts
 
 
+def check_watchdog_on(frozen_after: Sequence[str], watchdog: bool) -> None:
+    """Refuse per-view counts (`frozen_after`) given to a watchdog that is off."""
+    if frozen_after and not watchdog:
+        raise InvalidValueError("frozen_after sets the watchdog's counts: turn on watchdog")
+
+
 def frame_fault(frame: np.ndarray, config: WatchdogConfig) -> str | None:
     """BLACK or SATURATED for a frame uint8 [S, S, 3] that is one, else None (frozen needs the
     stream's history: see `SensorWatchdog`)."""

@@ -38,7 +38,12 @@ from selvla.core.constants import FPS, image_mask_key
 from selvla.core.errors import InvalidValueError
 from selvla.eval import protocol
 from selvla.eval.protocol import ServerMetadata
-from selvla.eval.watchdog import SensorWatchdog, WatchdogConfig, parse_frozen_after
+from selvla.eval.watchdog import (
+    SensorWatchdog,
+    WatchdogConfig,
+    check_watchdog_on,
+    parse_frozen_after,
+)
 from selvla.model.policy import LoadedPolicy, encoded_image_size
 from selvla.serve.batcher import InferenceQueue, Result
 from selvla.serve.request import parse_request
@@ -84,8 +89,7 @@ class ServeSettings:
             raise InvalidValueError(f"batch_window_ms={self.batch_window_ms}: expected 0..1000")
         if self.api_key is not None and not self.api_key.strip():
             raise InvalidValueError("an empty API key protects nothing; omit it instead")
-        if self.frozen_after and not self.watchdog:
-            raise InvalidValueError("frozen_after sets the watchdog's counts: turn on watchdog")
+        check_watchdog_on(self.frozen_after, self.watchdog)
 
 
 def message_limit(policy: LoadedPolicy, settings: ServeSettings, image_size: int) -> int:
