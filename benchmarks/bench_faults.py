@@ -4,8 +4,11 @@ For each trained run (`--run LABEL=RUN`, repeatable: the routed policy and, wher
 static-fusion one) and each task, a clean cell and, on the task's deciding sensor and on a
 non-deciding one, each fault kind of `--kinds` from `--onset` seconds (`selvla eval --fault`),
 with the sensor watchdog off and on. `dropped` is a sensor that reports itself missing, so the
-watchdog has nothing to add there (run once, with it on). Every cell runs the same `--trials`
-seeds per task, so cells are paired seed by seed.
+watchdog has nothing to add there (run once, with it on). `slow` is a healthy sensor slower
+than the control loop, which the watchdog should keep: with `--frozen-after VIEW=N` the
+watchdog cells count repeated frames of VIEW as `selvla eval --frozen-after` does (one setting
+per results file). Every cell runs the same `--trials` seeds per task, so cells are paired seed
+by seed.
 
 Writes `results/faults.json` and `results/faults.md`: per cell the average sub-task success
 with Wilson 95 % intervals per sub-task, the success retained against the clean cell, and how
@@ -73,6 +76,7 @@ def run_cell(policy: Any, task: str, cell: dict[str, Any], args: argparse.Namesp
         trials=args.trials, seed_start=args.seed_start, num_envs=args.num_envs,
         image_size=args.image_size, views=tuple(policy.config.views),
         record_trials=0, timeline_trials=0, faults=cell["faults"], watchdog=cell["watchdog"],
+        frozen_after=tuple(args.frozen_after) if cell["watchdog"] else (),
     )  # fmt: skip
     episodes, seconds = rollout_task(
         policy, task, config, make_env=make_env, max_steps=int(spec.max_steps),
@@ -118,7 +122,15 @@ def parser() -> argparse.ArgumentParser:
         "stopped before its end; EMA off only); labelled so",
     )
     p.add_argument("--tasks", nargs="+", default=list(DECIDING))
-    p.add_argument("--kinds", nargs="+", default=["blackout", "frozen", "dropped", "noise"])
+    p.add_argument("--kinds", nargs="+", default=["blackout", "frozen", "dropped", "noise", "slow"])
+    p.add_argument(
+        "--frozen-after",
+        action="append",
+        default=[],
+        metavar="VIEW=N",
+        help="in the watchdog cells, VIEW is frozen once a frame repeats N times in a row "
+        "(as selvla eval --frozen-after; repeatable)",
+    )
     p.add_argument("--onset", type=float, default=0.0, help="fault onset, seconds")
     p.add_argument("--trials", type=int, default=10, help="trials per task per cell")
     p.add_argument("--seed-start", type=int, default=VALIDATION_SEED_START)
@@ -209,12 +221,14 @@ def main(argv: list[str]) -> int:
 
 
 def settings(args: argparse.Namespace) -> str:
-    """The trials, seeds, onset and execution every cell of one results file shares."""
+    """The trials, seeds, onset, watchdog counts and execution every cell of one results file
+    shares."""
+    counts = ", ".join(args.frozen_after)
     return (
         f"{args.trials} trials per task per cell, seeds {args.seed_start}.."
         f"{args.seed_start + args.trials - 1} (validation seeds unless changed), fault onset "
         f"{args.onset:g} s, chunks temporally ensembled (m {TEMPORAL_ENSEMBLE}, a query every "
-        "step)"
+        "step)" + (f", the watchdog's own counts of repeated frames {counts}" if counts else "")
     )
 
 

@@ -36,3 +36,21 @@ def test_resume_keeps_measured_cells_and_refuses_other_settings(results_root, ti
         main([*args, "--name", "f", "--resume", "--trials", "2"])
     with pytest.raises(SystemExit, match="--resume h: no results file"):
         main([*args, "--name", "f", "--resume", "h"])
+
+
+def test_the_watchdog_cells_take_the_per_view_counts(results_root, tiny_routed_run):
+    args = ["bench", "faults", "--run", f"tiny={tiny_routed_run}", "--tasks", "valve_operation",
+            "--trials", "1", "--image-size", "32", "--kinds", "slow"]  # fmt: skip
+    assert main([*args, "--cells", "deciding:slow +watchdog", "--name", "default"]) == 0
+    counted = ["--frozen-after", "thermal=2", "--name", "counted"]
+    assert main([*args, "--cells", "deciding:slow", "deciding:slow +watchdog", *counted]) == 0
+    default, written = (json.loads((results_root / f"{n}.json").read_text())
+                        for n in ("default", "counted"))  # fmt: skip
+    # A 9 Hz sensor queried at 15 Hz repeats 6 frames in 15, each once.
+    share = default["runs"]["tiny"]["tasks"]["valve_operation"][0]["watchdog_masked_share"]
+    assert 0.3 < share < 0.45
+    plain, watched = written["runs"]["tiny"]["tasks"]["valve_operation"]
+    assert plain["watchdog_masked_share"] is None and watched["watchdog_masked_share"] == 0
+    assert "counts of repeated frames thermal=2" in written["what"]
+    with pytest.raises(SystemExit, match="another setting"):
+        main([*args, "--name", "default", "--resume", "--frozen-after", "thermal=2"])

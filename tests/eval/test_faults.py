@@ -10,6 +10,7 @@ from selvla.core.errors import InvalidValueError, UnknownNameError
 from selvla.eval.faults import (
     ENV_OBS_SENSOR_PRESENT,
     RANDOM_ONSET_S,
+    SLOW_RATE_HZ,
     FaultyEnv,
     SensorFault,
     parse_fault,
@@ -79,6 +80,15 @@ def test_each_kind_changes_the_frames_from_its_onset(kind):
                    for f, g in zip(after, truth[3:], strict=True))  # fmt: skip
 
 
+def test_a_slow_sensor_repeats_frames_between_its_own():
+    steps = FPS  # one second
+    frames, present, truth = run_env(SensorFault("thermal", "slow", 0.0), steps=steps - 1)
+    new = [t for t in range(steps) if t == 0 or not np.array_equal(frames[t], frames[t - 1])]
+    assert len(new) == SLOW_RATE_HZ and present == [1] * steps
+    assert all(np.array_equal(frames[t], truth[t]) for t in new)  # each frame when it is taken
+    assert np.diff(new).max() <= 2  # never two repeats in a row
+
+
 def test_a_random_onset_comes_from_the_episode_seed():
     def onset(seed):
         env = FaultyEnv(NoisyFakeEnv("fake"), (SensorFault("thermal", "dropped"),))
@@ -110,9 +120,9 @@ class MaskSpy:
         return torch.zeros(len(obs[image_mask_key("thermal")]), 4, 7), None
 
 
-def rollout(spy, faults, watchdog, trials=2, num_envs=1, frozen_after=()):
+def rollout(spy, faults, watchdog, trials=2, num_envs=1, frozen_after=(), execute_steps=2):
     config = RolloutConfig(
-        trials=trials, num_envs=num_envs, execute_steps=2, image_size=16,
+        trials=trials, num_envs=num_envs, execute_steps=execute_steps, image_size=16,
         views=("wrist", "thermal"), record_trials=0, timeline_trials=0,
         faults=faults, watchdog=watchdog, frozen_after=frozen_after,
     )  # fmt: skip
@@ -158,6 +168,16 @@ def test_a_view_with_its_own_count_is_masked_later():
     # the third, which is the first the count of 2 masks.
     assert [r.watchdog_flags.get("thermal", 0) for r in results] == [1, 1]
     assert [m[0] for m in spy.masks] == [True, True, False] * 2
+
+
+def test_a_slow_sensor_keeps_its_view_with_a_count_of_two():
+    # A query every step: the 9 Hz frames of steps 0..5 are numbered 0 0 1 1 2 3, so the
+    # default count masks the two repeats and a count of 2 masks none.
+    masked = rollout(MaskSpy(), ("thermal:slow@0",), watchdog=True, execute_steps=1)
+    kept = rollout(MaskSpy(), ("thermal:slow@0",), watchdog=True, execute_steps=1,
+                   frozen_after=("thermal=2",))  # fmt: skip
+    assert [r.watchdog_flags.get("thermal", 0) for r in masked] == [2, 2]
+    assert [r.watchdog_flags.get("thermal", 0) for r in kept] == [0, 0]
 
 
 def test_frozen_after_needs_the_watchdog_and_a_view_the_policy_reads():

@@ -6,7 +6,10 @@ in [0, `RANDOM_ONSET_S`) from the episode's seed) and lasts to the episode's end
 - `dropped`: the sensor reports missing (its mask is False; its pixels are zeros);
 - `blackout`: zeros arrive as if valid (the mask stays True);
 - `frozen`: the last frame before the onset repeats;
-- `noise`: heavy pixel noise (Gaussian, σ = `NOISE_SIGMA` 8-bit levels, clipped) on every frame.
+- `noise`: heavy pixel noise (Gaussian, σ = `NOISE_SIGMA` 8-bit levels, clipped) on every frame;
+- `slow`: not a failure but a sensor slower than the control loop, which a watchdog must not
+  take for one: a new frame at `SLOW_RATE_HZ` and the last one repeated in between (a 9 Hz
+  thermal camera read at 15 Hz repeats 6 frames in 15, never twice in a row).
 
 Owns the spec, its parsing, and a Gymnasium wrapper that applies faults to
 `obs[ENV_OBS_PIXELS]` and adds `obs[ENV_OBS_SENSOR_PRESENT]` ({view: 0 or 1}), which the rollout
@@ -25,11 +28,13 @@ import numpy as np
 from selvla.core.constants import ENV_OBS_PIXELS, FPS, VIEWS
 from selvla.core.errors import InvalidValueError, check_name
 
-FAULT_KINDS = ("dropped", "blackout", "frozen", "noise")
+FAULT_KINDS = ("dropped", "blackout", "frozen", "noise", "slow")
 RANDOM_ONSET_S = 5.0
 """A fault without `@SECONDS` starts uniformly at random in [0, this) seconds."""
 NOISE_SIGMA = 64.0
 """Standard deviation of the `noise` fault, in 8-bit levels (a quarter of the range)."""
+SLOW_RATE_HZ = 9
+"""Frame rate of the `slow` sensor: a thermal camera whose export is limited to under 9 Hz."""
 ENV_OBS_SENSOR_PRESENT = "sensor_present"
 """Observation key the wrapper adds: {view: 0 or 1}, 0 = the sensor reports missing."""
 
@@ -89,6 +94,8 @@ class FaultyEnv(gym.Wrapper):
         self._onsets: list[float] = []
         self._frozen: dict[str, np.ndarray] = {}
         self._last: dict[str, np.ndarray] = {}
+        self._held: dict[str, tuple[int, np.ndarray]] = {}
+        self._started: dict[str, int] = {}
         self._steps = 0
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> Any:
@@ -99,7 +106,7 @@ class FaultyEnv(gym.Wrapper):
             float(self._rng.uniform(0, RANDOM_ONSET_S)) if f.onset is None else f.onset
             for f in self.faults
         ]
-        self._frozen, self._last, self._steps = {}, {}, 0
+        self._frozen, self._last, self._held, self._started, self._steps = {}, {}, {}, {}, 0
         return self._apply(obs), info
 
     def step(self, action: Any) -> Any:
@@ -123,11 +130,21 @@ class FaultyEnv(gym.Wrapper):
                 if view not in self._frozen:  # the last frame before the onset
                     self._frozen[view] = self._last.get(view, frame)
                 pixels[view] = self._frozen[view].copy()
+            elif fault.kind == "slow":
+                pixels[view] = self._slow_frame(view, frame)
             else:
                 noisy = frame.astype(np.float32) + self._rng.normal(0, NOISE_SIGMA, frame.shape)
                 pixels[view] = np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
         self._last = {v: np.array(obs[ENV_OBS_PIXELS][v]) for v in self.views}
         return {**obs, ENV_OBS_PIXELS: pixels, ENV_OBS_SENSOR_PRESENT: present}
+
+    def _slow_frame(self, view: str, frame: np.ndarray) -> np.ndarray:
+        """`frame` when the slow sensor has a new one by this step, else the one it holds."""
+        started = self._started.setdefault(view, self._steps)
+        index = (self._steps - started) * SLOW_RATE_HZ // FPS  # the sensor's frame number
+        if view not in self._held or self._held[view][0] != index:
+            self._held[view] = (index, np.array(frame))
+        return self._held[view][1].copy()
 
 
 def _make_faulty(
