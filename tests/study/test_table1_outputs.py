@@ -46,6 +46,23 @@ def test_markdown_and_figure_from_a_synthetic_study(tmp_path):
             "router_wrist_prompt": _offline(0.4),
         },
         "paired_vs_static": {"router_wrist_prompt": {"mean": 0.5, "ci95": [0.25, 0.75]}},
+        "paired_vs_ceiling": {
+            "router_wrist_prompt": {
+                "mean": -0.1,
+                "ci95": [-0.2, 0.0],
+                "tasks": {
+                    "a": {"mean": -0.2, "ci95": [-0.4, 0.0]},
+                    "b": {"mean": 0.0, "ci95": [0.0, 0.0]},
+                },
+            },
+        },
+        "ceiling": {
+            "preset": "privileged_router",
+            "tasks": {"a": 0.9, "b": 0.8},
+            "average": 0.85,
+            "threshold": 0.8,
+            "valid": True,
+        },
         "stage_seconds": {"collect": 3.0, "train_rgb_only": 10.0},
         "stage_commits": {"collect": "7f6fe10" + "0" * 33, "train_rgb_only": "ab12cd3e-dirty"},
     }
@@ -59,6 +76,12 @@ def test_markdown_and_figure_from_a_synthetic_study(tmp_path):
     assert "Router: Wrist + Prompt" in text and "w/o Multimodal" in text
     assert "**17.0%**" in text  # task a of the router: (9 + 8) / 100
     assert "| **Δ vs w/ Multimodal, paired** | | — | +50.0 [+25.0, +75.0] |" in text
+    # Per task only where the payload has them: against the ceiling, not static fusion.
+    ceiling_row = (
+        "| Router: Wrist + Prompt | Ceiling: Router + hidden variable | -20.0 [-40.0, +0.0]"
+    )
+    assert ceiling_row + " | +0.0 [+0.0, +0.0] | -10.0 [-20.0, +0.0] |" in text
+    assert "| Router: Wrist + Prompt | w/ Multimodal |" not in text
     assert "| a | grasping (12) | 0.25 | 1.00 | 0.900 | **0.400** |" in text  # best in bold
     assert "| collect | 3 | 7f6fe10 |" in text and "| train_rgb_only | 10 | ab12cd3-dirty |" in text
     payload["offline"]["router_wrist_prompt"]["tasks"]["a"]["phases"]["grasping"][
@@ -71,29 +94,34 @@ def test_markdown_and_figure_from_a_synthetic_study(tmp_path):
     assert path.stat().st_size > 1000
 
 
-def test_table1_pairs_every_preset_with_static_fusion_by_seed(tmp_path):
+def test_table1_pairs_every_preset_with_a_baseline_by_seed_and_per_task(tmp_path):
     class Folders:
         def eval_dir(self, preset, task):
             return tmp_path / preset / task
 
-    def write(preset, successes):
+    def write(preset, task, successes):
         episodes = [
             {"seed": 100000 + i, "subtask_success": {"a": s, "b": False}}
             for i, s in enumerate(successes)
         ]
-        (tmp_path / preset / "t").mkdir(parents=True)
-        (tmp_path / preset / "t" / "results.json").write_text(
-            json.dumps({"tasks": {"t": {"episodes": episodes}}})
+        (tmp_path / preset / task).mkdir(parents=True)
+        (tmp_path / preset / task / "results.json").write_text(
+            json.dumps({"tasks": {task: {"episodes": episodes}}})
         )
 
-    write("static_multimodal", [True, False, False, False])
-    write("router_wrist_prompt", [True, True, True, False])
-    paired = report.paired_vs_static(
-        Folders(), ["static_multimodal", "router_wrist_prompt"], ("t",)
-    )
+    write("static_multimodal", "t", [True, False, False, False])
+    write("router_wrist_prompt", "t", [True, True, True, False])
+    write("static_multimodal", "u", [True, True, True, True])
+    write("router_wrist_prompt", "u", [True, True, True, True])
+    presets = ["static_multimodal", "router_wrist_prompt"]
+    paired = report.paired_with(Folders(), presets, ("t", "u"), report.BASELINE)
     assert list(paired) == ["router_wrist_prompt"]
-    assert paired["router_wrist_prompt"]["mean"] == pytest.approx(0.25)  # 2 trials x 1/2 of 4
-    assert report.paired_vs_static(Folders(), ["router_wrist_prompt"], ("t",)) == {}
+    # Task t: 2 of 4 trials gain half their sub-tasks; task u: the same trials, no difference.
+    router = paired["router_wrist_prompt"]
+    assert router["mean"] == pytest.approx(0.125) and router["trials"] == 8
+    assert router["tasks"]["t"]["mean"] == pytest.approx(0.25)
+    assert router["tasks"]["u"] == {"mean": 0.0, "ci95": [0.0, 0.0], "trials": 4}
+    assert report.paired_with(Folders(), presets[1:], ("t",), report.BASELINE) == {}
 
 
 def test_the_ceiling_below_the_bar_on_one_task_marks_the_study_not_yet_valid():
@@ -135,7 +163,14 @@ def test_invocations_sharing_a_root_each_report_every_preset_finished_there(tmp_
     other.stage("eval_router_wrist_prompt_battery_sorting", lambda: _task(20, 10))  # no probe yet
     other.stage("eval_privileged_router_battery_sorting", lambda: _task(45, 40))
     other.stage("offline_privileged_router", lambda: _offline(0.5))
+    for preset in ("rgb_only", "privileged_router"):  # what the evaluations wrote
+        folder = mine.eval_dir(preset, "battery_sorting")
+        folder.mkdir(parents=True)
+        episode = {"seed": 100000, "subtask_success": {"a": preset == "rgb_only"}}
+        tasks = {"battery_sorting": {"episodes": [episode]}}
+        (folder / "results.json").write_text(json.dumps({"tasks": tasks}))
     payload = table1.root_payload(mine, planning=True)
     assert list(payload["presets"]) == ["rgb_only", "privileged_router"]  # the study's order
     assert payload["ceiling"]["tasks"] == {"battery_sorting": 0.85} and payload["ceiling"]["valid"]
     assert not payload["complete"]
+    assert payload["paired_vs_ceiling"]["rgb_only"]["mean"] == 1.0

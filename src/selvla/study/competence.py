@@ -33,7 +33,7 @@ from selvla.eval.rollout import (
 from selvla.sim import TASK_NAMES
 from selvla.study.earlier import earlier_results
 from selvla.study.pipeline import Pipeline, PipelineConfig
-from selvla.study.report import eval_scores, preset_summary, trial_scores
+from selvla.study.report import eval_scores, paired_by_task, preset_summary, trial_scores
 from selvla.train.trainer import POLICY_DIR
 
 
@@ -683,15 +683,10 @@ def paired_vs_before(setups: list[ArmSetup], before: dict[str, Path]) -> dict[st
             "file": str(path),
             "tasks": averages,
             "average": sum(averages.values()) / len(averages),
-            "by_task": {t: paired_difference(_of_task(t, now), _of_task(t, then)) for t in tasks},
+            "by_task": paired_by_task(now, then, tasks),
             **paired_difference(now, then),
         }
     return out
-
-
-def _of_task(task: str, scores: dict[str, float]) -> dict[str, float]:
-    """The "task/seed" scores of `task` only."""
-    return {key: value for key, value in scores.items() if key.split("/")[0] == task}
 
 
 def _arm_scores(setup: ArmSetup) -> dict[str, float]:

@@ -8,6 +8,7 @@ markdown. The payload is plain JSON (see `selvla.study.table1.study_payload`), s
 
 import json
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -62,19 +63,34 @@ def eval_scores(files: dict[str, Path]) -> dict[str, float]:
     return scores
 
 
-def paired_vs_static(
-    pipeline: Pipeline, presets: list[str], tasks: tuple[str, ...]
+def paired_with(
+    pipeline: Pipeline, presets: list[str], tasks: tuple[str, ...], baseline: str
 ) -> dict[str, dict[str, Any]]:
-    """Each preset's average sub-task success minus static fusion's, paired trial by trial
-    (every preset is evaluated on the same seeds), with a bootstrap 95% interval."""
-    if BASELINE not in presets:
+    """Each preset's average sub-task success minus `baseline`'s, paired trial by trial (every
+    preset is evaluated on the same seeds), with a bootstrap 95% interval: over all trials, and
+    per task under "tasks". {} until the baseline is evaluated."""
+    if baseline not in presets:
         return {}
-    baseline = trial_scores(pipeline, BASELINE, tasks)
-    return {
-        p: paired_difference(trial_scores(pipeline, p, tasks), baseline)
-        for p in presets
-        if p != BASELINE
-    }
+    theirs = trial_scores(pipeline, baseline, tasks)
+    paired = {}
+    for preset in (p for p in presets if p != baseline):
+        ours = trial_scores(pipeline, preset, tasks)
+        paired[preset] = {
+            **paired_difference(ours, theirs),
+            "tasks": paired_by_task(ours, theirs, tasks),
+        }
+    return paired
+
+
+def paired_by_task(
+    ours: dict[str, float], theirs: dict[str, float], tasks: Sequence[str]
+) -> dict[str, dict[str, Any]]:
+    """{task: `paired_difference` of the two "task/seed" score maps over that task's trials}."""
+
+    def of_task(scores: dict[str, float], task: str) -> dict[str, float]:
+        return {key: score for key, score in scores.items() if key.split("/")[0] == task}
+
+    return {t: paired_difference(of_task(ours, t), of_task(theirs, t)) for t in tasks}
 
 
 def write_outputs(payload: dict[str, Any]) -> None:
@@ -104,6 +120,7 @@ def to_markdown(payload: dict[str, Any]) -> str:
     lines += success_markdown(payload["presets"], payload["protocol"])
     lines += paired_markdown(payload.get("paired_vs_static") or {}, list(payload["presets"]))
     lines += ceiling_markdown(payload.get("ceiling") or {})
+    lines += paired_tasks_markdown(payload)
     lines += router_markdown(payload["presets"], payload.get("offline") or {})
     if payload.get("offline"):
         lines += offline_markdown(payload["offline"], payload["protocol"])
@@ -192,6 +209,36 @@ def ceiling_markdown(ceiling: dict[str, Any]) -> list[str]:
             if exceeded
             else ""
         ),
+    ]
+
+
+def paired_tasks_markdown(payload: dict[str, Any]) -> list[str]:
+    """Per task, each preset minus static fusion (the paper's question) and minus the skill
+    ceiling (what perception left to gain at this skill), paired by seed."""
+    baselines = {"paired_vs_static": BASELINE}
+    if ceiling := (payload.get("ceiling") or {}).get("preset"):
+        baselines["paired_vs_ceiling"] = ceiling
+    rows = []
+    for preset in payload["presets"]:
+        for key, baseline in baselines.items():
+            difference = (payload.get(key) or {}).get(preset)
+            if difference is None or "tasks" not in difference:  # older payloads: no tasks
+                continue
+            cells = [_points(d) for d in difference["tasks"].values()] + [_points(difference)]
+            rows.append(f"| {HEADERS.get(preset, preset)} | {HEADERS.get(baseline, baseline)} | "
+                        + " | ".join(cells) + " |")  # fmt: skip
+    if not rows:
+        return []
+    tasks = list(next(iter(payload["presets"].values()))["tasks"])
+    return [
+        "",
+        "Paired by evaluation seed, per task: each preset's average sub-task success minus that "
+        "of the policy it is held against, in points, with a bootstrap 95% interval over the "
+        "trials.",
+        "",
+        "| preset | minus | " + " | ".join(tasks) + " | average |",
+        "|---|---|" + "---|" * (len(tasks) + 1),
+        *rows,
     ]
 
 

@@ -21,7 +21,7 @@ from selvla.eval.rollout import EVAL_SEED_START
 from selvla.sim import TASK_NAMES
 from selvla.sim.tasks import label_rule, label_rule_id
 from selvla.study.pipeline import HELDOUT_EPISODES, Pipeline, PipelineConfig
-from selvla.study.report import paired_vs_static, preset_summary, write_outputs
+from selvla.study.report import BASELINE, paired_with, preset_summary, write_outputs
 from selvla.train.config import TABLE1_POLICIES, train_config
 
 FULL: dict[str, Any] = {
@@ -243,7 +243,8 @@ def study_payload(
         "presets": presets,
         "ceiling": ceiling(presets),
         "offline": offline,
-        "paired_vs_static": paired_vs_static(pipeline, list(table), config.tasks),
+        "paired_vs_static": paired_with(pipeline, list(table), config.tasks, BASELINE),
+        "paired_vs_ceiling": paired_with(pipeline, list(table), config.tasks, CEILING),
         "stage_seconds": pipeline.times(),
         "stage_commits": pipeline.commits(),
         "wall_clock_seconds": pipeline.wall_clock()["seconds"],
