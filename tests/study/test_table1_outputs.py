@@ -64,6 +64,7 @@ def test_markdown_and_figure_from_a_synthetic_study(tmp_path):
             "valid": True,
         },
         "stage_seconds": {"collect": 3.0, "train_rgb_only": 10.0},
+        "training_seconds_all_calls": {"train_rgb_only": 25.0},
         "stage_commits": {"collect": "7f6fe10" + "0" * 33, "train_rgb_only": "ab12cd3e-dirty"},
     }
     router = payload["presets"]["router_wrist_prompt"]["tasks"]
@@ -83,7 +84,9 @@ def test_markdown_and_figure_from_a_synthetic_study(tmp_path):
     assert ceiling_row + " | +0.0 [+0.0, +0.0] | -10.0 [-20.0, +0.0] |" in text
     assert "| Router: Wrist + Prompt | w/ Multimodal |" not in text
     assert "| a | grasping (12) | 0.25 | 1.00 | 0.900 | **0.400** |" in text  # best in bold
-    assert "| collect | 3 | 7f6fe10 |" in text and "| train_rgb_only | 10 | ab12cd3-dirty |" in text
+    assert "| collect | 3 |  | 7f6fe10 |" in text
+    assert "| train_rgb_only | 10 | 25 | ab12cd3-dirty |" in text  # resumed: 25 s in all
+    assert "Sum of stage times: 0.00 h." in text and "count them: 0.01 h." in text
     payload["offline"]["router_wrist_prompt"]["tasks"]["a"]["phases"]["grasping"][
         "tool_tip_error_mm"
     ] = 12.4  # a probe that measured the tool-tip error shows it beside the normalised one

@@ -151,3 +151,32 @@ def test_a_resumed_run_exports_the_policy_of_the_step_it_stopped_at(tmp_path):
     shutil.rmtree(exported_at(tmp_path / "run", 4))
     train(config, tmp_path / "d", tmp_path / "run", resume=True, progress=False, **fake_builders())
     assert exported_at(tmp_path / "run", 4).is_dir()
+
+
+def test_a_resumed_run_counts_the_seconds_of_every_call(tmp_path):
+    config = _config(checkpoint_every=3)
+    cut = train(
+        config, tmp_path / "d", tmp_path / "cut", stop_after=3, progress=False, **fake_builders()
+    )
+    counted = _state(tmp_path / "cut")[1]["seconds"]
+    assert 0 < counted <= cut.total_seconds <= cut.seconds  # the checkpoint, before the return
+    resumed = train(
+        config, tmp_path / "d", tmp_path / "cut", resume=True, progress=False, **fake_builders()
+    )
+    assert resumed.total_seconds == pytest.approx(counted + resumed.seconds, abs=0.5)
+    assert resumed.total_seconds > resumed.seconds
+    assert _state(tmp_path / "cut")[1]["seconds"] > counted
+
+
+def test_a_checkpoint_from_before_seconds_were_counted_leaves_the_total_unknown(tmp_path):
+    config = _config(checkpoint_every=3)
+    train(config, tmp_path / "d", tmp_path / "cut", stop_after=3, progress=False, **fake_builders())
+    path = checkpoint.latest(tmp_path / "cut") / "training_state.pt"
+    state = torch.load(path, weights_only=False)
+    del state["seconds"]
+    torch.save(state, path)
+    resumed = train(
+        config, tmp_path / "d", tmp_path / "cut", resume=True, progress=False, **fake_builders()
+    )
+    assert resumed.steps == 6 and resumed.total_seconds is None
+    assert _state(tmp_path / "cut")[1]["seconds"] is None

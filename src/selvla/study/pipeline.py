@@ -631,7 +631,11 @@ class Pipeline:
                 resume=latest(run) is not None,
                 progress=self.config.progress,
             )
-            return {"steps": result.steps, "metrics": result.metrics}
+            return {
+                "steps": result.steps,
+                "metrics": result.metrics,
+                "seconds_all_calls": result.total_seconds,
+            }
 
         return self.stage(f"train_{preset}", work)
 

@@ -125,8 +125,9 @@ def to_markdown(payload: dict[str, Any]) -> str:
     if payload.get("offline"):
         lines += offline_markdown(payload["offline"], payload["protocol"])
     lines += times_markdown(
-        payload["stage_seconds"], payload.get("wall_clock_seconds"), payload.get("stage_commits")
-    )
+        payload["stage_seconds"], payload.get("wall_clock_seconds"), payload.get("stage_commits"),
+        payload.get("training_seconds_all_calls"),
+    )  # fmt: skip
     lines.append("")
     return "\n".join(lines)
 
@@ -318,14 +319,27 @@ def _probe_cell(entry: dict[str, Any], bold: bool) -> str:
 
 
 def times_markdown(
-    times: dict[str, float], wall: float | None, commits: dict[str, str | None] | None = None
+    times: dict[str, float],
+    wall: float | None,
+    commits: dict[str, str | None] | None = None,
+    all_calls: dict[str, float | None] | None = None,
 ) -> list[str]:
     """Seconds per stage and the commit that ran it (results from before commits were
-    reported have none), their sum, and the study's wall clock when it is known."""
-    commits = commits or {}
-    lines = ["", "Measured stage times (s):", "", "| stage | seconds | commit |", "|---|---|---|"]
-    lines += [f"| {k} | {v:.0f} | {_short(commits.get(k))} |" for k, v in times.items()]
+    reported have none), a training's seconds over every call that trained it (when a resumed
+    stage has them), their sum, and the study's wall clock when it is known."""
+    commits, all_calls = commits or {}, all_calls or {}
+    lines = ["", "Measured stage times (s): a stage's own call; a training resumed from an "
+             "interruption also over every call that trained it.", "",
+             "| stage | seconds | every call | commit |", "|---|---|---|---|"]  # fmt: skip
+    for name, seconds in times.items():
+        every = all_calls.get(name)
+        shown = "" if every is None else f"{every:.0f}"
+        lines.append(f"| {name} | {seconds:.0f} | {shown} | {_short(commits.get(name))} |")
     lines += ["", f"Sum of stage times: {sum(times.values()) / 3600:.2f} h."]
+    if any(v is not None for v in all_calls.values()):
+        every_call = {**times, **{k: v for k, v in all_calls.items() if v is not None}}
+        lines += [f"With every call of the trainings that count them: "
+                  f"{sum(every_call.values()) / 3600:.2f} h."]  # fmt: skip
     if wall is not None:
         lines += [
             f"Wall clock, first stage start to last stage end: {wall / 3600:.2f} h (invocations "

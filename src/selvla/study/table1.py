@@ -246,6 +246,18 @@ def study_payload(
         "paired_vs_static": paired_with(pipeline, list(table), config.tasks, BASELINE),
         "paired_vs_ceiling": paired_with(pipeline, list(table), config.tasks, CEILING),
         "stage_seconds": pipeline.times(),
+        "training_seconds_all_calls": training_seconds(pipeline),
         "stage_commits": pipeline.commits(),
         "wall_clock_seconds": pipeline.wall_clock()["seconds"],
+    }
+
+
+def training_seconds(pipeline: Pipeline) -> dict[str, float | None]:
+    """{train stage: wall seconds over every call that trained it}. A stage's own seconds count
+    only the call that finished it; None where a resumed checkpoint did not count the earlier
+    calls (or the stage ran before they were recorded)."""
+    return {
+        name: result.get("seconds_all_calls")
+        for name, result in pipeline.stage_results().items()
+        if name.startswith("train_")
     }

@@ -72,5 +72,9 @@ def main(argv: list[str]) -> int:
     config = resolve_config(args.preset, overrides, Path(args.out), resume=args.resume)
     result = train(config, args.data, args.out, resume=args.resume, progress=not args.no_progress)
     shown = ", ".join(f"{k}={v:.4g}" for k, v in result.metrics.items())
-    print(f"trained {result.steps} steps in {result.seconds:.0f} s → {result.run_dir}  ({shown})")
+    total = "" if result.total_seconds is None else f", {result.total_seconds:.0f} s in all"
+    print(
+        f"trained {result.steps} steps in {result.seconds:.0f} s{total} → {result.run_dir}  "
+        f"({shown})"
+    )
     return 0

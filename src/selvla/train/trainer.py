@@ -157,6 +157,10 @@ class TrainState:
         ema: moving average of `params`, None when `ema_decay` is 0.
         sampler, loader: the resumable data order and the loader drawing from it.
         init_info: what `--init-from` copied ({"loaded": n, "new": n, ...}), None without it.
+        seconds_before: wall seconds the calls before this one spent reaching the restored
+            checkpoint (0 for a fresh run; None when it comes from a checkpoint that did not
+            count them). Steps redone after an interruption count once.
+        started: `time.perf_counter()` when `build` began (the dataset load counts).
     """
 
     config: TrainConfig
@@ -169,7 +173,9 @@ class TrainState:
     ema: EMA | None
     sampler: ResumableSampler
     loader: DataLoader
+    started: float
     init_info: dict[str, int] | None = None
+    seconds_before: float | None = 0.0
     step: int = 0
     epoch: int = 0
     batch_in_epoch: int = 0
@@ -187,6 +193,7 @@ class TrainState:
 
         The order fixes every random draw; a resumed run builds the same way, then `restore`s.
         """
+        started = time.perf_counter()
         set_seed(config.seed)
         dataset = build_dataset(config, data_path)
         if len(dataset) < config.batch_size:
@@ -216,6 +223,7 @@ class TrainState:
             ema=ema,
             sampler=sampler,
             loader=loader,
+            started=started,
             init_info=init_info,
         )
 
@@ -229,7 +237,15 @@ class TrainState:
             self.ema.load_state_dict(state["ema"])
         self.step, self.epoch = state["step"], state["epoch"]
         self.batch_in_epoch = state["batch_in_epoch"]
+        self.seconds_before = state.get("seconds")
         checkpoint.set_rng_state(state["rng"])
+
+    def total_seconds(self) -> float | None:
+        """Wall seconds spent reaching the current step, over every call that trained this run
+        (None when an earlier call's are unknown)."""
+        if self.seconds_before is None:
+            return None
+        return self.seconds_before + time.perf_counter() - self.started
 
     def checkpoint_state(self) -> dict[str, Any]:
         """What a checkpoint holds besides the weights; `restore` reads it back."""
@@ -237,6 +253,7 @@ class TrainState:
             "step": self.step,
             "epoch": self.epoch,
             "batch_in_epoch": self.batch_in_epoch,
+            "seconds": self.total_seconds(),
             "optimizer": self.optimizer.state_dict(),
             "scheduler": self.scheduler.state_dict(),
             "ema": self.ema.state_dict() if self.ema is not None else None,
@@ -308,12 +325,15 @@ def train_step(state: TrainState, batch: dict[str, Any]) -> dict[str, float]:
 
 @dataclass
 class TrainResult:
-    """What `train` returns: the run folder, the step reached, its metrics, the wall time."""
+    """What `train` returns: the run folder, the step reached, its metrics, the wall time of
+    this call and, over every call that trained the run (resumes included), `total_seconds`
+    (None when a checkpoint from before they were counted was resumed)."""
 
     run_dir: Path
     steps: int
     metrics: dict[str, float]
     seconds: float
+    total_seconds: float | None
 
 
 def train(
@@ -367,7 +387,9 @@ def train(
     if state.step >= config.steps and accelerator.is_main_process:
         export_policy(state.policy, state.ema, out / POLICY_DIR)
     accelerator.wait_for_everyone()
-    return TrainResult(out, state.step, metrics, time.perf_counter() - started)
+    return TrainResult(
+        out, state.step, metrics, time.perf_counter() - started, state.total_seconds()
+    )
 
 
 def _export_intermediate(state: TrainState, out: Path) -> None:
