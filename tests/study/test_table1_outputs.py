@@ -166,6 +166,7 @@ def test_invocations_sharing_a_root_each_report_every_preset_finished_there(tmp_
     other.stage("eval_router_wrist_prompt_battery_sorting", lambda: _task(20, 10))  # no probe yet
     other.stage("eval_privileged_router_battery_sorting", lambda: _task(45, 40))
     other.stage("offline_privileged_router", lambda: _offline(0.5))
+    mine.stage("train_rgb_only", lambda: {"steps": 2, "metrics": {}, "total_seconds": 7.0})
     for preset in ("rgb_only", "privileged_router"):  # what the evaluations wrote
         folder = mine.eval_dir(preset, "battery_sorting")
         folder.mkdir(parents=True)
@@ -177,3 +178,4 @@ def test_invocations_sharing_a_root_each_report_every_preset_finished_there(tmp_
     assert payload["ceiling"]["tasks"] == {"battery_sorting": 0.85} and payload["ceiling"]["valid"]
     assert not payload["complete"]
     assert payload["paired_vs_ceiling"]["rgb_only"]["mean"] == 1.0
+    assert payload["training_seconds_all_calls"] == {"train_rgb_only": 7.0}

@@ -634,7 +634,7 @@ class Pipeline:
             return {
                 "steps": result.steps,
                 "metrics": result.metrics,
-                "seconds_all_calls": result.total_seconds,
+                "total_seconds": result.total_seconds,
             }
 
         return self.stage(f"train_{preset}", work)

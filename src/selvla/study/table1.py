@@ -257,7 +257,7 @@ def training_seconds(pipeline: Pipeline) -> dict[str, float | None]:
     only the call that finished it; None where a resumed checkpoint did not count the earlier
     calls (or the stage ran before they were recorded)."""
     return {
-        name: result.get("seconds_all_calls")
+        name: result.get("total_seconds")
         for name, result in pipeline.stage_results().items()
         if name.startswith("train_")
     }
